@@ -1,0 +1,107 @@
+//! `manifest.toml`: what made a dataset, its mat, its motions and its participants.
+
+use super::{DataError, MatGeometry};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub const FORMAT_VERSION: u32 = 1;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Network-design participants (2–8 in the paper).
+    Design,
+    /// Cross-validation participants (9–18 in the paper).
+    Cv,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticipantInfo {
+    pub id: u32,
+    pub role: Role,
+    /// "M" or "F".
+    pub sex: String,
+    pub height_m: f64,
+    pub weight_kg: f64,
+    /// Number of frames in `p<ID>.npz`.
+    pub frames: usize,
+    /// sha256 of `p<ID>.npz`, so that the manifest's hash covers the data.
+    #[serde(default)]
+    pub sha256: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotionInfo {
+    pub id: u8,
+    pub name: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub format_version: u32,
+    /// e.g. "bedpose-sim 0.1.0" or "bedpose import-original 0.1.0".
+    pub generator: String,
+    /// Free text: the preset, or the source folder of an import.
+    #[serde(default)]
+    pub source: String,
+    #[serde(default)]
+    pub seed: Option<u64>,
+    pub mat: MatGeometry,
+    pub motions: Vec<MotionInfo>,
+    pub participants: Vec<ParticipantInfo>,
+    /// The generator's parameters (the simulator's whole TOML section), or import details.
+    #[serde(default)]
+    pub params: toml::Table,
+}
+
+impl Manifest {
+    pub fn read(dir: &Path) -> Result<Self, DataError> {
+        let path = dir.join("manifest.toml");
+        if !path.exists() {
+            return Err(DataError::NotADataset { path: dir.to_path_buf() });
+        }
+        let text = std::fs::read_to_string(&path).map_err(|source| DataError::Io { path: path.clone(), source })?;
+        let m: Manifest = toml::from_str(&text).map_err(|e| DataError::Manifest { path: path.clone(), msg: e.to_string() })?;
+        m.validate().map_err(|msg| DataError::Manifest { path, msg })?;
+        Ok(m)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if self.format_version != FORMAT_VERSION {
+            return Err(format!("format_version {} is not supported (expected {})", self.format_version, FORMAT_VERSION));
+        }
+        self.mat.validate().map_err(|e| format!("[mat] {e}"))?;
+        let mut seen = std::collections::BTreeSet::new();
+        for p in &self.participants {
+            if !seen.insert(p.id) {
+                return Err(format!("participant {} listed twice", p.id));
+            }
+            if !(p.height_m.is_finite() && p.height_m > 0.0) {
+                return Err(format!("participant {}: height_m must be positive", p.id));
+            }
+            if !(p.weight_kg.is_finite() && p.weight_kg > 0.0) {
+                return Err(format!("participant {}: weight_kg must be positive", p.id));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn participant(&self, id: u32) -> Option<&ParticipantInfo> {
+        self.participants.iter().find(|p| p.id == id)
+    }
+    pub fn ids_with_role(&self, role: Role) -> Vec<u32> {
+        self.participants.iter().filter(|p| p.role == role).map(|p| p.id).collect()
+    }
+    pub fn motion_name(&self, id: u8) -> &str {
+        self.motions.iter().find(|m| m.id == id).map(|m| m.name.as_str()).unwrap_or("unknown")
+    }
+    /// Content hash of the dataset: sha256 of the canonical manifest (which holds each file's sha256).
+    pub fn content_hash(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let text = toml::to_string(self).unwrap_or_default();
+        hex::encode(Sha256::digest(text.as_bytes()))
+    }
+}

@@ -1,0 +1,208 @@
+//! Reading and writing `p<ID>.npz` files, with every shape, dtype and range checked on load.
+
+use super::manifest::{Manifest, FORMAT_VERSION};
+use super::{DataError, MatGeometry, Posture, Subset, N_MARKERS};
+use ndarray::{Array1, Array2, Array3};
+use ndarray_npy::{NpzReader, NpzWriter};
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+/// All frames of one participant (design.md "Dataset format").
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParticipantData {
+    pub id: u32,
+    /// N×rows×cols taxel values, sensor units.
+    pub pressure: Array3<f32>,
+    /// N×10×3 markers, metres, mat frame, paper order.
+    pub markers: Array3<f32>,
+    /// N head-rest angles (degrees).
+    pub bed_angle_deg: Array1<f32>,
+    /// N posture codes (`Posture`).
+    pub posture: Array1<u8>,
+    /// N motion ids (named in the manifest).
+    pub motion: Array1<u8>,
+    /// N subset codes (`Subset`).
+    pub subset: Array1<u8>,
+    /// Optional, simulator only: N×J×3 true joint centres (names in manifest params `joints_true_names`).
+    pub joints_true: Option<Array3<f32>>,
+    /// Optional, simulator only: N×S contact flags per body segment.
+    pub contact: Option<Array2<u8>>,
+}
+
+impl ParticipantData {
+    pub fn n_frames(&self) -> usize {
+        self.pressure.shape()[0]
+    }
+    pub fn file_name(id: u32) -> String {
+        format!("p{id}.npz")
+    }
+}
+
+/// A loaded dataset: its manifest and its participants (sorted by id).
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    pub root: PathBuf,
+    pub manifest: Manifest,
+    pub participants: Vec<ParticipantData>,
+}
+
+impl Dataset {
+    pub fn participant(&self, id: u32) -> Option<&ParticipantData> {
+        self.participants.iter().find(|p| p.id == id)
+    }
+
+    /// Load and check a dataset folder.
+    pub fn load(dir: &Path) -> Result<Self, DataError> {
+        let manifest = Manifest::read(dir)?;
+        let mut participants = Vec::with_capacity(manifest.participants.len());
+        for info in &manifest.participants {
+            let path = dir.join(ParticipantData::file_name(info.id));
+            let p = read_participant(&path, info.id, &manifest.mat, &manifest)?;
+            if p.n_frames() != info.frames {
+                return Err(DataError::Array {
+                    path,
+                    array: "pressure".into(),
+                    msg: format!("{} frames, but the manifest says {}", p.n_frames(), info.frames),
+                });
+            }
+            participants.push(p);
+        }
+        participants.sort_by_key(|p| p.id);
+        Ok(Self { root: dir.to_path_buf(), manifest, participants })
+    }
+
+    /// Write a dataset folder atomically: everything goes to a temporary sibling folder that is
+    /// renamed into place at the end, so an interrupted write leaves no half dataset.
+    /// Fills in the per-file sha256 and frame counts of the manifest.
+    pub fn write(dir: &Path, manifest: &Manifest, participants: &[ParticipantData], force: bool) -> Result<Manifest, DataError> {
+        if dir.join("manifest.toml").exists() && !force {
+            return Err(DataError::Exists { path: dir.to_path_buf() });
+        }
+        if dir.exists() && !dir.join("manifest.toml").exists() && dir.read_dir().map(|mut d| d.next().is_some()).unwrap_or(false) {
+            return Err(DataError::Other(format!("{}: folder exists and is not empty (and is not a dataset)", dir.display())));
+        }
+        let parent = dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent).map_err(|source| DataError::Io { path: parent.to_path_buf(), source })?;
+        let tmp = tempfile::Builder::new()
+            .prefix(".bedpose-dataset-")
+            .tempdir_in(parent)
+            .map_err(|source| DataError::Io { path: parent.to_path_buf(), source })?;
+        let mut manifest = manifest.clone();
+        manifest.format_version = FORMAT_VERSION;
+        for p in participants {
+            let path = tmp.path().join(ParticipantData::file_name(p.id));
+            write_participant(&path, p)?;
+            let bytes = std::fs::read(&path).map_err(|source| DataError::Io { path: path.clone(), source })?;
+            use sha2::{Digest, Sha256};
+            let sha = hex::encode(Sha256::digest(&bytes));
+            let info = manifest
+                .participants
+                .iter_mut()
+                .find(|i| i.id == p.id)
+                .ok_or_else(|| DataError::Other(format!("participant {} has data but no manifest row", p.id)))?;
+            info.sha256 = sha;
+            info.frames = p.n_frames();
+        }
+        manifest.validate().map_err(|msg| DataError::Manifest { path: dir.join("manifest.toml"), msg })?;
+        let text = toml::to_string(&manifest).map_err(|e| DataError::Other(e.to_string()))?;
+        let mpath = tmp.path().join("manifest.toml");
+        std::fs::write(&mpath, text).map_err(|source| DataError::Io { path: mpath, source })?;
+        let tmp_path = tmp.keep();
+        if dir.exists() {
+            std::fs::remove_dir_all(dir).map_err(|source| DataError::Io { path: dir.to_path_buf(), source })?;
+        }
+        std::fs::rename(&tmp_path, dir).map_err(|source| DataError::Io { path: dir.to_path_buf(), source })?;
+        Ok(manifest)
+    }
+}
+
+/// Write one participant's arrays (deflate-compressed, fixed zip timestamps: same data, same bytes).
+pub fn write_participant(path: &Path, p: &ParticipantData) -> Result<(), DataError> {
+    let file = File::create(path).map_err(|source| DataError::Io { path: path.to_path_buf(), source })?;
+    let err = |array: &str, e: ndarray_npy::WriteNpzError| DataError::Array { path: path.to_path_buf(), array: array.into(), msg: e.to_string() };
+    let mut w = NpzWriter::new_compressed(std::io::BufWriter::new(file));
+    w.add_array("pressure", &p.pressure).map_err(|e| err("pressure", e))?;
+    w.add_array("markers", &p.markers).map_err(|e| err("markers", e))?;
+    w.add_array("bed_angle_deg", &p.bed_angle_deg).map_err(|e| err("bed_angle_deg", e))?;
+    w.add_array("posture", &p.posture).map_err(|e| err("posture", e))?;
+    w.add_array("motion", &p.motion).map_err(|e| err("motion", e))?;
+    w.add_array("subset", &p.subset).map_err(|e| err("subset", e))?;
+    if let Some(j) = &p.joints_true {
+        w.add_array("joints_true", j).map_err(|e| err("joints_true", e))?;
+    }
+    if let Some(c) = &p.contact {
+        w.add_array("contact", c).map_err(|e| err("contact", e))?;
+    }
+    w.finish().map_err(|e| err("(zip)", e))?;
+    Ok(())
+}
+
+/// Read and check one participant file against the manifest's mat and motions.
+pub fn read_participant(path: &Path, id: u32, mat: &MatGeometry, manifest: &Manifest) -> Result<ParticipantData, DataError> {
+    let file = File::open(path).map_err(|source| DataError::Io { path: path.to_path_buf(), source })?;
+    let bad = |array: &str, msg: String| DataError::Array { path: path.to_path_buf(), array: array.into(), msg };
+    let mut npz = NpzReader::new(std::io::BufReader::new(file))
+        .map_err(|e| bad("(zip)", format!("not a readable npz file: {e}")))?;
+    let names = npz.names().map_err(|e| bad("(zip)", e.to_string()))?;
+    macro_rules! get {
+        ($name:literal, $t:ty, $d:ty) => {{
+            if !names.iter().any(|n| n == $name) {
+                return Err(bad($name, "missing".into()));
+            }
+            npz.by_name::<ndarray::OwnedRepr<$t>, $d>($name)
+                .map_err(|e| bad($name, format!("wrong dtype or rank, or truncated: {e}")))?
+        }};
+    }
+    let pressure: Array3<f32> = get!("pressure", f32, ndarray::Ix3);
+    let markers: Array3<f32> = get!("markers", f32, ndarray::Ix3);
+    let bed_angle_deg: Array1<f32> = get!("bed_angle_deg", f32, ndarray::Ix1);
+    let posture: Array1<u8> = get!("posture", u8, ndarray::Ix1);
+    let motion: Array1<u8> = get!("motion", u8, ndarray::Ix1);
+    let subset: Array1<u8> = get!("subset", u8, ndarray::Ix1);
+    let joints_true: Option<Array3<f32>> =
+        if names.iter().any(|n| n == "joints_true") { Some(get!("joints_true", f32, ndarray::Ix3)) } else { None };
+    let contact: Option<Array2<u8>> =
+        if names.iter().any(|n| n == "contact") { Some(get!("contact", u8, ndarray::Ix2)) } else { None };
+
+    let n = pressure.shape()[0];
+    if pressure.shape()[1..] != [mat.rows, mat.cols] {
+        return Err(bad("pressure", format!("shape {:?}, expected N×{}×{}", pressure.shape(), mat.rows, mat.cols)));
+    }
+    if markers.shape() != [n, N_MARKERS, 3] {
+        return Err(bad("markers", format!("shape {:?}, expected {}×{}×3", markers.shape(), n, N_MARKERS)));
+    }
+    for (name, len) in [("bed_angle_deg", bed_angle_deg.len()), ("posture", posture.len()), ("motion", motion.len()), ("subset", subset.len())] {
+        if len != n {
+            return Err(bad(name, format!("length {len}, expected {n} (one per frame)")));
+        }
+    }
+    if let Some(j) = &joints_true {
+        if j.shape()[0] != n || j.shape()[2] != 3 {
+            return Err(bad("joints_true", format!("shape {:?}, expected {n}×J×3", j.shape())));
+        }
+    }
+    if let Some(c) = &contact {
+        if c.shape()[0] != n {
+            return Err(bad("contact", format!("shape {:?}, expected {n}×S", c.shape())));
+        }
+    }
+    if let Some((i, v)) = pressure.iter().enumerate().find(|(_, v)| !v.is_finite() || **v < 0.0 || **v > mat.saturation) {
+        return Err(bad("pressure", format!("value {v} at flat index {i} is outside [0, {}]", mat.saturation)));
+    }
+    if let Some(v) = markers.iter().find(|v| !v.is_finite() || v.abs() > 10.0) {
+        return Err(bad("markers", format!("value {v} is not a plausible position in metres")));
+    }
+    if let Some(v) = bed_angle_deg.iter().find(|v| !v.is_finite() || **v < -5.0 || **v > 90.0) {
+        return Err(bad("bed_angle_deg", format!("angle {v} is outside [-5, 90] degrees")));
+    }
+    if let Some(v) = posture.iter().find(|v| Posture::from_code(**v).is_none()) {
+        return Err(bad("posture", format!("code {v} is not 0 (supine) or 1 (seated)")));
+    }
+    if let Some(v) = subset.iter().find(|v| Subset::from_code(**v).is_none()) {
+        return Err(bad("subset", format!("code {v} is not 0, 1 or 2")));
+    }
+    if let Some(v) = motion.iter().find(|v| !manifest.motions.iter().any(|m| m.id == **v)) {
+        return Err(bad("motion", format!("motion id {v} is not named in the manifest")));
+    }
+    Ok(ParticipantData { id, pressure, markers, bed_angle_deg, posture, motion, subset, joints_true, contact })
+}

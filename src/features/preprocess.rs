@@ -1,0 +1,197 @@
+//! The network-input stack and its preprocessing (original-method.md §2.4, §3.1–3.2).
+//!
+//! On the zero-padded grid ((rows + 2·pad) × (cols + 2·pad), 84×47 on the paper's mat):
+//! - C0: raw pressure (sensor units, no normalisation);
+//! - C1: Sobel gradient magnitude of C0, scipy's kernel (derivative [−1, 0, 1] along the axis,
+//!   smoothing [1, 2, 1] across it) with a zero boundary (`mode='constant'`), computed once,
+//!   before any augmentation;
+//! - C2: bed height of the head rest in **cm**: h(r₀) = (1 − r₀/(H − 1)) · H · pitch_cm · sin β
+//!   for unpadded rows r₀ = 0 … H − 1 (H = `head_rest_rows`, 25 on the paper's mat, giving the
+//!   original's (1 − r₀/24) · 25 · 2.86 · sin β), written across every padded column; 0 elsewhere.
+//!
+//! Then the crop back to rows × cols and the 2× bilinear upsampling with aligned corners
+//! (scipy `zoom(·, 2, order=1)`: output index i samples input coordinate i·(n − 1)/(2n − 1)).
+//! Arithmetic is in f64 (the original works in float64) and stored as f32.
+
+use crate::data::{Frames, MatGeometry};
+use ndarray::{s, Array2, Array3, Array4, ArrayView2, Axis};
+
+/// Pad a rows×cols map with `mat.pad` zeros on every side.
+pub fn pad(pressure: ArrayView2<f32>, mat: &MatGeometry) -> Array2<f32> {
+    let (r, c) = pressure.dim();
+    let mut out = Array2::zeros((r + 2 * mat.pad, c + 2 * mat.pad));
+    out.slice_mut(s![mat.pad..mat.pad + r, mat.pad..mat.pad + c]).assign(&pressure);
+    out
+}
+
+/// scipy `ndimage.sobel` magnitude sqrt(sx² + sy²) with `mode='constant'` (cval 0).
+pub fn sobel_magnitude(img: ArrayView2<f32>) -> Array2<f32> {
+    let (h, w) = img.dim();
+    let at = |r: isize, c: isize| -> f64 {
+        if r < 0 || c < 0 || r >= h as isize || c >= w as isize {
+            0.0
+        } else {
+            img[[r as usize, c as usize]] as f64
+        }
+    };
+    let mut out = Array2::zeros((h, w));
+    for r in 0..h as isize {
+        for c in 0..w as isize {
+            // Derivative along rows, smoothing along columns.
+            let d_r = |cc: isize| at(r + 1, cc) - at(r - 1, cc);
+            let sx = d_r(c - 1) + 2.0 * d_r(c) + d_r(c + 1);
+            let d_c = |rr: isize| at(rr, c + 1) - at(rr, c - 1);
+            let sy = d_c(r - 1) + 2.0 * d_c(r) + d_c(r + 1);
+            out[[r as usize, c as usize]] = (sx * sx + sy * sy).sqrt() as f32;
+        }
+    }
+    out
+}
+
+/// The bed-height channel (cm) on the padded grid, §2.4 generalised to `mat.head_rest_rows`.
+pub fn height_channel(bed_angle_deg: f32, mat: &MatGeometry) -> Array2<f32> {
+    let mut out = Array2::zeros((mat.padded_rows(), mat.padded_cols()));
+    let hr = mat.head_rest_rows;
+    if hr == 0 {
+        return out;
+    }
+    let pitch_cm = mat.pitch_m * 100.0;
+    let top_cm = hr as f64 * pitch_cm * (bed_angle_deg as f64).to_radians().sin();
+    for r0 in 0..hr {
+        let frac = if hr > 1 { 1.0 - r0 as f64 / (hr - 1) as f64 } else { 1.0 };
+        out.row_mut(mat.pad + r0).fill((frac * top_cm) as f32);
+    }
+    out
+}
+
+/// The 3-channel stack on the padded grid, (3, rows+2·pad, cols+2·pad): C0 pressure, C1 Sobel
+/// magnitude (computed once, before augmentation), C2 bed height in cm.
+pub fn padded_stack(pressure: ArrayView2<f32>, bed_angle_deg: f32, mat: &MatGeometry) -> Array3<f32> {
+    let p = pad(pressure, mat);
+    let sob = sobel_magnitude(p.view());
+    let h = height_channel(bed_angle_deg, mat);
+    let mut out = Array3::zeros((3, p.nrows(), p.ncols()));
+    out.index_axis_mut(Axis(0), 0).assign(&p);
+    out.index_axis_mut(Axis(0), 1).assign(&sob);
+    out.index_axis_mut(Axis(0), 2).assign(&h);
+    out
+}
+
+/// scipy `zoom(img, 2, order=1)` of that era: align-corners bilinear to (2h, 2w).
+pub fn upsample2x(img: ArrayView2<f32>) -> Array2<f32> {
+    let (h, w) = img.dim();
+    let (oh, ow) = (2 * h, 2 * w);
+    let taps = |n: usize, on: usize| -> Vec<(usize, usize, f64)> {
+        (0..on)
+            .map(|i| {
+                if n == 1 {
+                    return (0, 0, 0.0);
+                }
+                let x = i as f64 * (n - 1) as f64 / (on - 1) as f64;
+                let i0 = (x.floor() as usize).min(n - 1);
+                let i1 = (i0 + 1).min(n - 1);
+                (i0, i1, x - i0 as f64)
+            })
+            .collect()
+    };
+    let tr = taps(h, oh);
+    let tc = taps(w, ow);
+    let mut out = Array2::zeros((oh, ow));
+    for (i, &(r0, r1, fr)) in tr.iter().enumerate() {
+        for (j, &(c0, c1, fc)) in tc.iter().enumerate() {
+            let v00 = img[[r0, c0]] as f64;
+            let v01 = img[[r0, c1]] as f64;
+            let v10 = img[[r1, c0]] as f64;
+            let v11 = img[[r1, c1]] as f64;
+            let top = v00 * (1.0 - fc) + v01 * fc;
+            let bot = v10 * (1.0 - fc) + v11 * fc;
+            out[[i, j]] = (top * (1.0 - fr) + bot * fr) as f32;
+        }
+    }
+    out
+}
+
+/// Crop a padded (C, rows+2·pad, cols+2·pad) stack back to rows×cols and upsample 2× (align
+/// corners): (C, 2·rows, 2·cols).
+pub fn crop_upsample(stack: &Array3<f32>, mat: &MatGeometry) -> Array3<f32> {
+    let nc = stack.shape()[0];
+    let mut out = Array3::zeros((nc, 2 * mat.rows, 2 * mat.cols));
+    for ch in 0..nc {
+        let crop = stack.slice(s![ch, mat.pad..mat.pad + mat.rows, mat.pad..mat.pad + mat.cols]);
+        out.index_axis_mut(Axis(0), ch).assign(&upsample2x(crop));
+    }
+    out
+}
+
+/// The upsampled pressure channel alone (what HOG sees), (2·rows, 2·cols).
+pub fn upsampled_pressure(pressure: ArrayView2<f32>) -> Array2<f32> {
+    upsample2x(pressure)
+}
+
+/// Test-time network input for every frame: (N, 3, 2·rows, 2·cols).
+pub fn network_input(frames: &Frames, mat: &MatGeometry) -> Array4<f32> {
+    let n = frames.len();
+    let mut out = Array4::zeros((n, 3, 2 * mat.rows, 2 * mat.cols));
+    for i in 0..n {
+        let st = padded_stack(frames.pressure.index_axis(Axis(0), i), frames.bed_angle_deg[i], mat);
+        out.index_axis_mut(Axis(0), i).assign(&crop_upsample(&st, mat));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+
+    #[test]
+    fn sobel_of_a_single_pixel_matches_the_kernel() {
+        let mut img = Array2::<f32>::zeros((5, 5));
+        img[[2, 2]] = 1.0;
+        let m = sobel_magnitude(img.view());
+        // Neighbour (1, 2): sx = -(2·1) (derivative along rows, weight 2 in the centre column), sy = 0.
+        assert!((m[[1, 2]] - 2.0).abs() < 1e-6);
+        // Corner neighbour (1, 1): sx = -1·1, sy = -1·1 → √2.
+        assert!((m[[1, 1]] - 2f32.sqrt()).abs() < 1e-6);
+        assert_eq!(m[[2, 2]], 0.0);
+        assert_eq!(m[[0, 0]], 0.0);
+    }
+
+    #[test]
+    fn height_channel_matches_the_original_formula() {
+        let mat = MatGeometry::paper();
+        let h = height_channel(30.0, &mat);
+        let want0 = 25.0 * 2.86 * (30f64).to_radians().sin();
+        assert!((h[[10, 0]] as f64 - want0).abs() < 1e-4);
+        assert!((h[[10, 46]] as f64 - want0).abs() < 1e-4);
+        let want12 = (1.0 - 12.0 / 24.0) * want0;
+        assert!((h[[22, 20]] as f64 - want12).abs() < 1e-4);
+        assert_eq!(h[[34, 5]], 0.0);
+        assert_eq!(h[[9, 5]], 0.0);
+        assert_eq!(h[[35, 5]], 0.0);
+    }
+
+    #[test]
+    fn upsample_aligns_corners() {
+        let img = Array2::from_shape_fn((3, 2), |(r, c)| (10 * r + c) as f32);
+        let u = upsample2x(img.view());
+        assert_eq!(u.dim(), (6, 4));
+        assert_eq!(u[[0, 0]], 0.0);
+        assert_eq!(u[[5, 3]], 21.0);
+        // Row 1 samples input row 2/5, column 1 samples input column 1/3: 10·0.4 + 1/3.
+        assert!((u[[1, 1]] - (4.0 + 1.0 / 3.0)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn stack_shape_and_crop() {
+        let mat = MatGeometry::paper();
+        let p = Array2::from_shape_fn((64, 27), |(r, c)| ((r * 7 + c * 3) % 11) as f32);
+        let st = padded_stack(p.view(), 0.0, &mat);
+        assert_eq!(st.dim(), (3, 84, 47));
+        assert_eq!(st[[0, 10, 10]], p[[0, 0]]);
+        let up = crop_upsample(&st, &mat);
+        assert_eq!(up.dim(), (3, 128, 54));
+        assert_eq!(up[[0, 0, 0]], p[[0, 0]]);
+        assert_eq!(up[[0, 127, 53]], p[[63, 26]]);
+    }
+}

@@ -1,0 +1,2 @@
+//! STUB: to be written.
+pub mod pressure_map;

@@ -1,0 +1,1 @@
+//! STUB: pressure-map heat maps with overlays (being written).

@@ -1,0 +1,67 @@
+//! The simulated pressure-mat study (simulator.md): a dataset of the original study's layout,
+//! size and difficulty, made from physics rather than from noise.
+//!
+//! - [`params`]: every quantity as a documented parameter with its unit (`[simulate]` TOML).
+//! - [`body`]: capsule bodies from height and weight (Winter's fractions), the skeleton with the
+//!   DOFs the estimator lacks (wrist/ankle flexion, spine roll), markers on the body surface.
+//! - [`bed`]: the two-plane configurable bed (head rest raised by β about the hinge).
+//! - [`contact`]: Winkler mattress, per-segment equilibrium, load passed to the parent.
+//! - [`sensor`]: area integration, crosstalk, noise, dead band, quantisation, saturation (mmHg).
+//! - [`motion`]: the six patterns per side at 7 Hz and the uncertainty-test subsets.
+//! - [`study`]: participants (11 M / 6 F, 1.57–1.83 m, 45–94 kg) and the parallel generation.
+//!
+//! Units: metres, kilograms, newtons, pascals inside; the images are in sensor units
+//! (mmHg × `units_per_mmhg`, 0–saturation). Coordinates: the original dataset's padded mat frame
+//! (x toward the participant's left, y toward the head, z up; see [`bed`]).
+
+pub mod bed;
+pub mod bench;
+pub mod body;
+pub mod contact;
+pub mod motion;
+pub mod params;
+pub mod sensor;
+pub mod study;
+
+pub use params::SimParams;
+
+use crate::data::{Manifest, ParticipantData};
+
+/// Errors of the simulator: a bad parameter (named by its key) or a failure to write.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("[simulate] key `{key}`: {msg}")]
+    Param { key: String, msg: String },
+    #[error(transparent)]
+    Data(#[from] crate::data::DataError),
+}
+
+impl SimParams {
+    /// The simulator's parameters back from a manifest's `params` table (the extra keys the
+    /// simulator adds there are dropped).
+    pub fn from_manifest_params(t: &toml::Table) -> Result<SimParams, SimError> {
+        let mut t = t.clone();
+        for k in ["joints_true_names", "segment_names", "params_hash"] {
+            t.remove(k);
+        }
+        let p: SimParams = toml::Value::Table(t).try_into().map_err(|e: toml::de::Error| SimError::Param { key: String::new(), msg: e.message().to_string() })?;
+        Ok(p)
+    }
+}
+
+/// Simulate the study of `p`: its manifest (source "preset <name>"; checksums are filled in by
+/// `Dataset::write`) and the participants' data.
+pub fn simulate(p: &SimParams) -> Result<(Manifest, Vec<ParticipantData>), SimError> {
+    simulate_with_progress(p, &|_| {})
+}
+
+/// [`simulate`] with a progress callback (called with the number of frames finished since its
+/// last call, from any thread).
+pub fn simulate_with_progress(p: &SimParams, progress: &(dyn Fn(usize) + Sync)) -> Result<(Manifest, Vec<ParticipantData>), SimError> {
+    let (who, data) = study::simulate_study(p, progress)?;
+    let mut m = study::manifest(p, &who, &format!("preset {}", p.preset))?;
+    for (info, d) in m.participants.iter_mut().zip(&data) {
+        info.frames = d.n_frames();
+    }
+    Ok((m, data))
+}

@@ -1,0 +1,681 @@
+//! `SimParams`: every quantity of simulator.md as a typed, documented parameter (units in the
+//! names), the `paper` and `tiny` presets, the `[simulate]` TOML table (preset + overrides, merged
+//! table by table, unknown keys named with a did-you-mean), validation and the cache hash.
+
+use super::SimError;
+use serde::{Deserialize, Serialize};
+
+/// The whole simulated study: mat, bed, participants, body, contact, sensor and motions.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimParams {
+    /// The preset these parameters start from ("paper" or "tiny"); recorded as the source.
+    pub preset: String,
+    /// The study seed: participants, motions, sway and sensor noise all derive from it.
+    pub seed: u64,
+    pub mat: MatParams,
+    pub bed: BedParams,
+    pub participants: ParticipantParams,
+    pub body: BodyParams,
+    pub contact: ContactParams,
+    pub sensor: SensorParams,
+    pub motion: MotionParams,
+}
+
+/// The pressure mat (simulator.md "Frame and bed"; original-method.md §2.1).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MatParams {
+    /// Taxel rows; row 0 at the head end.
+    pub rows: usize,
+    /// Taxel columns; column 0 on the participant's right.
+    pub cols: usize,
+    /// Distance between taxel centres (m).
+    pub pitch_m: f64,
+    /// Zero padding of the original working grid (taxels per side); sets the frame's origin.
+    pub pad: usize,
+    /// Rows (from row 0) that lie on the head rest; the hinge is after the last one.
+    pub head_rest_rows: usize,
+    /// Sensor ceiling (sensor units).
+    pub saturation: f32,
+}
+
+/// The two-plane configurable bed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BedParams {
+    /// Head-rest angle of the supine posture (deg).
+    pub supine_angle_deg: f64,
+    /// Head-rest angle of the seated posture (deg).
+    pub seated_angle_deg: f64,
+    /// The bed (the mattress that carries the body) extends this many taxel pitches beyond
+    /// the mat on every side; pressure there is not sensed.
+    pub margin_taxels: usize,
+    /// Supine: distance from the top of the head to the head end of the mat (m), before the
+    /// participant's lying offset.
+    pub head_clearance_m: f64,
+    /// Seated: distance of the lumbar joint (top of the pelvis) before the hinge line (m).
+    pub seated_lumbar_before_hinge_m: f64,
+}
+
+/// The simulated participants (simulator.md "Participants").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ParticipantParams {
+    /// Id of the first participant (the paper's ids start at 2).
+    pub first_id: u32,
+    /// Number of network-design participants (ids first_id ..).
+    pub n_design: usize,
+    /// Number of cross-validation participants (the ids after the design set).
+    pub n_cv: usize,
+    /// How many of all participants are female (the rest male).
+    pub n_female: usize,
+    /// Range of heights (m).
+    pub height_min_m: f64,
+    pub height_max_m: f64,
+    /// Range of weights (kg).
+    pub weight_min_kg: f64,
+    pub weight_max_kg: f64,
+    /// Mean height of the male / female participants before clipping to the range (m).
+    pub male_height_mean_m: f64,
+    pub female_height_mean_m: f64,
+    /// Standard deviation of height within a sex (m).
+    pub height_sd_m: f64,
+    /// Body-mass index, mean and standard deviation (kg/m²): weight = BMI·height², so weight
+    /// correlates with height the way it does in people.
+    pub bmi_mean_kg_m2: f64,
+    pub bmi_sd_kg_m2: f64,
+    /// Lying offset on the mat: lateral and longitudinal standard deviation (m) and yaw (deg).
+    pub offset_sd_m: f64,
+    pub yaw_sd_deg: f64,
+    /// Soft-tissue factor range: the body's compliance in series with the mattress divides the
+    /// stiffness by this factor (1 = nominal).
+    pub soft_tissue_min: f64,
+    pub soft_tissue_max: f64,
+}
+
+/// Anthropometry (simulator.md "Body"; Winter's tables). Lengths are fractions of height,
+/// masses fractions of body mass.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BodyParams {
+    /// Tissue density (kg/m³): capsule radii are solved from segment mass and length.
+    pub tissue_density_kg_m3: f64,
+    pub upper_arm_len_frac: f64,
+    pub forearm_len_frac: f64,
+    pub hand_len_frac: f64,
+    pub thigh_len_frac: f64,
+    pub shank_len_frac: f64,
+    pub foot_len_frac: f64,
+    pub shoulder_width_frac: f64,
+    pub hip_width_frac: f64,
+    /// Pelvis (hip joints to lumbar joint), abdomen (lumbar to thoracolumbar) and thorax
+    /// (thoracolumbar to the neck, C7) lengths.
+    pub pelvis_len_frac: f64,
+    pub abdomen_len_frac: f64,
+    pub thorax_len_frac: f64,
+    /// Neck joint (C7) to the centre of the head's capsule, and the head capsule's axis length.
+    pub neck_len_frac: f64,
+    pub head_len_frac: f64,
+    pub head_neck_mass_frac: f64,
+    /// Trunk mass fraction, split into thorax / abdomen / pelvis shares (sum 1).
+    pub trunk_mass_frac: f64,
+    pub thorax_share: f64,
+    pub abdomen_share: f64,
+    pub pelvis_share: f64,
+    pub upper_arm_mass_frac: f64,
+    pub forearm_mass_frac: f64,
+    pub hand_mass_frac: f64,
+    pub thigh_mass_frac: f64,
+    pub shank_mass_frac: f64,
+    pub foot_mass_frac: f64,
+    /// Number of side-by-side capsules of each trunk segment (footprint about shoulder-wide).
+    pub trunk_capsules: usize,
+    /// Footprint width of the thorax and of the pelvis as fractions of height (m/m): the trunk
+    /// capsules are spread side by side over this width.
+    pub thorax_width_frac: f64,
+    pub pelvis_width_frac: f64,
+    /// The abdomen (lumbar lordosis) lies this much higher than thorax and pelvis (m).
+    pub lordosis_m: f64,
+    /// Standard deviation of the spine roll (deg) per frame: a DOF the estimator lacks.
+    pub spine_roll_sd_deg: f64,
+    /// Relaxed ankle plantar flexion (deg) and its per-frame variation (deg).
+    pub ankle_plantarflex_deg: f64,
+    pub ankle_sd_deg: f64,
+    /// Relaxed wrist flexion (deg) and its per-frame variation (deg).
+    pub wrist_flex_deg: f64,
+    pub wrist_sd_deg: f64,
+    /// Radius of a mocap marker ball: its centre sits this far off the skin (m).
+    pub marker_radius_m: f64,
+}
+
+/// Mattress and equilibrium (simulator.md "Contact and pressure").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContactParams {
+    /// Winkler foundation stiffness: pressure per metre of penetration (Pa/m).
+    pub stiffness_pa_per_m: f64,
+    /// A segment whose lowest surface lies within this distance of the undeformed bed touches
+    /// it; one further away carries nothing and passes its load to its parent (m).
+    pub contact_gap_m: f64,
+    /// A segment sinks at most this deep; load it cannot carry there goes to its parent (m).
+    pub max_sink_m: f64,
+    /// Gravity (m/s²).
+    pub gravity_m_s2: f64,
+    /// Rounds of re-assigning overlapping footprints to the lowest segment.
+    pub overlap_iterations: usize,
+}
+
+/// The pressure sensor (simulator.md "Sensor").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorParams {
+    /// Sub-grid points per taxel side for the area integration.
+    pub subsamples: usize,
+    /// Sensor units per mmHg (1 mmHg = 133.32 Pa).
+    pub units_per_mmhg: f64,
+    /// Crosstalk: share of a taxel's value that leaks to each of its four neighbours.
+    pub crosstalk: f64,
+    /// Standard deviation of the additive Gaussian noise (sensor units).
+    pub noise_sd: f64,
+    /// Values below this read 0 (sensor units).
+    pub dead_band: f64,
+    /// Round to integers, as the mat reports.
+    pub quantise: bool,
+}
+
+/// The motion patterns and their frame counts (simulator.md "Motion patterns").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotionParams {
+    /// Frame rate (Hz).
+    pub rate_hz: f64,
+    /// Frames per side of each pattern.
+    pub arm_sweep_frames: usize,
+    pub elbow_flex_frames: usize,
+    pub arm_raised_frames: usize,
+    /// Cross-validation participants: leg raised and abducted in the air.
+    pub leg_air_frames: usize,
+    /// Design participants: leg abducted sliding on the mat.
+    pub leg_mat_frames: usize,
+    pub seated_reach_frames: usize,
+    pub seated_knee_frames: usize,
+    /// Uncertainty sets (cross-validation participants only): frames per side of the
+    /// leg-in-the-air set (subset 1) and of the leg-on-the-mat set (subset 2).
+    pub uncertainty_frames_per_side: usize,
+    /// Sway of the non-moving limbs: angle amplitude (deg) and trunk translation (m).
+    pub sway_deg: f64,
+    pub sway_m: f64,
+    /// Length of one cycle of a periodic motion (s).
+    pub cycle_s: f64,
+}
+
+impl Default for MatParams {
+    fn default() -> Self {
+        let g = crate::data::MatGeometry::paper();
+        Self { rows: g.rows, cols: g.cols, pitch_m: g.pitch_m, pad: g.pad, head_rest_rows: g.head_rest_rows, saturation: g.saturation }
+    }
+}
+impl MatParams {
+    pub fn geometry(&self) -> crate::data::MatGeometry {
+        crate::data::MatGeometry {
+            rows: self.rows,
+            cols: self.cols,
+            pitch_m: self.pitch_m,
+            pad: self.pad,
+            head_rest_rows: self.head_rest_rows,
+            saturation: self.saturation,
+        }
+    }
+}
+impl Default for BedParams {
+    fn default() -> Self {
+        Self { supine_angle_deg: 0.0, seated_angle_deg: 60.0, margin_taxels: 12, head_clearance_m: 0.04, seated_lumbar_before_hinge_m: 0.06 }
+    }
+}
+impl Default for ParticipantParams {
+    fn default() -> Self {
+        Self {
+            first_id: 2,
+            n_design: 7,
+            n_cv: 10,
+            n_female: 6,
+            height_min_m: 1.57,
+            height_max_m: 1.83,
+            weight_min_kg: 45.0,
+            weight_max_kg: 94.0,
+            male_height_mean_m: 1.75,
+            female_height_mean_m: 1.63,
+            height_sd_m: 0.06,
+            bmi_mean_kg_m2: 23.5,
+            bmi_sd_kg_m2: 3.5,
+            offset_sd_m: 0.02,
+            yaw_sd_deg: 2.0,
+            soft_tissue_min: 0.85,
+            soft_tissue_max: 1.15,
+        }
+    }
+}
+impl Default for BodyParams {
+    fn default() -> Self {
+        Self {
+            tissue_density_kg_m3: 1050.0,
+            upper_arm_len_frac: 0.186,
+            forearm_len_frac: 0.146,
+            hand_len_frac: 0.108,
+            thigh_len_frac: 0.245,
+            shank_len_frac: 0.246,
+            foot_len_frac: 0.152,
+            shoulder_width_frac: 0.259,
+            hip_width_frac: 0.191,
+            pelvis_len_frac: 0.08,
+            abdomen_len_frac: 0.07,
+            thorax_len_frac: 0.17,
+            neck_len_frac: 0.075,
+            head_len_frac: 0.05,
+            head_neck_mass_frac: 0.081,
+            trunk_mass_frac: 0.497,
+            thorax_share: 0.435,
+            abdomen_share: 0.279,
+            pelvis_share: 0.286,
+            upper_arm_mass_frac: 0.028,
+            forearm_mass_frac: 0.016,
+            hand_mass_frac: 0.006,
+            thigh_mass_frac: 0.100,
+            shank_mass_frac: 0.0465,
+            foot_mass_frac: 0.0145,
+            trunk_capsules: 3,
+            thorax_width_frac: 0.22,
+            pelvis_width_frac: 0.19,
+            lordosis_m: 0.012,
+            spine_roll_sd_deg: 1.5,
+            ankle_plantarflex_deg: 30.0,
+            ankle_sd_deg: 5.0,
+            wrist_flex_deg: 10.0,
+            wrist_sd_deg: 8.0,
+            marker_radius_m: 0.007,
+        }
+    }
+}
+impl Default for ContactParams {
+    fn default() -> Self {
+        Self { stiffness_pa_per_m: 1.2e5, contact_gap_m: 0.015, max_sink_m: 0.10, gravity_m_s2: 9.81, overlap_iterations: 3 }
+    }
+}
+impl Default for SensorParams {
+    fn default() -> Self {
+        Self { subsamples: 3, units_per_mmhg: 1.0, crosstalk: 0.04, noise_sd: 0.6, dead_band: 1.5, quantise: true }
+    }
+}
+impl Default for MotionParams {
+    fn default() -> Self {
+        Self {
+            rate_hz: 7.0,
+            arm_sweep_frames: 200,
+            elbow_flex_frames: 115,
+            arm_raised_frames: 75,
+            leg_air_frames: 175,
+            leg_mat_frames: 150,
+            seated_reach_frames: 175,
+            seated_knee_frames: 120,
+            uncertainty_frames_per_side: 25,
+            sway_deg: 2.0,
+            sway_m: 0.004,
+            cycle_s: 9.0,
+        }
+    }
+}
+impl Default for SimParams {
+    fn default() -> Self {
+        Self {
+            preset: "paper".into(),
+            seed: 0,
+            mat: MatParams::default(),
+            bed: BedParams::default(),
+            participants: ParticipantParams::default(),
+            body: BodyParams::default(),
+            contact: ContactParams::default(),
+            sensor: SensorParams::default(),
+            motion: MotionParams::default(),
+        }
+    }
+}
+
+/// The names `SimParams::preset` accepts.
+pub const PRESETS: [&str; 2] = ["paper", "tiny"];
+
+impl SimParams {
+    /// `paper`: the original study (17 participants, 28,890 main frames plus 100 uncertainty-set
+    /// frames per cross-validation participant). `tiny`: 1 design + 3 cross-validation
+    /// participants with a few frames per pattern, for tests.
+    pub fn preset(name: &str) -> Result<SimParams, SimError> {
+        match name {
+            "paper" => Ok(SimParams::default()),
+            "tiny" => {
+                let mut p = SimParams { preset: "tiny".into(), ..SimParams::default() };
+                p.participants.n_design = 1;
+                p.participants.n_cv = 3;
+                p.participants.n_female = 1;
+                let m = &mut p.motion;
+                m.arm_sweep_frames = 4;
+                m.elbow_flex_frames = 3;
+                m.arm_raised_frames = 3;
+                m.leg_air_frames = 3;
+                m.leg_mat_frames = 3;
+                m.seated_reach_frames = 3;
+                m.seated_knee_frames = 3;
+                m.uncertainty_frames_per_side = 2;
+                m.cycle_s = 1.0;
+                Ok(p)
+            }
+            other => Err(SimError::Param { key: "preset".into(), msg: format!("unknown preset `{other}`{}", did_you_mean(other, &PRESETS)) }),
+        }
+    }
+
+    /// A `[simulate]` table: `preset = "…"` (default "paper") plus overrides of any of the
+    /// preset's fields, nested tables merged key by key.
+    pub fn from_table(t: &toml::Table) -> Result<SimParams, SimError> {
+        let preset = match t.get("preset") {
+            None => "paper".to_string(),
+            Some(toml::Value::String(s)) => s.clone(),
+            Some(v) => return Err(SimError::Param { key: "preset".into(), msg: format!("must be a string, got {v}") }),
+        };
+        let base = SimParams::preset(&preset)?;
+        let mut merged = base.to_table()?;
+        merge(&mut merged, t, "")?;
+        let p: SimParams = toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| SimError::Param { key: String::new(), msg: e.message().to_string() })?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// The canonical table of all fields (what the manifest's `params` holds).
+    pub fn to_table(&self) -> Result<toml::Table, SimError> {
+        toml::Table::try_from(self).map_err(|e| SimError::Param { key: String::new(), msg: e.to_string() })
+    }
+
+    /// sha256 hex of the canonical serialisation (the dataset cache key).
+    pub fn hash(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let text = serde_json::to_string(self).unwrap_or_default();
+        hex::encode(Sha256::digest(text.as_bytes()))
+    }
+
+    /// Check every field once, before any work: names the key and the reason.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |key: &str, msg: String| Err(SimError::Param { key: key.to_string(), msg });
+        macro_rules! pos {
+            ($key:literal, $v:expr) => {
+                if !($v.is_finite() && $v > 0.0) {
+                    return bad($key, format!("must be positive, got {}", $v));
+                }
+            };
+        }
+        macro_rules! nonneg {
+            ($key:literal, $v:expr) => {
+                if !($v.is_finite() && $v >= 0.0) {
+                    return bad($key, format!("must be non-negative, got {}", $v));
+                }
+            };
+        }
+        let m = &self.mat;
+        if m.rows == 0 {
+            return bad("mat.rows", "the mat needs at least one row (got 0)".into());
+        }
+        if m.cols == 0 {
+            return bad("mat.cols", "the mat needs at least one column (got 0)".into());
+        }
+        if m.rows * m.cols > 1_000_000 {
+            return bad("mat.rows", format!("{}×{} taxels is more than this simulator handles (10⁶)", m.rows, m.cols));
+        }
+        pos!("mat.pitch_m", m.pitch_m);
+        if m.pitch_m > 0.2 {
+            return bad("mat.pitch_m", format!("{} m is not a plausible taxel pitch (≤ 0.2 m)", m.pitch_m));
+        }
+        if m.head_rest_rows > m.rows {
+            return bad("mat.head_rest_rows", format!("{} exceeds mat.rows = {}", m.head_rest_rows, m.rows));
+        }
+        if !(m.saturation.is_finite() && m.saturation > 0.0) {
+            return bad("mat.saturation", format!("must be positive, got {}", m.saturation));
+        }
+        let b = &self.bed;
+        for (k, v) in [("bed.supine_angle_deg", b.supine_angle_deg), ("bed.seated_angle_deg", b.seated_angle_deg)] {
+            if !(v.is_finite() && (0.0..=80.0).contains(&v)) {
+                return bad(k, format!("must be within 0–80 degrees, got {v}"));
+            }
+        }
+        if b.margin_taxels > 200 {
+            return bad("bed.margin_taxels", format!("{} is too large (≤ 200)", b.margin_taxels));
+        }
+        nonneg!("bed.head_clearance_m", b.head_clearance_m);
+        if !b.seated_lumbar_before_hinge_m.is_finite() {
+            return bad("bed.seated_lumbar_before_hinge_m", "must be finite".into());
+        }
+        let p = &self.participants;
+        if p.n_design + p.n_cv == 0 {
+            return bad("participants.n_cv", "the study needs at least one participant".into());
+        }
+        if p.n_design + p.n_cv > 200 {
+            return bad("participants.n_cv", "at most 200 participants".into());
+        }
+        if p.first_id as usize + p.n_design + p.n_cv > 250 {
+            return bad("participants.first_id", "ids must stay below 250".into());
+        }
+        if p.n_female > p.n_design + p.n_cv {
+            return bad("participants.n_female", format!("{} exceeds the {} participants", p.n_female, p.n_design + p.n_cv));
+        }
+        pos!("participants.height_min_m", p.height_min_m);
+        pos!("participants.height_max_m", p.height_max_m);
+        if p.height_min_m > p.height_max_m {
+            return bad("participants.height_min_m", format!("{} exceeds height_max_m {}", p.height_min_m, p.height_max_m));
+        }
+        if p.height_min_m < 0.8 || p.height_max_m > 2.3 {
+            return bad("participants.height_max_m", "heights must lie within 0.8–2.3 m".into());
+        }
+        pos!("participants.weight_min_kg", p.weight_min_kg);
+        pos!("participants.weight_max_kg", p.weight_max_kg);
+        if p.weight_min_kg > p.weight_max_kg {
+            return bad("participants.weight_min_kg", format!("{} exceeds weight_max_kg {}", p.weight_min_kg, p.weight_max_kg));
+        }
+        if p.weight_max_kg > 300.0 {
+            return bad("participants.weight_max_kg", "at most 300 kg".into());
+        }
+        pos!("participants.male_height_mean_m", p.male_height_mean_m);
+        pos!("participants.female_height_mean_m", p.female_height_mean_m);
+        nonneg!("participants.height_sd_m", p.height_sd_m);
+        pos!("participants.bmi_mean_kg_m2", p.bmi_mean_kg_m2);
+        nonneg!("participants.bmi_sd_kg_m2", p.bmi_sd_kg_m2);
+        nonneg!("participants.offset_sd_m", p.offset_sd_m);
+        nonneg!("participants.yaw_sd_deg", p.yaw_sd_deg);
+        pos!("participants.soft_tissue_min", p.soft_tissue_min);
+        pos!("participants.soft_tissue_max", p.soft_tissue_max);
+        if p.soft_tissue_min > p.soft_tissue_max {
+            return bad("participants.soft_tissue_min", "exceeds soft_tissue_max".into());
+        }
+        let y = &self.body;
+        pos!("body.tissue_density_kg_m3", y.tissue_density_kg_m3);
+        for (k, v) in [
+            ("body.upper_arm_len_frac", y.upper_arm_len_frac),
+            ("body.forearm_len_frac", y.forearm_len_frac),
+            ("body.hand_len_frac", y.hand_len_frac),
+            ("body.thigh_len_frac", y.thigh_len_frac),
+            ("body.shank_len_frac", y.shank_len_frac),
+            ("body.foot_len_frac", y.foot_len_frac),
+            ("body.shoulder_width_frac", y.shoulder_width_frac),
+            ("body.hip_width_frac", y.hip_width_frac),
+            ("body.pelvis_len_frac", y.pelvis_len_frac),
+            ("body.abdomen_len_frac", y.abdomen_len_frac),
+            ("body.thorax_len_frac", y.thorax_len_frac),
+            ("body.neck_len_frac", y.neck_len_frac),
+            ("body.head_len_frac", y.head_len_frac),
+            ("body.head_neck_mass_frac", y.head_neck_mass_frac),
+            ("body.trunk_mass_frac", y.trunk_mass_frac),
+            ("body.thorax_share", y.thorax_share),
+            ("body.abdomen_share", y.abdomen_share),
+            ("body.pelvis_share", y.pelvis_share),
+            ("body.upper_arm_mass_frac", y.upper_arm_mass_frac),
+            ("body.forearm_mass_frac", y.forearm_mass_frac),
+            ("body.hand_mass_frac", y.hand_mass_frac),
+            ("body.thigh_mass_frac", y.thigh_mass_frac),
+            ("body.shank_mass_frac", y.shank_mass_frac),
+            ("body.foot_mass_frac", y.foot_mass_frac),
+            ("body.thorax_width_frac", y.thorax_width_frac),
+            ("body.pelvis_width_frac", y.pelvis_width_frac),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v < 1.0) {
+                return bad(k, format!("must be a fraction in (0, 1), got {v}"));
+            }
+        }
+        let shares = y.thorax_share + y.abdomen_share + y.pelvis_share;
+        if (shares - 1.0).abs() > 1e-3 {
+            return bad("body.thorax_share", format!("thorax_share + abdomen_share + pelvis_share must be 1, got {shares}"));
+        }
+        let total = y.head_neck_mass_frac
+            + y.trunk_mass_frac
+            + 2.0 * (y.upper_arm_mass_frac + y.forearm_mass_frac + y.hand_mass_frac + y.thigh_mass_frac + y.shank_mass_frac + y.foot_mass_frac);
+        if (total - 1.0).abs() > 0.02 {
+            return bad("body.trunk_mass_frac", format!("segment mass fractions must sum to 1 (±0.02), got {total:.4}"));
+        }
+        if !(1..=9).contains(&y.trunk_capsules) {
+            return bad("body.trunk_capsules", format!("must be 1–9, got {}", y.trunk_capsules));
+        }
+        nonneg!("body.lordosis_m", y.lordosis_m);
+        nonneg!("body.spine_roll_sd_deg", y.spine_roll_sd_deg);
+        if !y.ankle_plantarflex_deg.is_finite() || y.ankle_plantarflex_deg.abs() > 80.0 {
+            return bad("body.ankle_plantarflex_deg", "must be within ±80 degrees".into());
+        }
+        nonneg!("body.ankle_sd_deg", y.ankle_sd_deg);
+        if !y.wrist_flex_deg.is_finite() || y.wrist_flex_deg.abs() > 80.0 {
+            return bad("body.wrist_flex_deg", "must be within ±80 degrees".into());
+        }
+        nonneg!("body.wrist_sd_deg", y.wrist_sd_deg);
+        nonneg!("body.marker_radius_m", y.marker_radius_m);
+        let c = &self.contact;
+        pos!("contact.stiffness_pa_per_m", c.stiffness_pa_per_m);
+        nonneg!("contact.contact_gap_m", c.contact_gap_m);
+        pos!("contact.max_sink_m", c.max_sink_m);
+        pos!("contact.gravity_m_s2", c.gravity_m_s2);
+        if c.overlap_iterations > 20 {
+            return bad("contact.overlap_iterations", "at most 20".into());
+        }
+        let s = &self.sensor;
+        if !(1..=16).contains(&s.subsamples) {
+            return bad("sensor.subsamples", format!("must be 1–16, got {}", s.subsamples));
+        }
+        pos!("sensor.units_per_mmhg", s.units_per_mmhg);
+        if !(s.crosstalk.is_finite() && (0.0..0.25).contains(&s.crosstalk)) {
+            return bad("sensor.crosstalk", format!("must be within [0, 0.25), got {}", s.crosstalk));
+        }
+        nonneg!("sensor.noise_sd", s.noise_sd);
+        nonneg!("sensor.dead_band", s.dead_band);
+        let mo = &self.motion;
+        pos!("motion.rate_hz", mo.rate_hz);
+        pos!("motion.cycle_s", mo.cycle_s);
+        nonneg!("motion.sway_deg", mo.sway_deg);
+        nonneg!("motion.sway_m", mo.sway_m);
+        let per_side = mo.arm_sweep_frames + mo.elbow_flex_frames + mo.arm_raised_frames + mo.leg_air_frames.max(mo.leg_mat_frames) + mo.seated_reach_frames + mo.seated_knee_frames + 2 * mo.uncertainty_frames_per_side;
+        if per_side == 0 {
+            return bad("motion.arm_sweep_frames", "every frame count is 0: the study would be empty".into());
+        }
+        if per_side > 100_000 {
+            return bad("motion.arm_sweep_frames", "more than 200,000 frames per participant".into());
+        }
+        Ok(())
+    }
+}
+
+/// Merge `over` into `base`: tables recursively, values replaced; a key `base` does not have is
+/// an error that names it (with a did-you-mean).
+fn merge(base: &mut toml::Table, over: &toml::Table, prefix: &str) -> Result<(), SimError> {
+    for (k, v) in over {
+        let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+        let known: Vec<&str> = base.keys().map(|s| s.as_str()).collect();
+        match base.get_mut(k) {
+            None => {
+                return Err(SimError::Param { key, msg: format!("unknown key{}", did_you_mean(k, &known)) });
+            }
+            Some(toml::Value::Table(bt)) => match v {
+                toml::Value::Table(ot) => merge(bt, ot, &key)?,
+                other => return Err(SimError::Param { key, msg: format!("must be a table, got {other}") }),
+            },
+            Some(slot) => {
+                // Integers where the field is a float are fine (`pitch_m = 1`).
+                let v2 = match (&*slot, v) {
+                    (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(*i as f64),
+                    (toml::Value::Table(_), _) => unreachable!(),
+                    (a, b) if std::mem::discriminant(a) != std::mem::discriminant(b) => {
+                        return Err(SimError::Param { key, msg: format!("expected {}, got {}", a.type_str(), b.type_str()) })
+                    }
+                    _ => v.clone(),
+                };
+                *slot = v2;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// " (did you mean `x`?)" for the closest candidate, or "".
+pub(crate) fn did_you_mean(word: &str, candidates: &[&str]) -> String {
+    let best = candidates
+        .iter()
+        .map(|c| (strsim::jaro_winkler(word, c), *c))
+        .filter(|(s, _)| *s > 0.75)
+        .max_by(|a, b| a.0.total_cmp(&b.0));
+    match best {
+        Some((_, c)) => format!(" (did you mean `{c}`?)"),
+        None => String::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate_and_roundtrip() {
+        for name in PRESETS {
+            let p = SimParams::preset(name).unwrap();
+            p.validate().unwrap();
+            let t = p.to_table().unwrap();
+            let back: SimParams = toml::Value::Table(t).try_into().unwrap();
+            assert_eq!(back, p);
+        }
+    }
+
+    #[test]
+    fn table_overrides_merge_and_unknown_keys_are_named() {
+        let t: toml::Table = toml::from_str("preset = \"tiny\"\nseed = 5\n[sensor]\nnoise_sd = 0\n").unwrap();
+        let p = SimParams::from_table(&t).unwrap();
+        assert_eq!(p.seed, 5);
+        assert_eq!(p.sensor.noise_sd, 0.0);
+        assert_eq!(p.participants.n_cv, 3);
+        assert_eq!(p.sensor.subsamples, SimParams::default().sensor.subsamples);
+
+        let t: toml::Table = toml::from_str("[sensor]\nnoize_sd = 1.0\n").unwrap();
+        let e = SimParams::from_table(&t).unwrap_err().to_string();
+        assert!(e.contains("sensor.noize_sd") && e.contains("did you mean `noise_sd`"), "{e}");
+
+        let t: toml::Table = toml::from_str("[participants]\nweight_min_kg = -3.0\n").unwrap();
+        let e = SimParams::from_table(&t).unwrap_err().to_string();
+        assert!(e.contains("participants.weight_min_kg") && e.contains("positive"), "{e}");
+
+        let t: toml::Table = toml::from_str("[mat]\nrows = 0\n").unwrap();
+        let e = SimParams::from_table(&t).unwrap_err().to_string();
+        assert!(e.contains("mat.rows"), "{e}");
+
+        let t: toml::Table = toml::from_str("preset = \"papr\"").unwrap();
+        let e = SimParams::from_table(&t).unwrap_err().to_string();
+        assert!(e.contains("did you mean `paper`"), "{e}");
+    }
+
+    #[test]
+    fn hash_changes_with_any_field() {
+        let a = SimParams::default();
+        let mut b = a.clone();
+        assert_eq!(a.hash(), b.hash());
+        b.sensor.crosstalk += 0.01;
+        assert_ne!(a.hash(), b.hash());
+    }
+}
