@@ -1,8 +1,9 @@
 # bedpose tasks. `just --list` shows them. Install just with `cargo install just --locked`.
+# The long-running recipes build in release mode; `test` uses the dev profile like CI.
 
 # Regenerate everything from nothing: simulate the study (cached), run the six methods, report.
 reproduce profile="quick":
-    cargo run --locked -- reproduce --profile {{profile}}
+    cargo run --release --locked -- reproduce --profile {{profile}}
 
 # The test suite (the same command CI runs).
 test:
@@ -10,15 +11,20 @@ test:
 
 # Benchmarks against scikit-learn and PyTorch on this machine, with the ratios.
 bench:
-    cargo run --locked -- bench simulate
-    cargo run --locked -- bench baselines
-    cargo run --locked -- bench convnet
+    cargo run --release --locked -- bench simulate
+    cargo run --release --locked -- bench baselines
+    cargo run --release --locked -- bench convnet
 
 # Redraw the paper's tables and figures from the stored results (never trains).
 report profile="quick":
-    cargo run --locked -- report experiments/{{profile}}/*.toml --out paper-figures
+    cargo run --release --locked -- reproduce --profile {{profile}} --report-only
 
 # The ablation sweeps in the quick profile, each rendered as its own table and figure.
 ablations:
-    cargo run --locked -- run experiments/ablations/*.toml
-    cargo run --locked -- report experiments/ablations/*.toml --out paper-figures/ablations
+    cargo run --release --locked -- run experiments/ablations/*.toml
+    for f in experiments/ablations/*.toml; do cargo run --release --locked -- report "$f" --out "paper-figures/ablations/$(basename "$f" .toml)"; done
+
+# Write a Slurm job-array script (bedpose-units.sbatch) running the pending units of the specs.
+slurm +specs:
+    cargo run --release --locked -- plan --emit slurm {{specs}} > bedpose-units.sbatch
+    @echo "wrote bedpose-units.sbatch: submit it with sbatch bedpose-units.sbatch"

@@ -1,14 +1,76 @@
-//! `bedpose features`. STUB: to be written.
+//! `bedpose features <dataset> --participant N --kind hog|stack --out file.npy`: what a model
+//! sees for every frame of one participant, un-augmented (the test-time input;
+//! original-method.md §3.2 steps 2–3, §6):
+//! - `hog`: N × 3328 float64, HOG of the 2×-upsampled pressure (the baselines' features);
+//! - `stack`: N × 3 × 128 × 54 float32, the ConvNets' input (pressure, Sobel magnitude, bed
+//!   height in cm), on the paper's mat.
 
 use super::CliError;
+use crate::data::frames::FrameFilter;
+use crate::data::{Dataset, Frames};
+use crate::features::baseline::hog_set;
+use crate::features::hog::HogParams;
+use crate::features::preprocess::network_input;
+use crate::models::NoProgress;
+use ndarray_npy::WriteNpyExt;
+use std::path::PathBuf;
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// HOG features of the upsampled pressure (N × n_features, f64).
+    Hog,
+    /// The 3-channel network input (N × 3 × 2·rows × 2·cols, f32).
+    Stack,
+}
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Arguments are not defined yet.
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
-    pub rest: Vec<String>,
+    /// The dataset folder (from `bedpose simulate` or `bedpose import-original`).
+    pub dataset: PathBuf,
+    /// Participant id.
+    #[arg(long)]
+    pub participant: u32,
+    #[arg(long, value_enum, default_value = "hog")]
+    pub kind: Kind,
+    /// Output `.npy` file (written atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Keep every n-th frame of the main set (the uncertainty sets are always kept whole).
+    #[arg(long, default_value_t = 1)]
+    pub stride: usize,
 }
 
-pub fn run(_args: Args) -> Result<(), CliError> {
-    Err(CliError::Failed("`bedpose features` is not implemented yet".into()))
+pub fn run(args: Args) -> Result<(), CliError> {
+    if args.stride == 0 {
+        return Err(CliError::Input("--stride must be ≥ 1".into()));
+    }
+    let ds = Dataset::load(&args.dataset)?;
+    if ds.participant(args.participant).is_none() {
+        let ids: Vec<String> = ds.participants.iter().map(|p| p.id.to_string()).collect();
+        return Err(CliError::Input(format!(
+            "{}: participant {} is not in the dataset (it has {})",
+            args.dataset.display(),
+            args.participant,
+            ids.join(", ")
+        )));
+    }
+    let filter = FrameFilter { stride: args.stride, ..FrameFilter::TEST };
+    let frames = Frames::gather(&ds, &[args.participant], filter).map_err(CliError::Input)?;
+    let mat = &ds.manifest.mat;
+    let mut bytes = Vec::new();
+    let shape: Vec<usize> = match args.kind {
+        Kind::Hog => {
+            let set = hog_set(&frames, mat, &HogParams::default(), None, &NoProgress);
+            set.x.write_npy(&mut bytes).map_err(|e| CliError::Failed(format!("encoding npy: {e}")))?;
+            set.x.shape().to_vec()
+        }
+        Kind::Stack => {
+            let st = network_input(&frames, mat);
+            st.write_npy(&mut bytes).map_err(|e| CliError::Failed(format!("encoding npy: {e}")))?;
+            st.shape().to_vec()
+        }
+    };
+    crate::runner::store::write_atomic(&args.out, &bytes).map_err(|e| CliError::Failed(format!("{}: {e}", args.out.display())))?;
+    println!("wrote {} {:?} to {}", if args.kind == Kind::Hog { "hog" } else { "stack" }, shape, args.out.display());
+    Ok(())
 }

@@ -1,14 +1,217 @@
-//! `bedpose inspect`. STUB: to be written.
+//! `bedpose inspect <dataset>`: a summary of a dataset folder (participants, frames per posture,
+//! subset and motion, pressure statistics, force balance), or with `--frame P:N --png out.png`
+//! one frame drawn as a heat map with its 10 markers (original-method.md §8.7).
+//!
+//! Force balance: the force an image represents is Σ value / units_per_mmhg · 133.322 Pa ·
+//! pitch² (N); on a supine frame of an unsaturated mat it should equal body weight (simulator.md
+//! "Checks"). `units_per_mmhg` comes from the manifest's simulator parameters (1 otherwise).
 
 use super::CliError;
+use crate::data::{Dataset, Posture, Subset, MARKER_LABELS};
+use crate::report::pressure_map::{draw_pressure_map, Overlay, OverlayKind};
+use ndarray::Axis;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Arguments are not defined yet.
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
-    pub rest: Vec<String>,
+    /// Dataset folder (with manifest.toml).
+    pub dataset: PathBuf,
+    /// Draw one frame: participant id and frame index, `P:N` (e.g. `9:120`).
+    #[arg(long, value_name = "P:N")]
+    pub frame: Option<String>,
+    /// Output image for `--frame` (.png or .svg).
+    #[arg(long, value_name = "FILE")]
+    pub png: Option<PathBuf>,
 }
 
-pub fn run(_args: Args) -> Result<(), CliError> {
-    Err(CliError::Failed("`bedpose inspect` is not implemented yet".into()))
+fn parse_frame(s: &str) -> Result<(u32, usize), CliError> {
+    let bad = || CliError::Input(format!("--frame `{s}`: expected PARTICIPANT:FRAME, e.g. 9:120"));
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    Ok((a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?))
+}
+
+pub fn run(args: Args) -> Result<(), CliError> {
+    let frame = args.frame.as_deref().map(parse_frame).transpose()?;
+    if args.png.is_some() && frame.is_none() {
+        return Err(CliError::Input("--png needs --frame P:N".into()));
+    }
+    if let Some(png) = &args.png {
+        let ext = png.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        if ext != "png" && ext != "svg" {
+            return Err(CliError::Input(format!("--png {}: the file must end in .png or .svg", png.display())));
+        }
+    }
+    let ds = Dataset::load(&args.dataset)?;
+    match frame {
+        Some((pid, n)) => frame_view(&ds, pid, n, args.png.as_deref()),
+        None => {
+            print!("{}", summary(&ds));
+            Ok(())
+        }
+    }
+}
+
+/// Sensor units per mmHg recorded by the simulator (1 when unknown).
+pub fn units_per_mmhg(ds: &Dataset) -> f64 {
+    ds.manifest
+        .params
+        .get("sensor")
+        .and_then(|s| s.get("units_per_mmhg"))
+        .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .unwrap_or(1.0)
+}
+
+/// Force (N) that one image represents.
+fn image_force_n(img: ndarray::ArrayView2<f32>, pitch_m: f64, upm: f64) -> f64 {
+    img.iter().map(|v| *v as f64).sum::<f64>() / upm * crate::sim::sensor::PA_PER_MMHG * pitch_m * pitch_m
+}
+
+/// The text summary of a dataset.
+pub fn summary(ds: &Dataset) -> String {
+    use std::fmt::Write;
+    let m = &ds.manifest;
+    let mut s = String::new();
+    let total: usize = ds.participants.iter().map(|p| p.n_frames()).sum();
+    let _ = writeln!(s, "dataset {}", ds.root.display());
+    let _ = writeln!(s, "  generator {}; source {}; seed {}", m.generator, m.source, m.seed.map(|v| v.to_string()).unwrap_or_else(|| "-".into()));
+    let _ = writeln!(s, "  mat {}×{} taxels, pitch {} m, saturation {}", m.mat.rows, m.mat.cols, m.mat.pitch_m, m.mat.saturation);
+    let _ = writeln!(s, "  {} participants, {total} frames\n", m.participants.len());
+    let _ = writeln!(s, "participants");
+    let _ = writeln!(s, "  {:>4} {:<6} {:<3} {:>8} {:>9} {:>7} {:>7} {:>7} {:>7}", "id", "role", "sex", "height_m", "weight_kg", "frames", "main", "leg_air", "leg_mat");
+    for info in &m.participants {
+        let Some(p) = ds.participant(info.id) else { continue };
+        let cnt = |sub: Subset| p.subset.iter().filter(|v| **v == sub as u8).count();
+        let role = match info.role {
+            crate::data::Role::Design => "design",
+            crate::data::Role::Cv => "cv",
+        };
+        let _ = writeln!(
+            s,
+            "  {:>4} {:<6} {:<3} {:>8.3} {:>9.1} {:>7} {:>7} {:>7} {:>7}",
+            info.id,
+            role,
+            info.sex,
+            info.height_m,
+            info.weight_kg,
+            p.n_frames(),
+            cnt(Subset::Main),
+            cnt(Subset::LegAir),
+            cnt(Subset::LegMat)
+        );
+    }
+    // Frames per posture × subset, and per motion.
+    let mut by_post: BTreeMap<(u8, u8), usize> = BTreeMap::new();
+    let mut by_motion: BTreeMap<u8, usize> = BTreeMap::new();
+    for p in &ds.participants {
+        for f in 0..p.n_frames() {
+            *by_post.entry((p.posture[f], p.subset[f])).or_default() += 1;
+            *by_motion.entry(p.motion[f]).or_default() += 1;
+        }
+    }
+    let _ = writeln!(s, "\nframes per posture and subset");
+    for ((post, sub), n) in &by_post {
+        let pn = Posture::from_code(*post).map(|p| p.name()).unwrap_or("?");
+        let sn = Subset::from_code(*sub).map(|p| p.name()).unwrap_or("?");
+        let _ = writeln!(s, "  {pn:<7} {sn:<8} {n:>7}");
+    }
+    let _ = writeln!(s, "\nframes per motion");
+    for (id, n) in &by_motion {
+        let _ = writeln!(s, "  {id:>3} {:<32} {n:>7}", m.motion_name(*id));
+    }
+    // Pressure statistics and force balance.
+    let upm = units_per_mmhg(ds);
+    let sat = m.mat.saturation;
+    let _ = writeln!(s, "\npressure (sensor units) and force balance (image force / body weight, mean over frames)");
+    let _ = writeln!(s, "  {:>4} {:>7} {:>7} {:>9} {:>9} {:>11} {:>11}", "id", "mean", "max", "nonzero%", "at_sat%", "supine F/W", "seated F/W");
+    let mut all_sum = 0.0f64;
+    let mut all_n = 0usize;
+    let mut all_max = 0.0f32;
+    let mut all_nz = 0usize;
+    let mut all_sat = 0usize;
+    for info in &m.participants {
+        let Some(p) = ds.participant(info.id) else { continue };
+        let vals = p.pressure.iter();
+        let (mut sum, mut mx, mut nz, mut at) = (0.0f64, 0.0f32, 0usize, 0usize);
+        for v in vals {
+            sum += *v as f64;
+            mx = mx.max(*v);
+            nz += (*v > 0.0) as usize;
+            at += (*v >= sat) as usize;
+        }
+        let n = p.pressure.len().max(1);
+        let w = info.weight_kg * 9.81;
+        let mut ratio = [(0.0f64, 0usize); 2];
+        for (f, img) in p.pressure.axis_iter(Axis(0)).enumerate() {
+            if p.subset[f] != Subset::Main as u8 {
+                continue;
+            }
+            let k = (p.posture[f] == Posture::Seated as u8) as usize;
+            ratio[k].0 += image_force_n(img, m.mat.pitch_m, upm) / w;
+            ratio[k].1 += 1;
+        }
+        let fmt = |r: (f64, usize)| if r.1 == 0 { "-".to_string() } else { format!("{:.3}", r.0 / r.1 as f64) };
+        let _ = writeln!(
+            s,
+            "  {:>4} {:>7.2} {:>7.1} {:>9.2} {:>9.3} {:>11} {:>11}",
+            info.id,
+            sum / n as f64,
+            mx,
+            100.0 * nz as f64 / n as f64,
+            100.0 * at as f64 / n as f64,
+            fmt(ratio[0]),
+            fmt(ratio[1])
+        );
+        all_sum += sum;
+        all_n += p.pressure.len();
+        all_max = all_max.max(mx);
+        all_nz += nz;
+        all_sat += at;
+    }
+    let n = all_n.max(1) as f64;
+    let _ = writeln!(
+        s,
+        "  {:>4} {:>7.2} {:>7.1} {:>9.2} {:>9.3}",
+        "all",
+        all_sum / n,
+        all_max,
+        100.0 * all_nz as f64 / n,
+        100.0 * all_sat as f64 / n
+    );
+    s
+}
+
+fn frame_view(ds: &Dataset, pid: u32, n: usize, png: Option<&std::path::Path>) -> Result<(), CliError> {
+    let ids: Vec<String> = ds.participants.iter().map(|p| p.id.to_string()).collect();
+    let p = ds.participant(pid).ok_or_else(|| CliError::Input(format!("--frame {pid}:{n}: participant {pid} is not in the dataset (ids {})", ids.join(", "))))?;
+    if n >= p.n_frames() {
+        return Err(CliError::Input(format!("--frame {pid}:{n}: participant {pid} has {} frames (0–{})", p.n_frames(), p.n_frames().saturating_sub(1))));
+    }
+    let m = &ds.manifest;
+    let img = p.pressure.index_axis(Axis(0), n);
+    let post = Posture::from_code(p.posture[n]).map(|x| x.name()).unwrap_or("?");
+    let sub = Subset::from_code(p.subset[n]).map(|x| x.name()).unwrap_or("?");
+    let motion = m.motion_name(p.motion[n]);
+    let weight = m.participant(pid).map(|i| i.weight_kg).unwrap_or(f64::NAN);
+    let force = image_force_n(img, m.mat.pitch_m, units_per_mmhg(ds));
+    println!("participant {pid} frame {n}: {post}, bed {:.1}°, {motion}, subset {sub}", p.bed_angle_deg[n]);
+    println!(
+        "  pressure sum {:.1}, max {:.1}, {} taxels > 0; force {force:.1} N = {:.3} × body weight",
+        img.sum(),
+        img.iter().cloned().fold(0.0f32, f32::max),
+        img.iter().filter(|v| **v > 0.0).count(),
+        force / (weight * 9.81)
+    );
+    for (k, name) in MARKER_LABELS.iter().enumerate() {
+        println!("  {name:<12} x {:>7.4}  y {:>7.4}  z {:>7.4}", p.markers[[n, k, 0]], p.markers[[n, k, 1]], p.markers[[n, k, 2]]);
+    }
+    if let Some(out) = png {
+        let pts: Vec<[f32; 3]> = (0..crate::data::N_MARKERS).map(|k| [p.markers[[n, k, 0]], p.markers[[n, k, 1]], p.markers[[n, k, 2]]]).collect();
+        let overlays = [Overlay { points_m: pts, color: plotters::style::RGBColor(0, 200, 0), kind: OverlayKind::Markers, label: Some("markers".into()) }];
+        let title = format!("p{pid} frame {n}: {post}, {motion}");
+        draw_pressure_map(out, img, &m.mat, &overlays, &title).map_err(CliError::Failed)?;
+        println!("wrote {}", out.display());
+    }
+    Ok(())
 }

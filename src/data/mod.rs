@@ -8,7 +8,7 @@ pub mod npz;
 pub mod frames;
 pub mod import_original;
 
-pub use frames::Frames;
+pub use frames::{FrameFilter, Frames};
 pub use manifest::{Manifest, MotionInfo, ParticipantInfo, Role};
 pub use npz::{Dataset, ParticipantData};
 

@@ -1,5 +1,8 @@
 //! Input pipeline (original-method.md §3, §6): crop and 2× align-corners bilinear upsampling,
-//! the Sobel channel, the bed-height channel, augmentations and HOG.
+//! the Sobel channel, the bed-height channel, augmentations, HOG, and the baselines' feature
+//! matrices (`baseline`).
 
 pub mod augment;
+pub mod baseline;
+pub mod hog;
 pub mod preprocess;

@@ -77,14 +77,21 @@ pub fn padded_stack(pressure: ArrayView2<f32>, bed_angle_deg: f32, mat: &MatGeom
     out
 }
 
-/// scipy `zoom(img, 2, order=1)` of that era: align-corners bilinear to (2h, 2w).
+/// scipy `zoom(img, 2, order=1)` of that era: align-corners bilinear to (2h, 2w), in f32.
 pub fn upsample2x(img: ArrayView2<f32>) -> Array2<f32> {
+    upsample2x_f64(img.mapv(|v| v as f64).view()).mapv(|v| v as f32)
+}
+
+/// `upsample2x` in f64 (what the baselines' HOG sees: the original works in float64).
+/// scipy's order-1 zoom is separable: along rows first, then columns (the same value in exact
+/// arithmetic; the order matters only in the last bits).
+pub fn upsample2x_f64(img: ArrayView2<f64>) -> Array2<f64> {
     let (h, w) = img.dim();
     let (oh, ow) = (2 * h, 2 * w);
     let taps = |n: usize, on: usize| -> Vec<(usize, usize, f64)> {
         (0..on)
             .map(|i| {
-                if n == 1 {
+                if n == 1 || on == 1 {
                     return (0, 0, 0.0);
                 }
                 let x = i as f64 * (n - 1) as f64 / (on - 1) as f64;
@@ -99,13 +106,13 @@ pub fn upsample2x(img: ArrayView2<f32>) -> Array2<f32> {
     let mut out = Array2::zeros((oh, ow));
     for (i, &(r0, r1, fr)) in tr.iter().enumerate() {
         for (j, &(c0, c1, fc)) in tc.iter().enumerate() {
-            let v00 = img[[r0, c0]] as f64;
-            let v01 = img[[r0, c1]] as f64;
-            let v10 = img[[r1, c0]] as f64;
-            let v11 = img[[r1, c1]] as f64;
+            let v00 = img[[r0, c0]];
+            let v01 = img[[r0, c1]];
+            let v10 = img[[r1, c0]];
+            let v11 = img[[r1, c1]];
             let top = v00 * (1.0 - fc) + v01 * fc;
             let bot = v10 * (1.0 - fc) + v11 * fc;
-            out[[i, j]] = (top * (1.0 - fr) + bot * fr) as f32;
+            out[[i, j]] = top * (1.0 - fr) + bot * fr;
         }
     }
     out
@@ -193,5 +200,39 @@ mod tests {
         assert_eq!(up.dim(), (3, 128, 54));
         assert_eq!(up[[0, 0, 0]], p[[0, 0]]);
         assert_eq!(up[[0, 127, 53]], p[[63, 26]]);
+    }
+    /// Sobel magnitude and the 2× order-1 zoom against scipy (gated on scipy being importable).
+    #[test]
+    fn sobel_and_upsampling_match_scipy() {
+        use rand::{Rng, SeedableRng};
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let img = Array2::from_shape_fn((84, 47), |(r, c)| if r < 10 || c < 10 || r >= 74 || c >= 37 { 0.0 } else { rng.gen_range(0.0..100.0f32) });
+        let crop = Array2::from_shape_fn((64, 27), |_| rng.gen_range(0.0..100.0f64));
+        let (ip, cp) = (dir.path().join("img.npy"), dir.path().join("crop.npy"));
+        ndarray_npy::write_npy(&ip, &img.mapv(|v| v as f64)).expect("npy");
+        ndarray_npy::write_npy(&cp, &crop).expect("npy");
+        let script = "import sys, numpy as np\nfrom scipy import ndimage\nx=np.load(sys.argv[1]); c=np.load(sys.argv[2])\nsx=ndimage.sobel(x, axis=0, mode='constant'); sy=ndimage.sobel(x, axis=1, mode='constant')\nnp.save(sys.argv[3]+'/sob.npy', np.sqrt(sx*sx+sy*sy))\nnp.save(sys.argv[3]+'/up.npy', ndimage.zoom(c, 2, order=1))\n";
+        let out = std::process::Command::new("python3")
+            .args(["-c", script, ip.to_str().expect("utf8"), cp.to_str().expect("utf8"), dir.path().to_str().expect("utf8")])
+            .env("OPENBLAS_CORETYPE", "Haswell")
+            .output();
+        match out {
+            Ok(o) if o.status.success() => {}
+            _ => {
+                eprintln!("skipped sobel_and_upsampling_match_scipy: python3 with scipy is not available");
+                return;
+            }
+        }
+        let sob: Array2<f64> = ndarray_npy::read_npy(dir.path().join("sob.npy")).expect("npy");
+        let ours = sobel_magnitude(img.view());
+        let ds = ours.iter().zip(sob.iter()).map(|(a, b)| (*a as f64 - b).abs() / b.abs().max(1.0)).fold(0.0, f64::max);
+        let up: Array2<f64> = ndarray_npy::read_npy(dir.path().join("up.npy")).expect("npy");
+        let ours_up = upsample2x_f64(crop.view());
+        assert_eq!(up.dim(), (128, 54));
+        let du = ours_up.iter().zip(up.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        eprintln!("sobel vs scipy: max rel diff {ds:e}; zoom(order=1) vs scipy: max |diff| {du:e}");
+        assert!(ds < 1e-6, "sobel {ds}");
+        assert!(du < 1e-9, "upsample {du}");
     }
 }

@@ -1,15 +1,104 @@
-//! STUB: to be written (see the issue for this model).
+//! Kernel ridge regression on HOG (original-method.md §6, "KRR"): scikit-learn's
+//! `KernelRidge(alpha=0.4, kernel='rbf')`, γ = 1/n_features by default (gamma=None), no
+//! intercept, exact solve: (K + αI) A = y by Cholesky (faer), prediction K(x*, X)·A. The RBF
+//! kernel is computed as sklearn does, exp(−γ·max(0, ‖x‖² − 2x·x′ + ‖x′‖²)), with an exact zero
+//! distance on the training diagonal.
+//!
+//! Memory: one n×n f64 kernel, factorised in place (no second copy): 8·n² bytes, 1.9 GB for one
+//! paper fold's ~15,500 training images, plus the n×3328 f64 features (0.41 GB) and the
+//! n_test×n test kernel. scikit-learn peaks at 6.3 GB on the same problem
+//! (rust-stack-notes.md §8). Targets and predictions in millimetres.
 
+use super::ridge::{a_b, a_bt, as_faer, spd_solve_in_place, standard, to_ndarray};
 use super::{FoldInput, FoldOutput, ModelContext, ModelError, ParamError, PoseModel};
+use crate::features::baseline::{fold_sets, to_pred_mm, with_pool};
+use crate::features::hog::HogParams;
+use faer::{Mat, Par};
+use ndarray::{Array1, Array2};
 use serde::{Deserialize, Serialize};
+use std::time::Instant;
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct KernelRidgeParams {}
+pub struct KernelRidgeParams {
+    /// Ridge penalty added to the kernel's diagonal (sklearn `alpha`); the paper's 0.4.
+    pub alpha: f64,
+    /// RBF γ; absent: 1/n_features (sklearn's gamma=None), 1/3328 on the paper's HOG.
+    pub gamma: Option<f64>,
+    pub hog: HogParams,
+}
+
+impl Default for KernelRidgeParams {
+    fn default() -> Self {
+        Self { alpha: 0.4, gamma: None, hog: HogParams::default() }
+    }
+}
 
 impl KernelRidgeParams {
     pub fn validate(&self) -> Result<(), ParamError> {
-        Ok(())
+        if !(self.alpha.is_finite() && self.alpha > 0.0) {
+            return Err(ParamError::new("alpha", "must be positive"));
+        }
+        if let Some(g) = self.gamma {
+            if !(g.is_finite() && g > 0.0) {
+                return Err(ParamError::new("gamma", "must be positive"));
+            }
+        }
+        self.hog.validate()
+    }
+}
+
+fn row_sq_norms(x: &Array2<f64>) -> Array1<f64> {
+    x.rows().into_iter().map(|r| r.iter().map(|v| v * v).sum()).collect()
+}
+
+/// RBF kernel between the rows of `a` and `b` (`same`: a is b, zero the diagonal distance).
+fn rbf(a: &Array2<f64>, b: &Array2<f64>, gamma: f64, same: bool, par: Par) -> Mat<f64> {
+    let na = row_sq_norms(a);
+    let nb = if same { na.clone() } else { row_sq_norms(b) };
+    let mut k = a_bt(as_faer(a), as_faer(b), par);
+    let (r, c) = (k.nrows(), k.ncols());
+    for j in 0..c {
+        let col = k.col_mut(j);
+        for (i, v) in col.iter_mut().enumerate() {
+            let d2 = if same && i == j { 0.0 } else { (na[i] - 2.0 * *v + nb[j]).max(0.0) };
+            *v = (-gamma * d2).exp();
+        }
+    }
+    debug_assert_eq!((r, c), (a.nrows(), b.nrows()));
+    k
+}
+
+/// A fitted kernel ridge.
+pub struct KernelRidgeFit {
+    pub x_train: Array2<f64>,
+    /// n_train × n_outputs dual coefficients.
+    pub dual: Mat<f64>,
+    pub gamma: f64,
+}
+
+/// sklearn `KernelRidge(alpha, kernel='rbf', gamma).fit(x, y)`.
+pub fn fit_kernel_ridge(x: Array2<f64>, y: &Array2<f64>, alpha: f64, gamma: Option<f64>, par: Par) -> Result<KernelRidgeFit, ModelError> {
+    let (n, d) = x.dim();
+    if n == 0 || y.nrows() != n {
+        return Err(ModelError::Data(format!("kernel ridge: {n} samples against {} targets", y.nrows())));
+    }
+    let gamma = gamma.unwrap_or(1.0 / d.max(1) as f64);
+    let x = standard(x);
+    let y = standard(y.clone());
+    let k = rbf(&x, &x, gamma, true, par);
+    let dual = spd_solve_in_place(k, alpha, as_faer(&y), par, "kernel ridge")?;
+    Ok(KernelRidgeFit { x_train: x, dual, gamma })
+}
+
+impl KernelRidgeFit {
+    pub fn predict(&self, x: &Array2<f64>, par: Par) -> Array2<f64> {
+        if x.nrows() == 0 {
+            return Array2::zeros((0, self.dual.ncols()));
+        }
+        let x = standard(x.clone());
+        let kt = rbf(&x, &self.x_train, self.gamma, false, par);
+        to_ndarray(a_b(kt.as_ref(), self.dual.as_ref(), par).as_ref())
     }
 }
 
@@ -24,7 +113,61 @@ impl KernelRidge {
 }
 
 impl PoseModel for KernelRidge {
-    fn run_fold(&self, _fold: &FoldInput, _ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
-        Err(ModelError::Other("kernel_ridge is not implemented yet".into()))
+    fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
+        let p = &self.params;
+        with_pool(ctx.threads, || {
+            let t0 = Instant::now();
+            let (train, test) = fold_sets(fold, ctx, &p.hog)?;
+            let t_feat = t0.elapsed().as_secs_f64();
+            let (n, d) = train.x.dim();
+            let par = Par::rayon(ctx.threads.max(1));
+            ctx.progress.phase("fit", 1);
+            let t1 = Instant::now();
+            let fit = fit_kernel_ridge(train.x, &train.y_mm, p.alpha, p.gamma, par)?;
+            let t_fit = t1.elapsed().as_secs_f64();
+            ctx.progress.inc(1);
+            let t2 = Instant::now();
+            let pred = fit.predict(&test.x, par);
+            let t_pred = t2.elapsed().as_secs_f64();
+            let mut info = serde_json::Map::new();
+            info.insert("n_train".into(), n.into());
+            info.insert("n_features".into(), d.into());
+            info.insert("gamma".into(), fit.gamma.into());
+            info.insert("kernel_bytes".into(), (8 * n * n).into());
+            info.insert("features_s".into(), t_feat.into());
+            info.insert("fit_s".into(), t_fit.into());
+            info.insert("predict_s".into(), t_pred.into());
+            Ok(FoldOutput { pred_mm: to_pred_mm(&pred), info, ..FoldOutput::default() })
+        })?
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::models::ridge::tests::random_problem;
+
+    #[test]
+    fn solves_the_regularised_kernel_system() {
+        let (x, y, xt) = random_problem(30, 8, 3, 4, 5);
+        let fit = fit_kernel_ridge(x.clone(), &y, 0.4, None, Par::Seq).expect("fit");
+        assert!((fit.gamma - 1.0 / 8.0).abs() < 1e-15);
+        // Direct: K_ij = exp(−γ‖xi − xj‖²); (K + αI)·A = y.
+        let k = Array2::from_shape_fn((30, 30), |(i, j)| {
+            let d2: f64 = x.row(i).iter().zip(x.row(j).iter()).map(|(a, b)| (a - b) * (a - b)).sum();
+            (-fit.gamma * d2).exp()
+        });
+        let a = to_ndarray(fit.dual.as_ref());
+        let lhs = k.dot(&a) + 0.4 * &a;
+        for (u, v) in lhs.iter().zip(y.iter()) {
+            assert!((u - v).abs() < 1e-8 * (1.0 + v.abs()), "{u} vs {v}");
+        }
+        // Predicting a training point reproduces K·A there.
+        let p = fit.predict(&x.slice(ndarray::s![0..2, ..]).to_owned(), Par::Seq);
+        let want = k.slice(ndarray::s![0..2, ..]).dot(&a);
+        for (u, v) in p.iter().zip(want.iter()) {
+            assert!((u - v).abs() < 1e-8 * (1.0 + v.abs()));
+        }
+        assert_eq!(fit.predict(&xt, Par::Seq).dim(), (4, 3));
     }
 }

@@ -1,11 +1,19 @@
-//! STUB: to be written (see the issue for this model).
+//! The "no learning" floor: predict the training set's mean pose for the test frame's posture
+//! (supine / seated; the overall mean where the training set lacks that posture). Not in the
+//! paper; a sanity baseline for the tables (design.md "models"). Un-augmented markers; output in
+//! millimetres.
 
 use super::{FoldInput, FoldOutput, ModelContext, ModelError, ParamError, PoseModel};
+use crate::data::N_MARKERS;
+use ndarray::{Array2, Array3, Axis};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
-pub struct MeanPoseParams {}
+pub struct MeanPoseParams {
+    /// One mean for all postures instead of one per posture.
+    pub pooled: bool,
+}
 
 impl MeanPoseParams {
     pub fn validate(&self) -> Result<(), ParamError> {
@@ -23,8 +31,46 @@ impl MeanPose {
     }
 }
 
+/// Mean 10×3 pose (mm) over the training frames `idx`.
+fn mean_of(markers_m: &Array3<f32>, idx: &[usize]) -> Array2<f64> {
+    let mut acc = Array2::<f64>::zeros((N_MARKERS, 3));
+    for &i in idx {
+        acc += &markers_m.index_axis(Axis(0), i).mapv(|v| v as f64 * 1000.0);
+    }
+    acc / idx.len().max(1) as f64
+}
+
 impl PoseModel for MeanPose {
-    fn run_fold(&self, _fold: &FoldInput, _ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
-        Err(ModelError::Other("mean_pose is not implemented yet".into()))
+    fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
+        let tr = fold.train;
+        if tr.is_empty() {
+            return Err(ModelError::Data("the fold has no training frames".into()));
+        }
+        ctx.progress.phase("fit", 1);
+        let all: Vec<usize> = (0..tr.len()).collect();
+        let overall = mean_of(&tr.markers_m, &all);
+        let per_posture = |code: u8| -> Array2<f64> {
+            let idx: Vec<usize> = (0..tr.len()).filter(|&i| tr.posture[i] == code).collect();
+            if self.params.pooled || idx.is_empty() {
+                overall.clone()
+            } else {
+                mean_of(&tr.markers_m, &idx)
+            }
+        };
+        let means = [per_posture(0), per_posture(1)];
+        ctx.progress.inc(1);
+        let te = fold.test;
+        let mut pred = Array3::<f32>::zeros((te.len(), N_MARKERS, 3));
+        for i in 0..te.len() {
+            let m = match te.posture[i] {
+                0 => &means[0],
+                1 => &means[1],
+                _ => &overall,
+            };
+            pred.index_axis_mut(Axis(0), i).assign(&m.mapv(|v| v as f32));
+        }
+        let mut info = serde_json::Map::new();
+        info.insert("n_train".into(), tr.len().into());
+        Ok(FoldOutput { pred_mm: pred, info, ..FoldOutput::default() })
     }
 }

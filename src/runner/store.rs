@@ -116,13 +116,13 @@ impl PredictionTable {
         };
         let bad = |name: &str, e: PolarsError| StoreError::Column { path: path.to_path_buf(), column: name.into(), msg: e.to_string() };
         let u32s = |name: &str| -> Result<Vec<u32>, StoreError> {
-            Ok(col(name)?.u32().map_err(|e| bad(name, e))?.into_iter().map(|v| v.unwrap_or(0)).collect())
+            Ok(col(name)?.u32().map_err(|e| bad(name, e))?.iter().map(|v| v.unwrap_or(0)).collect())
         };
         let f64s = |name: &str| -> Result<Vec<Option<f64>>, StoreError> {
-            Ok(col(name)?.f64().map_err(|e| bad(name, e))?.into_iter().collect())
+            Ok(col(name)?.f64().map_err(|e| bad(name, e))?.iter().collect())
         };
         let strs = |name: &str| -> Result<Vec<String>, StoreError> {
-            Ok(col(name)?.str().map_err(|e| bad(name, e))?.into_iter().map(|v| v.unwrap_or("").to_string()).collect())
+            Ok(col(name)?.str().map_err(|e| bad(name, e))?.iter().map(|v: Option<&str>| v.unwrap_or("").to_string()).collect())
         };
         let xyz = |p: &str| -> Result<Vec<[f64; 3]>, StoreError> {
             let x = f64s(&format!("{p}_x_mm"))?;
@@ -235,4 +235,76 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     tmp.as_file().sync_all()?;
     tmp.persist(path).map_err(|e| e.error)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table() -> PredictionTable {
+        PredictionTable {
+            participant: vec![9, 9],
+            frame: vec![0, 1],
+            posture: vec!["supine".into(), "seated".into()],
+            subset: vec!["main".into(), "leg_air".into()],
+            motion: vec!["arm_sweep_r".into(), "leg_air_l".into()],
+            joint: vec!["head".into(), "chest".into()],
+            joint_index: vec![0, 1],
+            gt_mm: vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.5]],
+            pred_mm: vec![[1.5, 2.0, 3.0], [4.0, 5.0, 7.0]],
+            std_mm: vec![None, Some(3.25)],
+            error_mm: vec![0.5, 0.5],
+        }
+    }
+
+    #[test]
+    fn parquet_round_trip_and_atomic_overwrite() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("fold-a.parquet");
+        let t = table();
+        t.write_parquet(&p).unwrap();
+        assert_eq!(PredictionTable::read_parquet(&p).unwrap(), t);
+        let mut t2 = t.clone();
+        t2.error_mm = vec![1.0, 2.0];
+        t2.write_parquet(&p).unwrap();
+        assert_eq!(PredictionTable::read_parquet(&p).unwrap(), t2);
+        // Only the file itself is left: no temporary files.
+        assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 1);
+        let e = PredictionTable::read_parquet(&d.path().join("nope.parquet")).unwrap_err().to_string();
+        assert!(e.contains("nope.parquet"), "{e}");
+    }
+
+    #[test]
+    fn record_round_trip() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("sub/fold-a.json");
+        let r = UnitRecord {
+            hash: "0123456789abcdef".into(),
+            spec_name: "quick/knn".into(),
+            point: "".into(),
+            fold_id: "p9".into(),
+            model_kind: "knn".into(),
+            profile: "quick".into(),
+            description: "".into(),
+            train_participants: vec![10, 11],
+            test_participants: vec![9],
+            n_train_frames: 10,
+            n_test_frames: 5,
+            epochs: None,
+            seed: 1,
+            dataset_hash: "abc".into(),
+            dataset_kind: "simulated".into(),
+            dataset_source: "preset tiny".into(),
+            code_version: "0.1.0+epoch1".into(),
+            spec: serde_json::json!({"seed": 1}),
+            provenance: Provenance::default(),
+            loss_curve: vec![LossPoint { epoch: 1, train_loss: 0.5, seconds: 1.0 }],
+            info: Default::default(),
+            showcase: vec![],
+        };
+        r.write(&p).unwrap();
+        assert_eq!(UnitRecord::read(&p).unwrap(), r);
+        write_atomic(&p, b"not json").unwrap();
+        assert!(UnitRecord::read(&p).is_err());
+    }
 }

@@ -22,10 +22,17 @@ pub mod motion;
 pub mod params;
 pub mod sensor;
 pub mod study;
+#[cfg(test)]
+mod tests;
 
 pub use params::SimParams;
 
-use crate::data::{Manifest, ParticipantData};
+use crate::data::{Dataset, Manifest, ParticipantData};
+use std::path::Path;
+
+/// Version of the generator: bump it whenever the same parameters would give other data, so
+/// that cached `data/sim-<hash>/` folders are not reused. Part of [`SimParams::hash`].
+pub const GENERATOR_VERSION: &str = "bedpose-sim 1";
 
 /// Errors of the simulator: a bad parameter (named by its key) or a failure to write.
 #[derive(Debug, thiserror::Error)]
@@ -64,4 +71,21 @@ pub fn simulate_with_progress(p: &SimParams, progress: &(dyn Fn(usize) + Sync)) 
         info.frames = d.n_frames();
     }
     Ok((m, data))
+}
+
+/// Make sure `out` holds the study of `p` and load it. A folder whose manifest records the same
+/// parameter hash is loaded as it is; otherwise the study is simulated and written atomically
+/// (a temporary sibling folder renamed into place, replacing what was there).
+pub fn materialise(p: &SimParams, out: &Path) -> Result<Dataset, SimError> {
+    let hash = p.hash();
+    if out.join("manifest.toml").is_file() {
+        if let Ok(m) = Manifest::read(out) {
+            if m.params.get("params_hash").and_then(|v| v.as_str()) == Some(hash.as_str()) {
+                return Ok(Dataset::load(out)?);
+            }
+        }
+    }
+    let (m, data) = simulate(p)?;
+    Dataset::write(out, &m, &data, true)?;
+    Ok(Dataset::load(out)?)
 }

@@ -346,16 +346,16 @@ pub const PRESETS: [&str; 2] = ["paper", "tiny"];
 
 impl SimParams {
     /// `paper`: the original study (17 participants, 28,890 main frames plus 100 uncertainty-set
-    /// frames per cross-validation participant). `tiny`: 1 design + 3 cross-validation
+    /// frames per cross-validation participant). `tiny`: 2 design (ids 2–3) + 3 cross-validation (ids 4–6)
     /// participants with a few frames per pattern, for tests.
     pub fn preset(name: &str) -> Result<SimParams, SimError> {
         match name {
             "paper" => Ok(SimParams::default()),
             "tiny" => {
                 let mut p = SimParams { preset: "tiny".into(), ..SimParams::default() };
-                p.participants.n_design = 1;
+                p.participants.n_design = 2;
                 p.participants.n_cv = 3;
-                p.participants.n_female = 1;
+                p.participants.n_female = 2;
                 let m = &mut p.motion;
                 m.arm_sweep_frames = 4;
                 m.elbow_flex_frames = 3;
@@ -395,11 +395,16 @@ impl SimParams {
         toml::Table::try_from(self).map_err(|e| SimError::Param { key: String::new(), msg: e.to_string() })
     }
 
-    /// sha256 hex of the canonical serialisation (the dataset cache key).
+    /// sha256 hex of the generator version and the canonical serialisation of every resolved
+    /// field (the dataset cache key: `data/sim-<hash>/`).
     pub fn hash(&self) -> String {
         use sha2::{Digest, Sha256};
         let text = serde_json::to_string(self).unwrap_or_default();
-        hex::encode(Sha256::digest(text.as_bytes()))
+        let mut h = Sha256::new();
+        h.update(super::GENERATOR_VERSION.as_bytes());
+        h.update(b"\n");
+        h.update(text.as_bytes());
+        hex::encode(h.finalize())
     }
 
     /// Check every field once, before any work: names the key and the reason.
@@ -590,11 +595,12 @@ impl SimParams {
 fn merge(base: &mut toml::Table, over: &toml::Table, prefix: &str) -> Result<(), SimError> {
     for (k, v) in over {
         let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
-        let known: Vec<&str> = base.keys().map(|s| s.as_str()).collect();
+        if !base.contains_key(k) {
+            let known: Vec<&str> = base.keys().map(|s| s.as_str()).collect();
+            return Err(SimError::Param { key, msg: format!("unknown key{}", did_you_mean(k, &known)) });
+        }
         match base.get_mut(k) {
-            None => {
-                return Err(SimError::Param { key, msg: format!("unknown key{}", did_you_mean(k, &known)) });
-            }
+            None => {}
             Some(toml::Value::Table(bt)) => match v {
                 toml::Value::Table(ot) => merge(bt, ot, &key)?,
                 other => return Err(SimError::Param { key, msg: format!("must be a table, got {other}") }),
@@ -603,7 +609,6 @@ fn merge(base: &mut toml::Table, over: &toml::Table, prefix: &str) -> Result<(),
                 // Integers where the field is a float are fine (`pitch_m = 1`).
                 let v2 = match (&*slot, v) {
                     (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(*i as f64),
-                    (toml::Value::Table(_), _) => unreachable!(),
                     (a, b) if std::mem::discriminant(a) != std::mem::discriminant(b) => {
                         return Err(SimError::Param { key, msg: format!("expected {}, got {}", a.type_str(), b.type_str()) })
                     }

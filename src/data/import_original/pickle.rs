@@ -175,7 +175,8 @@ pub enum Value {
     Tuple(Vec<Value>),
     /// Insertion order kept.
     Dict(Vec<(Value, Value)>),
-    Array(NdArray),
+    /// Boxed, so that a `Value` stays small (a recorded file holds millions of scalars).
+    Array(Box<NdArray>),
     Scalar(NdScalar),
     DType(DType),
 }
@@ -229,6 +230,8 @@ impl Value {
 pub fn from_slice(data: &[u8]) -> Result<Value, PickleError> {
     let mut m = Machine { data, pos: 0, stack: Vec::new(), metastack: Vec::new(), memo: Memo::default() };
     let top = m.run()?;
+    // The memo holds a second copy of every scalar: free it before building the result.
+    m.memo = Memo::default();
     if m.pos != data.len() {
         return Err(PickleError::Malformed {
             pos: m.pos,
@@ -1142,7 +1145,7 @@ fn to_value(o: &Obj, depth: usize, budget: &mut usize) -> Result<Value, String> 
         Obj::Global(g) => return Err(format!("the result holds the bare global {} (never called)", g.name())),
         Obj::DType(d) => Value::DType(d.get()),
         Obj::Array(a) => match &*a.borrow() {
-            Some(a) => Value::Array(a.clone()),
+            Some(a) => Value::Array(Box::new(a.clone())),
             None => return Err("a numpy array never received its state (REDUCE without BUILD)".into()),
         },
         Obj::Scalar(s) => Value::Scalar(*s),

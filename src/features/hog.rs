@@ -1,0 +1,254 @@
+//! Histogram of oriented gradients, as `skimage.feature.hog` computes it (original-method.md §6):
+//! central-difference gradients (zero on the border rows/columns), unsigned orientation
+//! (degrees mod 180), hard binning into `orientations` bins per cell of `cell × cell` pixels
+//! (each cell's sum of magnitudes divided by the cell's pixel count, accumulated in f32 as
+//! skimage's Cython `cell_hog` does), blocks of `block × block` cells normalised by L1
+//! (`block / (Σ|block| + 1e-5)`). Feature order: block row, block column, cell row, cell column,
+//! orientation (skimage's `ravel`). The paper's setting, 8 orientations, 4×4 cells and 1×1 blocks
+//! on the 128×54 upsampled pressure, gives 32·13·8 = 3328 features. Units: the input's (sensor
+//! units); the output is dimensionless.
+
+use serde::{Deserialize, Serialize};
+
+/// HOG parameters (skimage names); the defaults are the original's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HogParams {
+    pub orientations: usize,
+    /// Pixels per cell along each axis.
+    pub cell: usize,
+    /// Cells per block along each axis.
+    pub block: usize,
+}
+
+impl Default for HogParams {
+    fn default() -> Self {
+        Self { orientations: 8, cell: 4, block: 1 }
+    }
+}
+
+/// L1 normalisation constant of skimage's `_hog_normalize_block`.
+pub const HOG_EPS: f64 = 1e-5;
+
+impl HogParams {
+    pub fn validate(&self) -> Result<(), crate::models::ParamError> {
+        if self.orientations == 0 {
+            return Err(crate::models::ParamError::new("hog.orientations", "must be ≥ 1"));
+        }
+        if self.cell == 0 {
+            return Err(crate::models::ParamError::new("hog.cell", "must be ≥ 1"));
+        }
+        if self.block == 0 {
+            return Err(crate::models::ParamError::new("hog.block", "must be ≥ 1"));
+        }
+        Ok(())
+    }
+    /// (cells along rows, cells along columns) of an `h × w` image.
+    pub fn cells(&self, h: usize, w: usize) -> (usize, usize) {
+        (h / self.cell, w / self.cell)
+    }
+    /// Length of the feature vector of an `h × w` image (0 if the image holds no whole block).
+    pub fn n_features(&self, h: usize, w: usize) -> usize {
+        let (cr, cc) = self.cells(h, w);
+        if cr < self.block || cc < self.block {
+            return 0;
+        }
+        (cr - self.block + 1) * (cc - self.block + 1) * self.block * self.block * self.orientations
+    }
+}
+
+/// numpy's `%` (floor modulo) for a positive divisor, as `np.remainder` computes it.
+fn np_mod(a: f64, b: f64) -> f64 {
+    let m = a % b;
+    if m != 0.0 && (m < 0.0) != (b < 0.0) {
+        m + b
+    } else {
+        m
+    }
+}
+
+/// HOG of a row-major `h × w` image given as a slice (values in f64, as the original).
+pub fn hog_slice(img: &[f64], h: usize, w: usize, p: &HogParams) -> Vec<f64> {
+    assert_eq!(img.len(), h * w, "hog: image of {} values is not {h}×{w}", img.len());
+    let nf = p.n_features(h, w);
+    if nf == 0 {
+        return Vec::new();
+    }
+    // Gradients, magnitude and orientation.
+    let mut mag = vec![0.0f64; h * w];
+    let mut ori = vec![0.0f64; h * w];
+    for r in 0..h {
+        for c in 0..w {
+            let g_row = if r == 0 || r + 1 == h { 0.0 } else { img[(r + 1) * w + c] - img[(r - 1) * w + c] };
+            let g_col = if c == 0 || c + 1 == w { 0.0 } else { img[r * w + c + 1] - img[r * w + c - 1] };
+            mag[r * w + c] = g_col.hypot(g_row);
+            ori[r * w + c] = np_mod(g_row.atan2(g_col).to_degrees(), 180.0);
+        }
+    }
+    let (ncr, ncc) = p.cells(h, w);
+    let no = p.orientations;
+    let per = 180.0 / no as f64;
+    let mut hist = vec![0.0f64; ncr * ncc * no];
+    let cell = p.cell;
+    // skimage's cell window: rows [centre − cell/2, centre + (cell+1)/2) with centre = cell/2 + k·cell.
+    let (lo, hi) = (-((cell / 2) as i64), ((cell + 1) / 2) as i64);
+    for ci in 0..ncr {
+        for cj in 0..ncc {
+            let r0 = (cell / 2 + ci * cell) as i64;
+            let c0 = (cell / 2 + cj * cell) as i64;
+            for b in 0..no {
+                let o_start = per * (b + 1) as f64;
+                let o_end = per * b as f64;
+                let mut total = 0.0f32;
+                for dr in lo..hi {
+                    let rr = r0 + dr;
+                    if rr < 0 || rr >= h as i64 {
+                        continue;
+                    }
+                    for dc in lo..hi {
+                        let cc = c0 + dc;
+                        if cc < 0 || cc >= w as i64 {
+                            continue;
+                        }
+                        let k = rr as usize * w + cc as usize;
+                        let o = ori[k];
+                        if o >= o_start || o < o_end {
+                            continue;
+                        }
+                        total = (total as f64 + mag[k]) as f32;
+                    }
+                }
+                hist[(ci * ncc + cj) * no + b] = (total / (cell * cell) as f32) as f64;
+            }
+        }
+    }
+    let bl = p.block;
+    let (nbr, nbc) = (ncr - bl + 1, ncc - bl + 1);
+    let mut out = Vec::with_capacity(nf);
+    for br in 0..nbr {
+        for bc in 0..nbc {
+            let mut s = 0.0f64;
+            for i in 0..bl {
+                for j in 0..bl {
+                    for o in 0..no {
+                        s += hist[((br + i) * ncc + bc + j) * no + o].abs();
+                    }
+                }
+            }
+            let d = s + HOG_EPS;
+            for i in 0..bl {
+                for j in 0..bl {
+                    for o in 0..no {
+                        out.push(hist[((br + i) * ncc + bc + j) * no + o] / d);
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// HOG of an image.
+pub fn hog(img: ndarray::ArrayView2<f64>, p: &HogParams) -> Vec<f64> {
+    let (h, w) = img.dim();
+    match img.as_slice() {
+        Some(s) => hog_slice(s, h, w, p),
+        None => hog_slice(&img.iter().copied().collect::<Vec<_>>(), h, w, p),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn paper_setting_has_3328_features() {
+        let p = HogParams::default();
+        assert_eq!(p.n_features(128, 54), 3328);
+        let img = Array2::<f64>::zeros((128, 54));
+        let f = hog(img.view(), &p);
+        assert_eq!(f.len(), 3328);
+        assert!(f.iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn a_vertical_edge_fills_the_zero_degree_bin() {
+        // Columns 0..8 zero, 8.. at 10: the gradient along columns is positive, orientation 0°.
+        let img = Array2::from_shape_fn((8, 16), |(_, c)| if c >= 8 { 10.0 } else { 0.0 });
+        let p = HogParams { orientations: 8, cell: 4, block: 1 };
+        let f = hog(img.view(), &p);
+        assert_eq!(f.len(), 2 * 4 * 8);
+        // Cell (0, 1) holds columns 4..8 (col 7 has g = 10) and cell (0, 2) columns 8..12 (col 8).
+        for cell in [1usize, 2] {
+            let v = &f[cell * 8..cell * 8 + 8];
+            assert!(v[0] > 0.99 && v[1..].iter().all(|x| *x == 0.0), "{v:?}");
+        }
+        // Blocks sum to ~1 (L1) where there is any gradient.
+        let s: f64 = f[8..16].iter().sum();
+        assert!((s - 1.0).abs() < 1e-5);
+        assert!(f[0..8].iter().all(|x| *x == 0.0));
+    }
+
+    #[test]
+    fn blocks_of_two_cells_have_the_skimage_length() {
+        let p = HogParams { orientations: 9, cell: 8, block: 2 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let img = Array2::from_shape_fn((40, 33), |_| rng.gen_range(0.0..1.0));
+        // skimage: cells 5×4, blocks 4×3, each 2·2·9.
+        assert_eq!(hog(img.view(), &p).len(), 4 * 3 * 2 * 2 * 9);
+    }
+
+    /// skimage parity on random images (issue 5: ≤ 1e-5): gated on scikit-image being importable.
+    #[test]
+    fn matches_skimage_hog() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let n = 6;
+        let mut imgs = ndarray::Array3::<f64>::zeros((n, 128, 54));
+        for (i, mut im) in imgs.outer_iter_mut().enumerate() {
+            // Mixed content: dense noise, sparse blobs, integers (ties in the gradient).
+            for v in im.iter_mut() {
+                *v = match i % 3 {
+                    0 => rng.gen_range(0.0..100.0),
+                    1 => {
+                        if rng.gen_bool(0.3) {
+                            rng.gen_range(0.0..100.0)
+                        } else {
+                            0.0
+                        }
+                    }
+                    _ => rng.gen_range(0..5) as f64,
+                };
+            }
+        }
+        let inp = dir.path().join("imgs.npy");
+        ndarray_npy::write_npy(&inp, &imgs).expect("write npy");
+        let outp = dir.path().join("hog.npy");
+        let script = "import sys, numpy as np\nfrom skimage.feature import hog\nx=np.load(sys.argv[1])\nnp.save(sys.argv[2], np.stack([hog(im, orientations=8, pixels_per_cell=(4, 4), cells_per_block=(1, 1), block_norm='L1') for im in x]))\n";
+        let out = std::process::Command::new("python3")
+            .args(["-c", script, inp.to_str().expect("utf8"), outp.to_str().expect("utf8")])
+            .env("OPENBLAS_CORETYPE", "Haswell")
+            .output();
+        match out {
+            Ok(o) if o.status.success() => {}
+            _ => {
+                eprintln!("skipped matches_skimage_hog: python3 with scikit-image is not available");
+                return;
+            }
+        }
+        let want: Array2<f64> = ndarray_npy::read_npy(&outp).expect("read npy");
+        assert_eq!(want.dim(), (n, 3328));
+        let p = HogParams::default();
+        let mut worst = 0.0f64;
+        for i in 0..n {
+            let got = hog(imgs.index_axis(ndarray::Axis(0), i), &p);
+            for (a, b) in got.iter().zip(want.row(i).iter()) {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        eprintln!("hog vs skimage: max |diff| = {worst:e} over {n} images × 3328 features");
+        assert!(worst <= 1e-5, "max |diff| {worst}");
+    }
+}

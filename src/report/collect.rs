@@ -1,0 +1,236 @@
+//! Find and load stored fold results (design.md "Results format"): `fold-<id>.json` (the
+//! `UnitRecord`) beside `fold-<id>.parquet` (the `PredictionTable`). Inputs are spec files (their
+//! units are looked up under the results root, `results/<spec name>/…`) or results folders
+//! (scanned recursively for `fold-*.json`). Every loaded fold is grouped into a *row*:
+//! (spec name, sweep point label). Order is deterministic: rows in input order then point order
+//! (specs) or sorted by (spec name, point) (folders); folds sorted by fold id.
+
+use super::ReportError;
+use crate::eval::{FoldResult, Method};
+use crate::runner::store::{PredictionTable, UnitRecord};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One row of a report: the folds of one (spec, sweep point).
+#[derive(Clone, Debug)]
+pub struct Row {
+    pub spec_name: String,
+    /// Sweep point label; "" without a sweep.
+    pub point: String,
+    /// The spec file it came from (None when found by scanning a folder).
+    pub spec_path: Option<PathBuf>,
+    /// Table I's method, from the resolved spec (None if the spec is not one of them).
+    pub method: Option<Method>,
+    pub folds: Vec<FoldResult>,
+}
+
+impl Row {
+    /// "spec" or "spec [point]".
+    pub fn label(&self) -> String {
+        if self.point.is_empty() {
+            self.spec_name.clone()
+        } else {
+            self.point.clone()
+        }
+    }
+    pub fn fold_refs(&self) -> Vec<&FoldResult> {
+        self.folds.iter().collect()
+    }
+    pub fn fold_ids(&self) -> Vec<String> {
+        self.folds.iter().map(|f| f.record.fold_id.clone()).collect()
+    }
+}
+
+/// Everything found for a report.
+#[derive(Clone, Debug, Default)]
+pub struct Collected {
+    /// Rows in a deterministic order; a row with no folds is "not run".
+    pub rows: Vec<Row>,
+    /// Human-readable notes about units that are missing, stale or unreadable.
+    pub missing: Vec<String>,
+    /// Whether any input was a spec with a sweep (or a folder with labelled points).
+    pub has_sweep: bool,
+}
+
+impl Collected {
+    pub fn n_folds(&self) -> usize {
+        self.rows.iter().map(|r| r.folds.len()).sum()
+    }
+    pub fn all_folds(&self) -> impl Iterator<Item = &FoldResult> {
+        self.rows.iter().flat_map(|r| r.folds.iter())
+    }
+}
+
+/// Load one fold from its `fold-<id>.json`; the Parquet file is its sibling.
+pub fn load_fold(json: &Path) -> Result<FoldResult, ReportError> {
+    let record = UnitRecord::read(json)?;
+    let parquet = json.with_extension("parquet");
+    if !parquet.is_file() {
+        return Err(ReportError::Input { path: parquet, msg: "the fold's Parquet file is missing (an interrupted run?)".into() });
+    }
+    let table = PredictionTable::read_parquet(&parquet)?;
+    Ok(FoldResult { record, table })
+}
+
+/// Every `fold-*.json` under `dir`, sorted by path.
+pub fn scan(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    fn walk(d: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+        let mut entries: Vec<PathBuf> = std::fs::read_dir(d)?.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        entries.sort();
+        for p in entries {
+            if p.is_dir() {
+                walk(&p, out)?;
+            } else if p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("fold-") && n.ends_with(".json")) {
+                out.push(p);
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    walk(dir, &mut out).map_err(|e| ReportError::Input { path: dir.to_path_buf(), msg: e.to_string() })?;
+    Ok(out)
+}
+
+/// The resolved spec without the keys that do not decide a result (as `identity_json`).
+fn identity(spec: &serde_json::Value) -> serde_json::Value {
+    let mut v = spec.clone();
+    if let Some(o) = v.as_object_mut() {
+        o.remove("name");
+        o.remove("description");
+        o.remove("profile");
+        if let Some(d) = o.get_mut("data").and_then(|d| d.as_object_mut()) {
+            d.remove("simulate");
+            d.remove("dataset");
+        }
+    }
+    v
+}
+
+fn method_of(f: &FoldResult) -> Option<Method> {
+    Method::from_spec(&f.record.spec, &f.record.model_kind)
+}
+
+/// Collect the rows of `inputs` (spec files or results folders); specs' units are looked up
+/// under `results_root`.
+pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, ReportError> {
+    let mut c = Collected::default();
+    // Folds found by scanning folders, grouped by (spec name, point).
+    let mut scanned: BTreeMap<(String, String), Vec<FoldResult>> = BTreeMap::new();
+    for input in inputs {
+        if !input.exists() {
+            return Err(ReportError::Input { path: input.clone(), msg: "no such file or folder".into() });
+        }
+        if input.is_dir() {
+            for json in scan(input)? {
+                match load_fold(&json) {
+                    Ok(f) => scanned.entry((f.record.spec_name.clone(), f.record.point.clone())).or_default().push(f),
+                    Err(e) => c.missing.push(format!("unreadable: {e}")),
+                }
+            }
+        } else {
+            let spec = crate::spec::load(input).map_err(|e| ReportError::Input { path: input.clone(), msg: e.to_string() })?;
+            if spec.points.len() > 1 || spec.points.iter().any(|p| !p.label.is_empty()) {
+                c.has_sweep = true;
+            }
+            let dir = results_root.join(&spec.name);
+            let jsons = if dir.is_dir() { scan(&dir)? } else { Vec::new() };
+            let mut found: Vec<FoldResult> = Vec::new();
+            for json in jsons {
+                match load_fold(&json) {
+                    Ok(f) => found.push(f),
+                    Err(e) => c.missing.push(format!("unreadable: {e}")),
+                }
+            }
+            for point in &spec.points {
+                let want = identity(&point.spec.to_json());
+                let mut folds: Vec<FoldResult> = Vec::new();
+                for f in found.iter().filter(|f| f.record.spec_name == spec.name && f.record.point == point.label) {
+                    if identity(&f.record.spec) != want {
+                        c.missing.push(format!(
+                            "stale: {} fold {} (hash {}) was run with another version of the spec; rerun `bedpose run {}`",
+                            spec.name,
+                            f.record.fold_id,
+                            f.record.hash,
+                            input.display()
+                        ));
+                        continue;
+                    }
+                    if folds.iter().any(|g| g.record.fold_id == f.record.fold_id) {
+                        continue;
+                    }
+                    folds.push(f.clone());
+                }
+                folds.sort_by(|a, b| a.record.fold_id.cmp(&b.record.fold_id));
+                if folds.is_empty() {
+                    let what = if point.label.is_empty() { spec.name.clone() } else { format!("{} [{}]", spec.name, point.label) };
+                    c.missing.push(format!("not run: {what} (no cached fold under {}; run `bedpose run {}`)", dir.display(), input.display()));
+                }
+                let method = Method::from_spec(&point.spec.to_json(), "");
+                c.rows.push(Row { spec_name: spec.name.clone(), point: point.label.clone(), spec_path: Some(input.clone()), method, folds });
+            }
+        }
+    }
+    for ((spec_name, point), mut folds) in scanned {
+        if !point.is_empty() {
+            c.has_sweep = true;
+        }
+        folds.sort_by(|a, b| a.record.fold_id.cmp(&b.record.fold_id).then(a.record.hash.cmp(&b.record.hash)));
+        folds.dedup_by(|b, a| a.record.fold_id == b.record.fold_id);
+        if c.rows.iter().any(|r| r.spec_name == spec_name && r.point == point) {
+            continue;
+        }
+        let method = folds.first().and_then(method_of);
+        c.rows.push(Row { spec_name, point, spec_path: None, method, folds });
+    }
+    Ok(c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::tests::{record, table};
+
+    fn write(dir: &Path, spec_name: &str, point: &str, fold: &str, kind: &str) {
+        let mut r = record(fold);
+        r.spec_name = spec_name.into();
+        r.point = point.into();
+        r.model_kind = kind.into();
+        r.spec = serde_json::json!({"model": {"kind": kind}});
+        let d = dir.join(spec_name).join("hash");
+        std::fs::create_dir_all(&d).unwrap();
+        table(1.0, 2, &["supine"]).write_parquet(&d.join(format!("fold-{fold}.parquet"))).unwrap();
+        r.write(&d.join(format!("fold-{fold}.json"))).unwrap();
+    }
+
+    #[test]
+    fn scans_folders_into_sorted_rows() {
+        let tmp = tempfile::tempdir().unwrap();
+        write(tmp.path(), "b", "", "p10", "ridge");
+        write(tmp.path(), "b", "", "p09", "ridge");
+        write(tmp.path(), "a", "", "p09", "knn");
+        let c = collect(&[tmp.path().to_path_buf()], tmp.path()).unwrap();
+        assert_eq!(c.rows.len(), 2);
+        assert_eq!(c.rows[0].spec_name, "a");
+        assert_eq!(c.rows[0].method, Some(Method::Knn));
+        assert_eq!(c.rows[1].fold_ids(), vec!["p09", "p10"]);
+        assert!(!c.has_sweep);
+        assert_eq!(c.n_folds(), 3);
+    }
+
+    #[test]
+    fn missing_parquet_is_reported_not_fatal() {
+        let tmp = tempfile::tempdir().unwrap();
+        write(tmp.path(), "a", "", "p09", "knn");
+        std::fs::remove_file(tmp.path().join("a/hash/fold-p09.parquet")).unwrap();
+        let c = collect(&[tmp.path().to_path_buf()], tmp.path()).unwrap();
+        assert_eq!(c.n_folds(), 0);
+        assert_eq!(c.missing.len(), 1);
+        assert!(c.missing[0].contains("Parquet"), "{:?}", c.missing);
+    }
+
+    #[test]
+    fn nonexistent_input_is_an_input_error() {
+        let e = collect(&[PathBuf::from("/no/such/place")], Path::new("results")).unwrap_err();
+        assert!(e.is_input());
+    }
+}

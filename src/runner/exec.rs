@@ -1,0 +1,565 @@
+//! Execution (issue 4): runs the planned units that are not cached. Units run in parallel
+//! (`min(jobs, pending)` at once, each in its own rayon pool of `max(1, cores / running)` threads
+//! so that a model's nested rayon stays inside its share); one unit's failure (error or panic) is
+//! reported and the others go on. Each unit is locked ([`super::lock`]), computes in its
+//! `<hash>.partial/` work folder (checkpoints survive an interruption and are reused), writes its
+//! Parquet and JSON there and is renamed into `<hash>/` at the end: a result folder is whole or
+//! absent. SIGINT sets a flag that `Progress::cancelled` reports; a cancelled unit writes nothing.
+//! A second SIGINT exits at once (130).
+//!
+//! Stages (`PoseModel::stage`, the kinematic pre-training) run once on the design participants
+//! before the folds that need them, cached in `results/_stages/<name>-<hash>/` the same way.
+//! Simulated datasets are materialised once into `data/sim-<hash>/` (or `$BEDPOSE_DATA_DIR`).
+
+use super::lock::{lock_wait, Holder};
+use super::plan::{plan_specs, sibling, DataRef, DataSource, PlannedStage, PlannedUnit};
+use super::store::{PredictionTable, Showcase, UnitRecord};
+use super::RunnerError;
+use crate::data::{Dataset, FrameFilter, Frames, Posture, Subset, N_MARKERS};
+use crate::models::{FoldInput, FoldOutput, ModelContext, Progress};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// How to run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Units at once; 0 = all cores.
+    pub jobs: usize,
+    pub results_root: PathBuf,
+    /// Run exactly this unit (hash or unique prefix), cached or not.
+    pub only_unit: Option<String>,
+    /// No progress output at all.
+    pub quiet: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self { jobs: 0, results_root: PathBuf::from("results"), only_unit: None, quiet: false }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum UnitStatus {
+    /// Computed and written now.
+    Done,
+    /// Found complete in the cache (nothing done).
+    Cached,
+    Failed(String),
+    /// Stopped by SIGINT (or never started because of it); nothing written.
+    Interrupted,
+}
+
+#[derive(Clone, Debug)]
+pub struct UnitOutcome {
+    pub hash: String,
+    pub spec_name: String,
+    pub point_label: String,
+    pub fold_id: String,
+    pub dir: PathBuf,
+    pub status: UnitStatus,
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct RunSummary {
+    pub outcomes: Vec<UnitOutcome>,
+    pub interrupted: bool,
+}
+
+impl RunSummary {
+    fn count(&self, f: impl Fn(&UnitStatus) -> bool) -> usize {
+        self.outcomes.iter().filter(|o| f(&o.status)).count()
+    }
+    pub fn n_done(&self) -> usize {
+        self.count(|s| *s == UnitStatus::Done)
+    }
+    pub fn n_cached(&self) -> usize {
+        self.count(|s| *s == UnitStatus::Cached)
+    }
+    pub fn n_failed(&self) -> usize {
+        self.count(|s| matches!(s, UnitStatus::Failed(_)))
+    }
+    pub fn n_interrupted(&self) -> usize {
+        self.count(|s| *s == UnitStatus::Interrupted)
+    }
+    /// Every unit is done or cached.
+    pub fn all_ok(&self) -> bool {
+        self.n_failed() == 0 && self.n_interrupted() == 0 && !self.interrupted
+    }
+}
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    if INTERRUPTED.swap(true, Ordering::SeqCst) {
+        // SAFETY: _exit is async-signal-safe.
+        unsafe { libc::_exit(130) }
+    }
+}
+
+/// Route SIGINT and SIGTERM to the cancellation flag (once per process).
+pub fn install_signal_handler() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // SAFETY: the handler only touches an atomic and calls _exit.
+        unsafe {
+            libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+            libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+        }
+    });
+}
+
+/// Has SIGINT been received?
+pub fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::SeqCst)
+}
+
+/// Where progress goes: bars on a terminal, log lines otherwise, nothing when quiet.
+pub struct Reporter {
+    multi: Option<MultiProgress>,
+    quiet: bool,
+}
+
+impl Reporter {
+    pub fn new(quiet: bool) -> Self {
+        let multi = (!quiet && std::io::stderr().is_terminal()).then(MultiProgress::new);
+        Self { multi, quiet }
+    }
+    pub fn log(&self, msg: &str) {
+        if self.quiet {
+            return;
+        }
+        match &self.multi {
+            Some(m) => {
+                let _ = m.println(msg);
+            }
+            None => eprintln!("{msg}"),
+        }
+    }
+    fn bar(&self, label: &str) -> Option<ProgressBar> {
+        let m = self.multi.as_ref()?;
+        let b = m.add(ProgressBar::new(1));
+        let style = ProgressStyle::with_template("{prefix} {msg:>12} [{bar:30}] {pos}/{len} {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar());
+        b.set_style(style.progress_chars("=> "));
+        b.set_prefix(label.to_string());
+        Some(b)
+    }
+}
+
+/// `models::Progress` for one unit: a bar or log lines, and the SIGINT flag.
+pub struct UnitProgress<'a> {
+    bar: Option<ProgressBar>,
+    label: String,
+    rep: &'a Reporter,
+}
+
+impl Progress for UnitProgress<'_> {
+    fn phase(&self, name: &str, len: u64) {
+        match &self.bar {
+            Some(b) => {
+                b.set_length(len.max(1));
+                b.set_position(0);
+                b.set_message(name.to_string());
+            }
+            None => self.rep.log(&format!("{}: {name}", self.label)),
+        }
+    }
+    fn inc(&self, n: u64) {
+        if let Some(b) = &self.bar {
+            b.inc(n);
+        }
+    }
+    fn cancelled(&self) -> bool {
+        interrupted()
+    }
+}
+
+fn unit_label(u: &PlannedUnit) -> String {
+    let point = if u.point_label.is_empty() { String::new() } else { format!(" [{}]", u.point_label) };
+    format!("{}{} fold {} ({})", u.spec_name, point, u.fold_id, u.hash)
+}
+
+fn holder_msg(what: &str, h: &Holder) -> String {
+    format!("{what}: locked by pid {} on {}; waiting", h.pid, if h.host.is_empty() { "?" } else { &h.host })
+}
+
+/// Make sure a unit's dataset is on disk (simulating it once, under a lock) and load it.
+pub fn ensure_dataset(d: &DataRef, rep: &Reporter) -> Result<Dataset, String> {
+    if let DataSource::Simulated(params) = &d.source {
+        if !d.dir.join("manifest.toml").is_file() {
+            let lock = lock_wait(&sibling(&d.dir, ".lock"), &|h| rep.log(&holder_msg(&d.dir.display().to_string(), h)), &interrupted)
+                .map_err(|e| format!("{}: {e}", d.dir.display()))?
+                .ok_or("interrupted")?;
+            if !d.dir.join("manifest.toml").is_file() {
+                rep.log(&format!("simulating {} (preset {}) into {}", &d.hash[..16.min(d.hash.len())], params.preset, d.dir.display()));
+                let (m, data) = crate::sim::simulate(params).map_err(|e| e.to_string())?;
+                if interrupted() {
+                    return Err("interrupted".into());
+                }
+                Dataset::write(&d.dir, &m, &data, false).map_err(|e| e.to_string())?;
+            }
+            drop(lock);
+        }
+    }
+    let ds = Dataset::load(&d.dir).map_err(|e| e.to_string())?;
+    if let DataSource::Folder = d.source {
+        if ds.manifest.content_hash() != d.hash {
+            return Err(format!("{}: the dataset changed since it was planned", d.dir.display()));
+        }
+    }
+    Ok(ds)
+}
+
+/// Deterministic showcase frames: 2 supine and 2 seated main-set frames, 1 leg-in-air frame.
+pub fn pick_showcase(test: &Frames) -> Vec<usize> {
+    let mut out = Vec::new();
+    let cats: [(&dyn Fn(usize) -> bool, usize); 3] = [
+        (&|i| test.subset[i] == Subset::Main as u8 && test.posture[i] == Posture::Supine as u8, 2),
+        (&|i| test.subset[i] == Subset::Main as u8 && test.posture[i] == Posture::Seated as u8, 2),
+        (&|i| test.subset[i] == Subset::LegAir as u8, 1),
+    ];
+    for (pred, n) in cats {
+        let idx: Vec<usize> = (0..test.len()).filter(|&i| pred(i)).collect();
+        for k in 0..n.min(idx.len()) {
+            let i = idx[idx.len() * (k + 1) / (n + 1)];
+            if !out.contains(&i) {
+                out.push(i);
+            }
+        }
+    }
+    out
+}
+
+fn showcases(test: &Frames, out: &FoldOutput, picks: &[usize], ds: &Dataset) -> Vec<Showcase> {
+    let (rows, cols) = (test.pressure.shape()[1], test.pressure.shape()[2]);
+    picks
+        .iter()
+        .map(|&i| {
+            let xyz = |a: &ndarray::Array3<f32>, j: usize, scale: f32| [a[[i, j, 0]] * scale, a[[i, j, 1]] * scale, a[[i, j, 2]] * scale];
+            let (extra_joint_names, extra_pred_mm) = match &out.extra_joints {
+                Some((names, a)) => (names.clone(), (0..a.shape()[1]).map(|j| xyz(a, j, 1.0)).collect()),
+                None => (Vec::new(), Vec::new()),
+            };
+            Showcase {
+                participant: test.participant[i],
+                frame: test.frame_index[i],
+                posture: Posture::from_code(test.posture[i]).map(|p| p.name()).unwrap_or("unknown").to_string(),
+                motion: ds.manifest.motion_name(test.motion[i]).to_string(),
+                pressure: test.pressure.index_axis(ndarray::Axis(0), i).iter().copied().collect(),
+                rows,
+                cols,
+                gt_mm: (0..N_MARKERS).map(|j| xyz(&test.markers_m, j, 1000.0)).collect(),
+                pred_mm: (0..N_MARKERS).map(|j| xyz(&out.pred_mm, j, 1.0)).collect(),
+                extra_joint_names,
+                extra_pred_mm,
+                mc: out.mc_samples.iter().find(|m| m.test_index == i).cloned(),
+            }
+        })
+        .collect()
+}
+
+fn check_output(out: &FoldOutput, n: usize) -> Result<(), String> {
+    if out.pred_mm.shape() != [n, N_MARKERS, 3] {
+        return Err(format!("the model returned predictions of shape {:?}, expected [{n}, {N_MARKERS}, 3]", out.pred_mm.shape()));
+    }
+    if let Some(s) = &out.std_mm {
+        if s.shape() != [n, N_MARKERS] {
+            return Err(format!("the model returned std_mm of shape {:?}, expected [{n}, {N_MARKERS}]", s.shape()));
+        }
+    }
+    if let Some((names, a)) = &out.extra_joints {
+        if a.shape() != [n, names.len(), 3] {
+            return Err(format!("the model returned extra joints of shape {:?}, expected [{n}, {}, 3]", a.shape(), names.len()));
+        }
+    }
+    if out.pred_mm.iter().any(|v| !v.is_finite()) {
+        return Err("the model returned non-finite predictions".into());
+    }
+    Ok(())
+}
+
+fn panic_msg(p: Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned()).unwrap_or_else(|| "panic".into())
+}
+
+/// Move a finished work folder into place: `dir` appears whole.
+fn publish(partial: &Path, dir: &Path) -> Result<(), String> {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::rename(partial, dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    if let Some(parent) = dir.parent() {
+        if let Ok(f) = std::fs::File::open(parent) {
+            let _ = f.sync_all();
+        }
+    }
+    Ok(())
+}
+
+fn pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| format!("cannot start a thread pool: {e}"))
+}
+
+/// Run a stage once (locked, atomic); Ok when its folder is complete.
+fn run_stage(st: &PlannedStage, u: &PlannedUnit, ds: &Dataset, threads: usize, rep: &Reporter) -> Result<(), String> {
+    let label = format!("stage {} ({})", st.spec.name, st.hash);
+    let Some(_lock) = lock_wait(&sibling(&st.dir, ".lock"), &|h| rep.log(&holder_msg(&label, h)), &interrupted).map_err(|e| e.to_string())? else {
+        return Err("interrupted".into());
+    };
+    if st.dir.join("stage.json").is_file() {
+        return Ok(());
+    }
+    let partial = sibling(&st.dir, ".partial");
+    std::fs::create_dir_all(&partial).map_err(|e| format!("{}: {e}", partial.display()))?;
+    let frames = Frames::gather(ds, &st.participants, FrameFilter { stride: u.spec.data.train_stride, main: true, uncertainty_sets: false })?;
+    let model = u.spec.model.build();
+    let progress = UnitProgress { bar: rep.bar(&label), label: label.clone(), rep };
+    let ctx = ModelContext {
+        seed: u.spec.seed,
+        mat: &ds.manifest.mat,
+        augment: &u.spec.augment,
+        train: &u.spec.train,
+        work_dir: &partial,
+        threads,
+        progress: &progress,
+        stage_dir: None,
+        showcase: &[],
+    };
+    rep.log(&format!("{label}: start on participants {:?} ({} frames)", st.participants, frames.len()));
+    let t0 = Instant::now();
+    let started = super::provenance::utc_now();
+    let pool = pool(threads)?;
+    let res = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| pool.install(|| model.run_stage(&frames, &ctx)))).map_err(panic_msg)?;
+    if let Some(b) = &progress.bar {
+        b.finish_and_clear();
+    }
+    if interrupted() {
+        return Err("interrupted".into());
+    }
+    let info = res.map_err(|e| e.to_string())?;
+    let rec = serde_json::json!({
+        "name": st.spec.name,
+        "hash": st.hash,
+        "identity": st.spec.identity,
+        "participants": st.participants,
+        "n_frames": frames.len(),
+        "info": info,
+        "provenance": super::provenance::collect(threads, started, t0.elapsed().as_secs_f64()),
+    });
+    let text = serde_json::to_string_pretty(&rec).map_err(|e| e.to_string())?;
+    super::store::write_atomic(&partial.join("stage.json"), text.as_bytes()).map_err(|e| e.to_string())?;
+    publish(&partial, &st.dir)?;
+    rep.log(&format!("{label}: done in {:.1} s", t0.elapsed().as_secs_f64()));
+    Ok(())
+}
+
+/// Run one unit (locked, atomic).
+fn run_unit(u: &PlannedUnit, ds: &Dataset, stage_dir: Option<&Path>, threads: usize, rep: &Reporter) -> UnitStatus {
+    let label = unit_label(u);
+    if interrupted() {
+        return UnitStatus::Interrupted;
+    }
+    let lock = match lock_wait(&u.lock_path(), &|h| rep.log(&holder_msg(&label, h)), &interrupted) {
+        Ok(Some(g)) => g,
+        Ok(None) => return UnitStatus::Interrupted,
+        Err(e) => return UnitStatus::Failed(format!("{}: {e}", u.lock_path().display())),
+    };
+    if u.is_cached() {
+        return UnitStatus::Cached;
+    }
+    let status = match compute_unit(u, ds, stage_dir, threads, rep, &label) {
+        Ok(()) => UnitStatus::Done,
+        Err(_) if interrupted() => UnitStatus::Interrupted,
+        Err(e) => UnitStatus::Failed(e),
+    };
+    drop(lock);
+    status
+}
+
+fn compute_unit(u: &PlannedUnit, ds: &Dataset, stage_dir: Option<&Path>, threads: usize, rep: &Reporter, label: &str) -> Result<(), String> {
+    let partial = u.partial_dir();
+    std::fs::create_dir_all(&partial).map_err(|e| format!("{}: {e}", partial.display()))?;
+    let train = Frames::gather(ds, &u.train, FrameFilter { stride: u.spec.data.train_stride, main: true, uncertainty_sets: false })?;
+    let test = Frames::gather(ds, &u.test, FrameFilter { stride: u.spec.data.test_stride, main: true, uncertainty_sets: true })?;
+    if train.is_empty() || test.is_empty() {
+        return Err(format!("empty fold: {} training and {} test frames", train.len(), test.len()));
+    }
+    let picks = pick_showcase(&test);
+    let model = u.spec.model.build();
+    let progress = UnitProgress { bar: rep.bar(label), label: label.to_string(), rep };
+    let ctx = ModelContext {
+        seed: u.spec.seed,
+        mat: &ds.manifest.mat,
+        augment: &u.spec.augment,
+        train: &u.spec.train,
+        work_dir: &partial,
+        threads,
+        progress: &progress,
+        stage_dir,
+        showcase: &picks,
+    };
+    if progress.bar.is_none() {
+        rep.log(&format!("{label}: start ({} train, {} test frames, {threads} threads)", train.len(), test.len()));
+    }
+    let started = super::provenance::utc_now();
+    let t0 = Instant::now();
+    let pool = pool(threads)?;
+    let res = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| pool.install(|| model.run_fold(&FoldInput { train: &train, test: &test }, &ctx))));
+    if let Some(b) = &progress.bar {
+        b.finish_and_clear();
+    }
+    let out = res.map_err(|p| format!("the model panicked: {}", panic_msg(p)))?.map_err(|e| e.to_string())?;
+    test_delay();
+    if interrupted() {
+        return Err("interrupted".into());
+    }
+    check_output(&out, test.len())?;
+    let wall = t0.elapsed().as_secs_f64();
+    let table = PredictionTable::from_output(&test, &out, &ds.manifest);
+    let record = UnitRecord {
+        hash: u.hash.clone(),
+        spec_name: u.spec_name.clone(),
+        point: u.point_label.clone(),
+        fold_id: u.fold_id.clone(),
+        model_kind: u.spec.model.kind().to_string(),
+        profile: u.spec.profile.clone(),
+        description: u.spec.description.clone(),
+        train_participants: u.train.clone(),
+        test_participants: u.test.clone(),
+        n_train_frames: train.len(),
+        n_test_frames: test.len(),
+        epochs: (!out.loss_curve.is_empty()).then_some(out.loss_curve.len()),
+        seed: u.spec.seed,
+        dataset_hash: u.data.hash.clone(),
+        dataset_kind: u.data.kind().to_string(),
+        dataset_source: ds.manifest.source.clone(),
+        code_version: super::code_version(),
+        spec: u.spec.to_json(),
+        provenance: super::provenance::collect(threads, started, wall),
+        loss_curve: out.loss_curve.clone(),
+        info: out.info.clone(),
+        showcase: showcases(&test, &out, &picks, ds),
+    };
+    table.write_parquet(&partial.join(format!("fold-{}.parquet", u.fold_id))).map_err(|e| e.to_string())?;
+    record.write(&partial.join(format!("fold-{}.json", u.fold_id))).map_err(|e| e.to_string())?;
+    publish(&partial, &u.dir)?;
+    let mpjpe = if table.is_empty() { f64::NAN } else { table.error_mm.iter().sum::<f64>() / table.len() as f64 };
+    rep.log(&format!("{label}: done in {wall:.1} s, MPJPE {mpjpe:.1} mm"));
+    Ok(())
+}
+
+/// Testing hook: `BEDPOSE_TEST_DELAY_MS` makes each unit wait that long (watching for SIGINT)
+/// between computing and writing, so the end-to-end tests can interrupt or kill a run mid-unit.
+fn test_delay() {
+    let Some(ms) = std::env::var("BEDPOSE_TEST_DELAY_MS").ok().and_then(|v| v.parse::<u64>().ok()) else { return };
+    let t0 = Instant::now();
+    while t0.elapsed().as_millis() < ms as u128 && !interrupted() {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+fn outcome(u: &PlannedUnit, status: UnitStatus, seconds: f64) -> UnitOutcome {
+    UnitOutcome { hash: u.hash.clone(), spec_name: u.spec_name.clone(), point_label: u.point_label.clone(), fold_id: u.fold_id.clone(), dir: u.dir.clone(), status, seconds }
+}
+
+/// Plan `spec_paths` and run every unit that is not cached (or exactly `opts.only_unit`).
+/// Bad input (specs, datasets, an unknown unit) is an `Err`; failures of units are in the summary.
+pub fn run_specs(spec_paths: &[PathBuf], opts: &RunOptions) -> Result<RunSummary, RunnerError> {
+    install_signal_handler();
+    let units = plan_specs(spec_paths, &opts.results_root)?;
+    let selected: Vec<PlannedUnit> = match &opts.only_unit {
+        Some(h) => vec![super::plan::find_unit(&units, h)?.clone()],
+        None => units,
+    };
+    let rep = Reporter::new(opts.quiet);
+    run_units(&selected, opts, &rep)
+}
+
+/// Run planned units (see [`run_specs`]).
+pub fn run_units(units: &[PlannedUnit], opts: &RunOptions, rep: &Reporter) -> Result<RunSummary, RunnerError> {
+    install_signal_handler();
+    let mut slots: Vec<Option<UnitOutcome>> = vec![None; units.len()];
+    let mut pending: Vec<usize> = Vec::new();
+    for (i, u) in units.iter().enumerate() {
+        if u.is_cached() {
+            rep.log(&format!("{}: cached", unit_label(u)));
+            slots[i] = Some(outcome(u, UnitStatus::Cached, 0.0));
+        } else {
+            pending.push(i);
+        }
+    }
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let jobs = if opts.jobs == 0 { cores } else { opts.jobs };
+    let running = jobs.min(pending.len()).max(1);
+    let threads = (cores / running).max(1);
+
+    // Datasets, once each (BTreeMap: deterministic order).
+    let mut datasets: BTreeMap<PathBuf, Result<Arc<Dataset>, String>> = BTreeMap::new();
+    for &i in &pending {
+        let d = &units[i].data;
+        if !datasets.contains_key(&d.dir) {
+            let r = ensure_dataset(d, rep).map(Arc::new);
+            if let Err(e) = &r {
+                rep.log(&format!("dataset {}: {e}", d.dir.display()));
+            }
+            datasets.insert(d.dir.clone(), r);
+        }
+    }
+    // Stages, once each, before the folds that need them.
+    let mut stages: BTreeMap<PathBuf, Result<(), String>> = BTreeMap::new();
+    for &i in &pending {
+        let u = &units[i];
+        let Some(st) = &u.stage else { continue };
+        if stages.contains_key(&st.dir) {
+            continue;
+        }
+        let r = match datasets.get(&u.data.dir) {
+            Some(Ok(ds)) => run_stage(st, u, ds, cores, rep),
+            Some(Err(e)) => Err(e.clone()),
+            None => Err("dataset missing".into()),
+        };
+        if let Err(e) = &r {
+            rep.log(&format!("stage {} ({}): failed: {e}", st.spec.name, st.hash));
+        }
+        stages.insert(st.dir.clone(), r);
+    }
+
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<(usize, UnitStatus, f64)>> = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..running {
+            s.spawn(|| loop {
+                let k = next.fetch_add(1, Ordering::SeqCst);
+                let Some(&i) = pending.get(k) else { break };
+                let u = &units[i];
+                let t0 = Instant::now();
+                let status = match (datasets.get(&u.data.dir), u.stage.as_ref().map(|st| (st, stages.get(&st.dir)))) {
+                    (Some(Err(e)), _) => UnitStatus::Failed(format!("dataset: {e}")),
+                    (_, Some((_, Some(Err(e))))) if e == "interrupted" => UnitStatus::Interrupted,
+                    (_, Some((_, Some(Err(e))))) => UnitStatus::Failed(format!("stage: {e}")),
+                    (Some(Ok(ds)), st) => run_unit(u, ds, st.map(|(st, _)| st.dir.as_path()), threads, rep),
+                    (None, _) => UnitStatus::Failed("dataset missing".into()),
+                };
+                match &status {
+                    UnitStatus::Failed(e) => rep.log(&format!("{}: FAILED: {e}", unit_label(u))),
+                    UnitStatus::Interrupted => rep.log(&format!("{}: interrupted (nothing written)", unit_label(u))),
+                    UnitStatus::Cached => rep.log(&format!("{}: cached (finished by another run)", unit_label(u))),
+                    UnitStatus::Done => {}
+                }
+                if let Ok(mut r) = results.lock() {
+                    r.push((i, status, t0.elapsed().as_secs_f64()));
+                }
+            });
+        }
+    });
+    for (i, status, secs) in results.into_inner().unwrap_or_default() {
+        slots[i] = Some(outcome(&units[i], status, secs));
+    }
+    let outcomes: Vec<UnitOutcome> = slots.into_iter().enumerate().map(|(i, o)| o.unwrap_or_else(|| outcome(&units[i], UnitStatus::Interrupted, 0.0))).collect();
+    Ok(RunSummary { outcomes, interrupted: interrupted() })
+}

@@ -1,0 +1,379 @@
+//! Planning (issue 4): spec files → sweep points × folds → units, each with a content hash and a
+//! results folder `results/<spec-name>/<hash>/`; a unit is cached when that folder holds its
+//! `fold-<id>.json` and `fold-<id>.parquet`. Nothing runs and nothing is simulated: the dataset's
+//! identity is the manifest's content hash for a folder and the `SimParams` hash for a simulated
+//! study (whose participants are drawn from the parameters alone).
+//!
+//! The unit hash is sha256 (first 16 hex digits) of the canonical JSON of: the code version
+//! ([`super::code_version`], not the git revision), the dataset hash, the resolved spec without
+//! its cosmetic keys and fold scheme (`ExperimentSpec::identity_json`, which holds the seed), and
+//! the concrete fold (id, train and test participants). Folds follow original-method.md §7.1.
+
+use super::RunnerError;
+use crate::data::{Manifest, Role};
+use crate::models::StageSpec;
+use crate::sim::SimParams;
+use crate::spec::{canonical_json, ExperimentSpec, FoldScheme, SpecError};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+/// Hex digits of a unit or stage hash.
+pub const HASH_LEN: usize = 16;
+
+/// Where a unit's data comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DataSource {
+    /// Simulated on demand into `DataRef::dir` (once; reused when present).
+    Simulated(Box<SimParams>),
+    /// A dataset folder.
+    Folder,
+}
+
+/// A unit's dataset: its folder, its identity hash and how it is made.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DataRef {
+    pub dir: PathBuf,
+    /// `Manifest::content_hash` of a folder, `SimParams::hash` of a simulated study.
+    pub hash: String,
+    pub source: DataSource,
+    /// Participant ids by role (from the manifest or drawn from the simulation parameters).
+    pub design: Vec<u32>,
+    pub cv: Vec<u32>,
+}
+
+impl DataRef {
+    pub fn kind(&self) -> &'static str {
+        match self.source {
+            DataSource::Simulated(_) => "simulated",
+            DataSource::Folder => "recorded",
+        }
+    }
+}
+
+/// A model's stage (kinematic pre-training), cached in `results/_stages/<name>-<hash>/`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlannedStage {
+    pub spec: StageSpec,
+    pub hash: String,
+    pub dir: PathBuf,
+    /// The participants it trains on (the design participants).
+    pub participants: Vec<u32>,
+    pub cached: bool,
+}
+
+/// One unit: a spec point × a fold.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlannedUnit {
+    pub spec_path: PathBuf,
+    pub spec_name: String,
+    pub point_label: String,
+    pub fold_id: String,
+    pub hash: String,
+    /// `results/<spec-name>/<hash>/`
+    pub dir: PathBuf,
+    pub cached: bool,
+    pub spec: crate::spec::ExperimentSpec,
+    pub train: Vec<u32>,
+    pub test: Vec<u32>,
+    pub data: DataRef,
+    pub stage: Option<PlannedStage>,
+}
+
+impl PlannedUnit {
+    pub fn parquet_path(&self) -> PathBuf {
+        self.dir.join(format!("fold-{}.parquet", self.fold_id))
+    }
+    pub fn record_path(&self) -> PathBuf {
+        self.dir.join(format!("fold-{}.json", self.fold_id))
+    }
+    /// The folder that keeps an unfinished unit's checkpoints between runs.
+    pub fn partial_dir(&self) -> PathBuf {
+        sibling(&self.dir, ".partial")
+    }
+    pub fn lock_path(&self) -> PathBuf {
+        sibling(&self.dir, ".lock")
+    }
+    /// Is the unit's folder complete?
+    pub fn is_cached(&self) -> bool {
+        unit_complete(&self.dir, &self.fold_id)
+    }
+}
+
+/// `dir` with `suffix` appended to its last component.
+pub fn sibling(dir: &Path, suffix: &str) -> PathBuf {
+    let mut s = dir.as_os_str().to_os_string();
+    s.push(suffix);
+    PathBuf::from(s)
+}
+
+pub fn unit_complete(dir: &Path, fold_id: &str) -> bool {
+    dir.join(format!("fold-{fold_id}.json")).is_file() && dir.join(format!("fold-{fold_id}.parquet")).is_file()
+}
+
+/// sha256 of the canonical JSON of `v`, first [`HASH_LEN`] hex digits.
+pub fn short_hash(v: &serde_json::Value) -> String {
+    use sha2::{Digest, Sha256};
+    let h = hex::encode(Sha256::digest(canonical_json(v).as_bytes()));
+    h[..HASH_LEN].to_string()
+}
+
+/// Where simulated studies are materialised: `$BEDPOSE_DATA_DIR`, else `data/` under the
+/// working directory.
+pub fn data_root() -> PathBuf {
+    std::env::var_os("BEDPOSE_DATA_DIR").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("data"))
+}
+
+/// Resolve a point's `[data]` without simulating anything.
+pub fn resolve_data(spec: &ExperimentSpec, spec_path: &Path) -> Result<DataRef, RunnerError> {
+    if let Some(t) = &spec.data.simulate {
+        let params = SimParams::from_table(t).map_err(|e| match e {
+            crate::sim::SimError::Param { key, msg } => {
+                let key = if key.is_empty() { "data.simulate".to_string() } else { format!("data.simulate.{key}") };
+                RunnerError::Spec(SpecError::key(spec_path, key, msg))
+            }
+            other => RunnerError::Spec(SpecError::key(spec_path, "data.simulate", other.to_string())),
+        })?;
+        let hash = params.hash();
+        let who = crate::sim::study::draw_participants(&params);
+        let ids = |r: Role| who.iter().filter(|w| w.role == r).map(|w| w.id).collect::<Vec<u32>>();
+        let (design, cv) = (ids(Role::Design), ids(Role::Cv));
+        let dir = data_root().join(format!("sim-{}", &hash[..HASH_LEN.min(hash.len())]));
+        Ok(DataRef { dir, hash, source: DataSource::Simulated(Box::new(params)), design, cv })
+    } else if let Some(dir) = &spec.data.dataset {
+        let manifest = Manifest::read(dir).map_err(|e| RunnerError::Data { path: spec_path.to_path_buf(), msg: format!("key `data.dataset`: {e}") })?;
+        Ok(DataRef {
+            dir: dir.clone(),
+            hash: manifest.content_hash(),
+            source: DataSource::Folder,
+            design: manifest.ids_with_role(Role::Design),
+            cv: manifest.ids_with_role(Role::Cv),
+        })
+    } else {
+        Err(RunnerError::Spec(SpecError::key(spec_path, "data", "give one of `simulate` and `dataset`")))
+    }
+}
+
+/// A concrete fold: id, training and test participants.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fold {
+    pub id: String,
+    pub train: Vec<u32>,
+    pub test: Vec<u32>,
+}
+
+/// The folds of a point on its dataset (original-method.md §7.1), checked against the dataset.
+pub fn folds_of(spec: &ExperimentSpec, data: &DataRef, spec_path: &Path) -> Result<Vec<Fold>, RunnerError> {
+    let bad = |key: &str, reason: String| RunnerError::Spec(SpecError::key(spec_path, key, reason));
+    let all: Vec<u32> = data.design.iter().chain(&data.cv).copied().collect();
+    let f = &spec.folds;
+    match f.scheme {
+        FoldScheme::Loso => {
+            if data.cv.len() < 2 {
+                return Err(bad("folds.scheme", format!("loso needs at least 2 cross-validation participants; the dataset has {}", data.cv.len())));
+            }
+            let holdout = match &f.holdout {
+                Some(h) => {
+                    if let Some(p) = h.iter().find(|p| !data.cv.contains(p)) {
+                        return Err(bad("folds.holdout", format!("participant {p} is not a cross-validation participant of the dataset (those are {:?})", data.cv)));
+                    }
+                    h.clone()
+                }
+                None => data.cv.clone(),
+            };
+            Ok(holdout
+                .iter()
+                .map(|&t| Fold { id: format!("p{t}"), train: data.cv.iter().copied().filter(|&p| p != t).collect(), test: vec![t] })
+                .collect())
+        }
+        FoldScheme::Design => {
+            if !data.design.contains(&f.design_test) {
+                return Err(bad("folds.design_test", format!("participant {} is not a design participant of the dataset (those are {:?})", f.design_test, data.design)));
+            }
+            let train: Vec<u32> = data.design.iter().copied().filter(|&p| p != f.design_test).collect();
+            if train.is_empty() {
+                return Err(bad("folds.scheme", "design needs at least 2 design participants".into()));
+            }
+            Ok(vec![Fold { id: format!("design-p{}", f.design_test), train, test: vec![f.design_test] }])
+        }
+        FoldScheme::List => {
+            let mut out = Vec::new();
+            for (i, d) in f.folds.iter().enumerate() {
+                for (what, ids) in [("train", &d.train), ("test", &d.test)] {
+                    if let Some(p) = ids.iter().find(|p| !all.contains(p)) {
+                        return Err(bad(&format!("folds.folds[{i}].{what}"), format!("participant {p} is not in the dataset (it has {all:?})")));
+                    }
+                }
+                out.push(Fold { id: d.id.clone(), train: d.train.clone(), test: d.test.clone() });
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// The identity of a unit, for its hash.
+pub fn unit_identity(spec: &ExperimentSpec, data: &DataRef, fold: &Fold) -> serde_json::Value {
+    let mut s = spec.identity_json();
+    if let Some(o) = s.as_object_mut() {
+        o.remove("folds");
+    }
+    json!({
+        "code": super::code_version(),
+        "dataset": data.hash,
+        "spec": s,
+        "fold": { "id": fold.id, "train": fold.train, "test": fold.test },
+    })
+}
+
+/// The stage a point's model needs, if any.
+pub fn plan_stage(spec: &ExperimentSpec, data: &DataRef, results_root: &Path, spec_path: &Path) -> Result<Option<PlannedStage>, RunnerError> {
+    let model = spec.model.build();
+    let Some(stage) = model.stage(&spec.train) else { return Ok(None) };
+    if data.design.is_empty() {
+        return Err(RunnerError::Spec(SpecError::key(spec_path, "model.kind", format!("`{}` needs a stage (`{}`) on the design participants, and the dataset has none", spec.model.kind(), stage.name))));
+    }
+    let id = json!({
+        "code": super::code_version(),
+        "dataset": data.hash,
+        "name": stage.name,
+        "stage": stage.identity,
+        "participants": data.design,
+        "train_stride": spec.data.train_stride,
+        "seed": spec.seed,
+    });
+    let hash = short_hash(&id);
+    let safe: String = stage.name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
+    let dir = results_root.join("_stages").join(format!("{safe}-{hash}"));
+    let cached = dir.join("stage.json").is_file();
+    Ok(Some(PlannedStage { spec: stage, hash, dir, participants: data.design.clone(), cached }))
+}
+
+/// Every unit of `spec_paths` (in file, point, fold order), with hash and cache state.
+/// Everything is checked before anything is returned; nothing runs.
+pub fn plan_specs(spec_paths: &[PathBuf], results_root: &Path) -> Result<Vec<PlannedUnit>, RunnerError> {
+    let mut units: Vec<PlannedUnit> = Vec::new();
+    for path in spec_paths {
+        let file = crate::spec::load(path)?;
+        for point in &file.points {
+            let spec = &point.spec;
+            let data = resolve_data(spec, path)?;
+            let stage = plan_stage(spec, &data, results_root, path)?;
+            for fold in folds_of(spec, &data, path)? {
+                let hash = short_hash(&unit_identity(spec, &data, &fold));
+                let dir = results_root.join(&spec.name).join(&hash);
+                if let Some(other) = units.iter().find(|u| u.dir == dir) {
+                    // The same experiment twice (two files naming the same spec and content).
+                    if other.spec_path == *path {
+                        return Err(RunnerError::Spec(SpecError::key(path, "sweep", format!("two points give the same unit {hash}"))));
+                    }
+                    continue;
+                }
+                let cached = unit_complete(&dir, &fold.id);
+                units.push(PlannedUnit {
+                    spec_path: path.clone(),
+                    spec_name: spec.name.clone(),
+                    point_label: point.label.clone(),
+                    fold_id: fold.id.clone(),
+                    hash,
+                    dir,
+                    cached,
+                    spec: spec.clone(),
+                    train: fold.train.clone(),
+                    test: fold.test.clone(),
+                    data: data.clone(),
+                    stage: stage.clone(),
+                });
+            }
+        }
+    }
+    Ok(units)
+}
+
+/// The unit whose hash is `hash` or starts with it.
+pub fn find_unit<'a>(units: &'a [PlannedUnit], hash: &str) -> Result<&'a PlannedUnit, RunnerError> {
+    let hits: Vec<&PlannedUnit> = units.iter().filter(|u| !hash.is_empty() && u.hash.starts_with(hash)).collect();
+    match hits.as_slice() {
+        [one] => Ok(one),
+        [] => Err(RunnerError::NoSuchUnit(hash.to_string())),
+        many => Err(RunnerError::AmbiguousUnit(hash.to_string(), many.iter().map(|u| u.hash.as_str()).collect::<Vec<_>>().join(", "))),
+    }
+}
+
+/// Single-quote `s` for a POSIX shell.
+pub fn shell_quote(s: &str) -> String {
+    if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:+,@".contains(c)) {
+        return s.to_string();
+    }
+    format!("'{}'", s.replace('\'', "'\\''"))
+}
+
+fn abs(p: &Path) -> PathBuf {
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        std::env::current_dir().map(|d| d.join(p)).unwrap_or_else(|_| p.to_path_buf())
+    }
+}
+
+/// How `plan --emit shell|slurm` calls the binary: the running executable, the working directory
+/// and the results folder, all absolute, so that each line runs anywhere on this machine.
+#[derive(Clone, Debug)]
+pub struct EmitContext {
+    pub exe: PathBuf,
+    pub cwd: PathBuf,
+    pub results_root: PathBuf,
+}
+
+impl EmitContext {
+    pub fn current(results_root: &Path) -> Self {
+        Self {
+            exe: std::env::current_exe().unwrap_or_else(|_| PathBuf::from("bedpose")),
+            cwd: std::env::current_dir().unwrap_or_else(|_| PathBuf::from(".")),
+            results_root: abs(results_root),
+        }
+    }
+    fn command(&self, u: &PlannedUnit) -> String {
+        format!(
+            "cd {} && {} run --results {} --unit {} {}",
+            shell_quote(&self.cwd.to_string_lossy()),
+            shell_quote(&self.exe.to_string_lossy()),
+            shell_quote(&self.results_root.to_string_lossy()),
+            u.hash,
+            shell_quote(&abs(&u.spec_path).to_string_lossy())
+        )
+    }
+}
+
+/// One self-contained `bedpose run --unit <hash> <spec>` line per pending unit (for GNU parallel).
+pub fn emit_shell(units: &[PlannedUnit], ctx: &EmitContext) -> String {
+    units.iter().filter(|u| !u.cached).map(|u| ctx.command(u) + "\n").collect()
+}
+
+/// An sbatch job-array script running each pending unit as one array task.
+pub fn emit_slurm(units: &[PlannedUnit], ctx: &EmitContext) -> String {
+    let pending: Vec<&PlannedUnit> = units.iter().filter(|u| !u.cached).collect();
+    let mut s = String::from("#!/bin/bash\n");
+    s.push_str("# Generated by `bedpose plan --emit slurm`: one array task per pending unit.\n");
+    s.push_str("#SBATCH --job-name=bedpose\n");
+    if pending.is_empty() {
+        s.push_str("# Nothing to do: every unit is cached.\nexit 0\n");
+        return s;
+    }
+    s.push_str(&format!("#SBATCH --array=0-{}\n", pending.len() - 1));
+    s.push_str("#SBATCH --cpus-per-task=4\n#SBATCH --output=bedpose-%A_%a.log\nset -euo pipefail\n");
+    s.push_str("UNITS=(\n");
+    for u in &pending {
+        s.push_str(&format!("  {}\n", u.hash));
+    }
+    s.push_str(")\nSPECS=(\n");
+    for u in &pending {
+        s.push_str(&format!("  {}\n", shell_quote(&abs(&u.spec_path).to_string_lossy())));
+    }
+    s.push_str(")\n");
+    s.push_str(&format!("cd {}\n", shell_quote(&ctx.cwd.to_string_lossy())));
+    s.push_str(&format!(
+        "exec {} run --jobs 1 --results {} --unit \"${{UNITS[$SLURM_ARRAY_TASK_ID]}}\" \"${{SPECS[$SLURM_ARRAY_TASK_ID]}}\"\n",
+        shell_quote(&ctx.exe.to_string_lossy()),
+        shell_quote(&ctx.results_root.to_string_lossy())
+    ));
+    s
+}

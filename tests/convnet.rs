@@ -1,0 +1,69 @@
+//! End-to-end: the Direct and Kinematic ConvNets through the real binary on the `tiny` preset
+//! (1 epoch, few MC passes), then `bedpose predict` on one frame of the trained unit.
+
+use assert_cmd::Command;
+use std::path::{Path, PathBuf};
+
+fn bin() -> Command {
+    Command::cargo_bin("bedpose").expect("binary")
+}
+
+fn find(dir: &Path, pred: &dyn Fn(&Path) -> bool, out: &mut Vec<PathBuf>) {
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        let mut v: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        v.sort();
+        for p in v {
+            if p.is_dir() {
+                find(&p, pred, out);
+            } else if pred(&p) {
+                out.push(p);
+            }
+        }
+    }
+}
+
+fn run_spec(tmp: &Path, data: &Path, name: &str, model: &str) -> PathBuf {
+    let spec = tmp.join(format!("{name}.toml"));
+    let text = format!(
+        "name = \"{name}\"\nseed = 7\n[data]\ndataset = \"{}\"\n[model]\n{model}\n[folds]\nscheme = \"loso\"\nholdout = [4]\n[train]\nepochs = 1\nbatch = 64\nlr = 1e-3\n",
+        data.display()
+    );
+    std::fs::write(&spec, text).unwrap();
+    let results = tmp.join("results");
+    bin().current_dir(tmp).args(["run", "-q", "--jobs", "1", "--results"]).arg(&results).arg(&spec).assert().success();
+    results.join(name)
+}
+
+#[test]
+fn direct_and_kinematic_train_predict_and_serve_a_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    bin().args(["simulate", "--preset", "tiny", "--out"]).arg(&data).assert().success();
+
+    for (name, model) in [
+        ("e2e_direct", "kind = \"direct\"\nmc_passes = 3"),
+        ("e2e_kin", "kind = \"kinematic\"\nlengths = \"constant\"\nmc_passes = 3\n[model.pretrain]\nepochs = 1"),
+    ] {
+        let dir = run_spec(tmp.path(), &data, name, model);
+        let mut pq = Vec::new();
+        find(&dir, &|p| p.extension().is_some_and(|e| e == "parquet"), &mut pq);
+        assert!(!pq.is_empty(), "{name}: no predictions under {}", dir.display());
+        let mut w = Vec::new();
+        find(&dir, &|p| p.file_name().is_some_and(|n| n == "weights.npz"), &mut w);
+        assert_eq!(w.len(), 1, "{name}: trained weights stored once");
+        let unit = w[0].parent().unwrap().to_path_buf();
+        let out = bin().args(["predict", "--unit"]).arg(&unit).args(["--dataset"]).arg(&data).args(["--participant", "4", "--frame", "0", "--passes", "4"]).output().unwrap();
+        assert!(out.status.success(), "{name}: predict failed: {}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+        let pred = v["pred_mm"].as_array().expect("pred_mm");
+        assert_eq!(pred.len(), 10);
+        assert!(v["std_mm"].as_array().unwrap().iter().all(|s| s.as_f64().unwrap() >= 0.0));
+        if name == "e2e_kin" {
+            assert_eq!(v["extra_joint_names"].as_array().unwrap().len(), 8);
+        }
+    }
+    // A bad option fails fast with exit code 2.
+    let spec = tmp.path().join("bad.toml");
+    std::fs::write(&spec, format!("name = \"bad\"\n[data]\ndataset = \"{}\"\n[model]\nkind = \"kinematic\"\nlengths = \"sometimes\"\n", data.display())).unwrap();
+    bin().current_dir(tmp.path()).args(["run", "-q", "--results"]).arg(tmp.path().join("results")).arg(&spec).assert().code(2);
+}

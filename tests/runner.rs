@@ -1,0 +1,282 @@
+//! End-to-end tests of `bedpose plan` and `bedpose run` (issue 4) on the `tiny` simulated preset
+//! (1 design + 3 cross-validation participants: 3 LOSO folds), with the `mean_pose` model.
+//! All tests share one simulated data folder (`BEDPOSE_DATA_DIR`), which also exercises the
+//! dataset lock when tests run in parallel.
+
+use assert_cmd::Command;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+fn data_dir() -> PathBuf {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let d = std::env::temp_dir().join(format!("bedpose-runner-tests-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    })
+    .clone()
+}
+
+fn exe() -> PathBuf {
+    assert_cmd::cargo::cargo_bin("bedpose")
+}
+
+fn bedpose(cwd: &Path) -> Command {
+    let mut c = Command::new(exe());
+    c.current_dir(cwd).env("BEDPOSE_DATA_DIR", data_dir()).env_remove("BEDPOSE_TEST_DELAY_MS");
+    c
+}
+
+fn std_cmd(cwd: &Path, delay_ms: u64) -> std::process::Command {
+    let mut c = std::process::Command::new(exe());
+    c.current_dir(cwd).env("BEDPOSE_DATA_DIR", data_dir()).env("BEDPOSE_TEST_DELAY_MS", delay_ms.to_string());
+    c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped());
+    c
+}
+
+const SPEC: &str = "description = \"test\"\nseed = 7\n[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"mean_pose\"\n";
+
+fn write_spec(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn stdout(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+fn stderr(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// (hash, cached) of each unit, from `plan --emit json`.
+fn plan_json(cwd: &Path, spec: &str) -> Vec<(String, bool, String)> {
+    let out = bedpose(cwd).args(["plan", "--emit", "json", spec]).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    stdout(&out)
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            (v["hash"].as_str().unwrap().to_string(), v["cached"].as_bool().unwrap(), v["fold"].as_str().unwrap().to_string())
+        })
+        .collect()
+}
+
+fn files_under(dir: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    fn walk(d: &Path, base: &Path, out: &mut Vec<String>) {
+        if let Ok(rd) = std::fs::read_dir(d) {
+            for e in rd.flatten() {
+                let p = e.path();
+                out.push(p.strip_prefix(base).unwrap().to_string_lossy().into_owned());
+                if p.is_dir() {
+                    walk(&p, base, out);
+                }
+            }
+        }
+    }
+    walk(dir, dir, &mut out);
+    out.sort();
+    out
+}
+
+#[test]
+fn plan_run_and_second_run_does_nothing() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "mp.toml", SPEC);
+    let out = bedpose(t.path()).args(["plan", "mp.toml"]).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(text.contains("3 units: 0 cached, 3 pending"), "{text}");
+    let units = plan_json(t.path(), "mp.toml");
+    assert_eq!(units.len(), 3);
+    for (h, cached, _) in &units {
+        assert_eq!(h.len(), 16);
+        assert!(h.chars().all(|c| c.is_ascii_hexdigit()));
+        assert!(!cached);
+        assert!(text.contains(h.as_str()), "plan shows the hash");
+    }
+    let folds: Vec<&str> = units.iter().map(|u| u.2.as_str()).collect();
+    assert!(folds.iter().all(|f| f.starts_with('p')) && folds[0] != folds[1] && folds[1] != folds[2], "{folds:?}");
+
+    let out = bedpose(t.path()).args(["run", "--jobs", "2", "mp.toml"]).output().unwrap();
+    assert!(out.status.success(), "stdout {}\nstderr {}", stdout(&out), stderr(&out));
+    assert!(stdout(&out).contains("3 units: 3 run, 0 cached, 0 failed"), "{}", stdout(&out));
+    for (h, _, fold) in &units {
+        let dir = t.path().join("results/mp").join(h);
+        let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(format!("fold-{fold}.json"))).unwrap()).unwrap();
+        assert_eq!(rec["hash"], h.as_str());
+        assert_eq!(rec["fold_id"], fold.as_str());
+        assert_eq!(rec["seed"], 7);
+        assert_eq!(rec["model_kind"], "mean_pose");
+        assert_eq!(rec["dataset_kind"], "simulated");
+        assert!(rec["provenance"]["peak_rss_mb"].as_f64().unwrap() > 0.0);
+        assert!(rec["provenance"]["crate_versions"]["burn"].is_string());
+        let test_p: Vec<u64> = rec["test_participants"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+        let train_p: Vec<u64> = rec["train_participants"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+        assert_eq!(test_p.len(), 1);
+        assert_eq!(train_p.len(), 2, "LOSO trains on the other cv participants only (§7.1)");
+        assert!(!train_p.contains(&test_p[0]));
+        assert!(dir.join(format!("fold-{fold}.parquet")).is_file());
+        assert!(!t.path().join("results/mp").join(format!("{h}.partial")).exists());
+        assert!(!t.path().join("results/mp").join(format!("{h}.lock")).exists());
+    }
+    let before = files_under(&t.path().join("results"));
+    let start = Instant::now();
+    let out = bedpose(t.path()).args(["run", "mp.toml"]).output().unwrap();
+    assert!(out.status.success());
+    assert!(stdout(&out).contains("3 units: 0 run, 3 cached"), "{}", stdout(&out));
+    assert_eq!(files_under(&t.path().join("results")), before, "a cached run writes nothing");
+    eprintln!("cached rerun took {:?}", start.elapsed());
+    assert!(plan_json(t.path(), "mp.toml").iter().all(|u| u.1));
+    // Cosmetic keys do not change the hash; the seed does.
+    write_spec(t.path(), "mp2.toml", &SPEC.replace("\"test\"", "\"other words\""));
+    let h2: Vec<String> = plan_json(t.path(), "mp2.toml").into_iter().map(|u| u.0).collect();
+    assert_eq!(h2, units.iter().map(|u| u.0.clone()).collect::<Vec<_>>());
+    write_spec(t.path(), "mp3.toml", &SPEC.replace("seed = 7", "seed = 8"));
+    let h3: Vec<String> = plan_json(t.path(), "mp3.toml").into_iter().map(|u| u.0).collect();
+    assert!(h3.iter().all(|h| !h2.contains(h)));
+}
+
+#[test]
+fn a_bad_spec_fails_fast_naming_file_key_and_reason() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "bad.toml", &format!("{SPEC}[train]\nepochs = 0\n"));
+    for verb in ["plan", "run"] {
+        let start = Instant::now();
+        let out = bedpose(t.path()).args([verb, "bad.toml"]).output().unwrap();
+        let took = start.elapsed();
+        assert_eq!(out.status.code(), Some(2), "{verb}: {}", stderr(&out));
+        let e = stderr(&out);
+        assert!(e.contains("bad.toml") && e.contains("train.epochs") && e.contains("≥ 1"), "{e}");
+        eprintln!("{verb} of a bad spec took {took:?}");
+        assert!(took < Duration::from_secs(5), "{took:?}");
+    }
+    write_spec(t.path(), "typo.toml", &format!("{SPEC}[folds]\nholdout = [99]\n"));
+    let out = bedpose(t.path()).args(["plan", "typo.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("folds.holdout") && stderr(&out).contains("99"), "{}", stderr(&out));
+    write_spec(t.path(), "sim.toml", &SPEC.replace("preset = \"tiny\"", "preset = \"tiny\", bogus_key = 1"));
+    let out = bedpose(t.path()).args(["plan", "sim.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("data.simulate"), "{}", stderr(&out));
+    let out = bedpose(t.path()).args(["plan", "missing.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn a_sweep_expands_to_the_product() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "sw.toml", &format!("{SPEC}[sweep]\nseed = [1, 2]\n\"data.train_stride\" = [1, 2, 3]\n"));
+    let units = plan_json(t.path(), "sw.toml");
+    assert_eq!(units.len(), 2 * 3 * 3);
+    let mut hashes: Vec<&String> = units.iter().map(|u| &u.0).collect();
+    hashes.sort();
+    hashes.dedup();
+    assert_eq!(hashes.len(), 18);
+    let out = bedpose(t.path()).args(["plan", "sw.toml"]).output().unwrap();
+    assert!(stdout(&out).contains("data.train_stride=2,seed=1"), "{}", stdout(&out));
+}
+
+#[test]
+fn emit_shell_lines_run_one_unit_each() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "sh.toml", SPEC);
+    let out = bedpose(t.path()).args(["plan", "--emit", "shell", "sh.toml"]).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 3, "{text}");
+    let units = plan_json(t.path(), "sh.toml");
+    for (l, u) in lines.iter().zip(&units) {
+        assert!(l.contains(" run --results ") && l.contains(&format!("--unit {}", u.0)) && l.contains("sh.toml"), "{l}");
+    }
+    // Run the second line from elsewhere: it is self-contained.
+    let elsewhere = tempfile::tempdir().unwrap();
+    let status = std::process::Command::new("sh").arg("-c").arg(lines[1]).current_dir(elsewhere.path()).env("BEDPOSE_DATA_DIR", data_dir()).output().unwrap();
+    assert!(status.status.success(), "{}", stderr(&status));
+    let after = plan_json(t.path(), "sh.toml");
+    assert_eq!(after.iter().map(|u| u.1).collect::<Vec<_>>(), [false, true, false]);
+    let out = bedpose(t.path()).args(["plan", "--emit", "shell", "sh.toml"]).output().unwrap();
+    assert_eq!(stdout(&out).lines().count(), 2);
+    let out = bedpose(t.path()).args(["plan", "--emit", "slurm", "sh.toml"]).output().unwrap();
+    let s = stdout(&out);
+    assert!(s.starts_with("#!/bin/bash") && s.contains("#SBATCH --array=0-1") && s.contains(&units[0].0) && !s.contains(&units[1].0), "{s}");
+    // An unknown unit is bad input.
+    let out = bedpose(t.path()).args(["run", "--unit", "ffffffffffffffff", "sh.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn one_failing_unit_does_not_stop_the_others() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "f.toml", SPEC);
+    let units = plan_json(t.path(), "f.toml");
+    std::fs::create_dir_all(t.path().join("results/f")).unwrap();
+    // A file where the unit's work folder must go: that unit cannot run.
+    std::fs::write(t.path().join(format!("results/f/{}.partial", units[0].0)), "in the way").unwrap();
+    let out = bedpose(t.path()).args(["run", "--jobs", "1", "f.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", stdout(&out));
+    assert!(stdout(&out).contains("2 run, 0 cached, 1 failed"), "{}", stdout(&out));
+    assert_eq!(plan_json(t.path(), "f.toml").iter().map(|u| u.1).collect::<Vec<_>>(), [false, true, true]);
+}
+
+fn wait_for(pred: impl Fn() -> bool, secs: u64) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(secs) {
+        if pred() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+fn n_cached(cwd: &Path, spec: &str) -> usize {
+    plan_json(cwd, spec).iter().filter(|u| u.1).count()
+}
+
+#[test]
+fn a_killed_run_resumes_without_redoing_finished_units() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "k.toml", SPEC);
+    let units = plan_json(t.path(), "k.toml");
+    let first = t.path().join("results/k").join(&units[0].0);
+    let mut child = std_cmd(t.path(), 1500).args(["run", "--jobs", "1", "k.toml"]).spawn().unwrap();
+    assert!(wait_for(|| first.is_dir(), 120), "the first unit never finished");
+    std::thread::sleep(Duration::from_millis(200));
+    child.kill().unwrap(); // SIGKILL: no clean-up at all.
+    child.wait().unwrap();
+    let done_before = n_cached(t.path(), "k.toml");
+    assert!((1..3).contains(&done_before), "{done_before}");
+    let stamp = std::fs::metadata(first.join(format!("fold-{}.json", units[0].2))).unwrap().modified().unwrap();
+    // The killed unit left a lock (dead pid) and a work folder; no half result.
+    let out = bedpose(t.path()).args(["run", "--jobs", "1", "k.toml"]).output().unwrap();
+    assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
+    assert!(stdout(&out).contains(&format!("{} run, {} cached", 3 - done_before, done_before)), "{}", stdout(&out));
+    assert_eq!(std::fs::metadata(first.join(format!("fold-{}.json", units[0].2))).unwrap().modified().unwrap(), stamp, "finished unit was redone");
+    let leftovers: Vec<String> = files_under(&t.path().join("results")).into_iter().filter(|f| f.ends_with(".lock") || f.contains(".partial") || f.contains(".tmp")).collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+#[test]
+fn sigint_stops_writes_nothing_half_and_resumes() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "i.toml", SPEC);
+    let units = plan_json(t.path(), "i.toml");
+    let first = t.path().join("results/i").join(&units[0].0);
+    let second_partial = t.path().join("results/i").join(format!("{}.partial", units[1].0));
+    let child = std_cmd(t.path(), 1500).args(["run", "--jobs", "1", "i.toml"]).spawn().unwrap();
+    assert!(wait_for(|| first.is_dir() && second_partial.is_dir(), 120));
+    // SAFETY: sending SIGINT to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}\n{}", stdout(&out), stderr(&out));
+    assert!(stdout(&out).contains("1 run, 0 cached, 0 failed, 2 interrupted"), "{}", stdout(&out));
+    assert_eq!(plan_json(t.path(), "i.toml").iter().map(|u| u.1).collect::<Vec<_>>(), [true, false, false]);
+    assert!(!t.path().join("results/i").join(&units[1].0).exists(), "an interrupted unit is not written");
+    let out = bedpose(t.path()).args(["run", "i.toml"]).output().unwrap();
+    assert!(out.status.success());
+    assert!(stdout(&out).contains("2 run, 1 cached"), "{}", stdout(&out));
+}
+
