@@ -30,7 +30,13 @@ fn run_spec(tmp: &Path, data: &Path, name: &str, model: &str) -> PathBuf {
     );
     std::fs::write(&spec, text).unwrap();
     let results = tmp.join("results");
-    bin().current_dir(tmp).args(["run", "-q", "--jobs", "1", "--results"]).arg(&results).arg(&spec).assert().success();
+    bin()
+        .current_dir(tmp)
+        .args(["run", "-q", "--jobs", "1", "--results"])
+        .arg(&results)
+        .arg(&spec)
+        .assert()
+        .success();
     results.join(name)
 }
 
@@ -38,7 +44,11 @@ fn run_spec(tmp: &Path, data: &Path, name: &str, model: &str) -> PathBuf {
 fn direct_and_kinematic_train_predict_and_serve_a_frame() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
-    bin().args(["simulate", "--preset", "tiny", "--out"]).arg(&data).assert().success();
+    bin()
+        .args(["simulate", "--preset", "tiny", "--out"])
+        .arg(&data)
+        .assert()
+        .success();
 
     for (name, model) in [
         ("e2e_direct", "kind = \"direct\"\nmc_passes = 3"),
@@ -65,5 +75,11 @@ fn direct_and_kinematic_train_predict_and_serve_a_frame() {
     // A bad option fails fast with exit code 2.
     let spec = tmp.path().join("bad.toml");
     std::fs::write(&spec, format!("name = \"bad\"\n[data]\ndataset = \"{}\"\n[model]\nkind = \"kinematic\"\nlengths = \"sometimes\"\n", data.display())).unwrap();
-    bin().current_dir(tmp.path()).args(["run", "-q", "--results"]).arg(tmp.path().join("results")).arg(&spec).assert().code(2);
+    bin()
+        .current_dir(tmp.path())
+        .args(["run", "-q", "--results"])
+        .arg(tmp.path().join("results"))
+        .arg(&spec)
+        .assert()
+        .code(2);
 }

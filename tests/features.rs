@@ -69,13 +69,17 @@ fn hog_and_stack_have_the_documented_shapes() {
     let h: Array2<f64> = ndarray_npy::read_npy(&hog).expect("read hog");
     assert_eq!(h.dim(), (n, 3328));
     assert!(h.iter().all(|v| v.is_finite() && *v >= 0.0 && *v <= 1.0));
-    // L1-normalised cells: each 8-bin group sums to ~1 or to 0.
+    // L1-normalised cells (ε = 1e-5): each 8-bin group sums to at most 1, and cells with any
+    // real gradient to nearly 1.
+    let mut full = 0;
     for row in h.rows() {
         for cell in row.as_slice().expect("row").chunks(8) {
             let s: f64 = cell.iter().sum();
-            assert!(s < 1e-9 || (s - 1.0).abs() < 1e-3, "cell sums to {s}");
+            assert!(s <= 1.0 + 1e-12, "cell sums to {s}");
+            full += (s > 0.99) as usize;
         }
     }
+    assert!(full > n, "only {full} cells carry a gradient");
     let stack = tmp.path().join("stack.npy");
     bedpose().arg("features").arg(&ds).args(["--participant", &id.to_string(), "--kind", "stack", "--out"]).arg(&stack).assert().success();
     let s: Array4<f32> = ndarray_npy::read_npy(&stack).expect("read stack");

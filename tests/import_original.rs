@@ -104,6 +104,14 @@ fn the_library_loads_the_imported_dataset() {
     let p10 = d.participant(10).unwrap();
     assert_eq!(p10.subset.to_vec(), vec![1, 1]);
     assert_eq!(d.manifest.ids_with_role(bedpose::data::Role::Design), vec![2]);
+    // The manifest's sha256 of each p<ID>.npz is that of the file written.
+    for info in &d.manifest.participants {
+        use sha2::{Digest, Sha256};
+        let bytes = std::fs::read(ds.join(format!("p{}.npz", info.id))).unwrap();
+        assert_eq!(info.sha256, hex::encode(Sha256::digest(&bytes)), "p{}.npz", info.id);
+    }
+    // Heights are the pseudoheights of original-method.md §5.5 (P9 = 1.69 m).
+    assert_eq!(d.manifest.participant(9).unwrap().height_m, 1.69);
     // The ceiling value 100 and the last unpadded taxel survive the crop.
     let p2 = d.participant(2).unwrap();
     assert_eq!(p2.pressure[[0, 0, 3]], 100.0);
@@ -213,4 +221,12 @@ fn missing_folder_and_existing_dataset() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
     let o = bedpose().arg("import-original").arg(fixtures().join("good")).arg("--out").arg(&ds).arg("--force").output().unwrap();
     assert!(o.status.success());
+    // A folder that is not a dataset is never overwritten, even with --force.
+    let other = tmp.path().join("other");
+    std::fs::create_dir(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    let o = bedpose().arg("import-original").arg(fixtures().join("good")).arg("--out").arg(&other).arg("--force").output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("is not a dataset"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_to_string(other.join("notes.txt")).unwrap(), "mine");
 }

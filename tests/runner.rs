@@ -112,6 +112,8 @@ fn plan_run_and_second_run_does_nothing() {
         assert_eq!(rec["dataset_kind"], "simulated");
         assert!(rec["provenance"]["peak_rss_mb"].as_f64().unwrap() > 0.0);
         assert!(rec["provenance"]["crate_versions"]["burn"].is_string());
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        assert_eq!(rec["provenance"]["threads"].as_u64().unwrap() as usize, (cores / 2).max(1), "2 units at once share the cores");
         let test_p: Vec<u64> = rec["test_participants"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
         let train_p: Vec<u64> = rec["train_participants"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
         assert_eq!(test_p.len(), 1);
@@ -193,7 +195,7 @@ fn emit_shell_lines_run_one_unit_each() {
     }
     // Run the second line from elsewhere: it is self-contained.
     let elsewhere = tempfile::tempdir().unwrap();
-    let status = std::process::Command::new("sh").arg("-c").arg(lines[1]).current_dir(elsewhere.path()).env("BEDPOSE_DATA_DIR", data_dir()).output().unwrap();
+    let status = std::process::Command::new("sh").arg("-c").arg(lines[1]).current_dir(elsewhere.path()).env_remove("BEDPOSE_DATA_DIR").output().unwrap();
     assert!(status.status.success(), "{}", stderr(&status));
     let after = plan_json(t.path(), "sh.toml");
     assert_eq!(after.iter().map(|u| u.1).collect::<Vec<_>>(), [false, true, false]);
@@ -280,3 +282,84 @@ fn sigint_stops_writes_nothing_half_and_resumes() {
     assert!(stdout(&out).contains("2 run, 1 cached"), "{}", stdout(&out));
 }
 
+
+#[test]
+fn two_concurrent_runs_do_not_corrupt() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "c.toml", SPEC);
+    let a = std_cmd(t.path(), 300).args(["run", "--jobs", "2", "c.toml"]).spawn().unwrap();
+    let b = std_cmd(t.path(), 300).args(["run", "--jobs", "2", "c.toml"]).spawn().unwrap();
+    let (oa, ob) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    assert!(oa.status.success(), "{}\n{}", stdout(&oa), stderr(&oa));
+    assert!(ob.status.success(), "{}\n{}", stdout(&ob), stderr(&ob));
+    let ran = |o: &std::process::Output| -> usize {
+        let s = stdout(o);
+        let line = s.lines().find(|l| l.contains(" run, ")).unwrap().to_string();
+        line.split(": ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap()
+    };
+    assert_eq!(ran(&oa) + ran(&ob), 3, "each unit computed exactly once:\n{}\n{}", stdout(&oa), stdout(&ob));
+    for (h, cached, fold) in plan_json(t.path(), "c.toml") {
+        assert!(cached);
+        let p = t.path().join("results/c").join(&h).join(format!("fold-{fold}.json"));
+        let _: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+    }
+    let leftovers: Vec<String> = files_under(&t.path().join("results")).into_iter().filter(|f| f.ends_with(".lock") || f.contains(".partial")).collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+#[test]
+fn knn_runs_through_the_runner() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "knn.toml", &SPEC.replace("mean_pose", "knn"));
+    let out = bedpose(t.path()).args(["run", "knn.toml"]).output().unwrap();
+    assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
+    assert!(stdout(&out).contains("3 units: 3 run"), "{}", stdout(&out));
+    let out = bedpose(t.path()).args(["run", "knn.toml"]).output().unwrap();
+    assert!(stdout(&out).contains("3 units: 0 run, 3 cached"), "{}", stdout(&out));
+}
+
+#[test]
+fn a_dataset_folder_is_planned_from_its_manifest_and_run() {
+    let t = tempfile::tempdir().unwrap();
+    let out = bedpose(t.path()).args(["simulate", "--preset", "tiny", "--quiet", "--out", "ds"]).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    write_spec(t.path(), "d.toml", "[data]\ndataset = \"ds\"\ntest_stride = 2\n[model]\nkind = \"mean_pose\"\n[folds]\nholdout = [4]\n");
+    let units = plan_json(t.path(), "d.toml");
+    assert_eq!(units.len(), 1);
+    assert_eq!(units[0].2, "p4");
+    let out = bedpose(t.path()).args(["run", "d.toml"]).output().unwrap();
+    assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
+    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(t.path().join(format!("results/d/{}/fold-p4.json", units[0].0))).unwrap()).unwrap();
+    assert_eq!(rec["dataset_kind"], "recorded");
+    assert_eq!(rec["test_participants"], serde_json::json!([4]));
+    // A changed dataset changes every hash.
+    let out = bedpose(t.path()).args(["simulate", "--preset", "tiny", "--quiet", "--seed", "5", "--force", "--out", "ds"]).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let again = plan_json(t.path(), "d.toml");
+    assert_ne!(again[0].0, units[0].0);
+    assert!(!again[0].1);
+    // A missing folder is bad input naming the key.
+    write_spec(t.path(), "m.toml", "[data]\ndataset = \"nowhere\"\n[model]\nkind = \"mean_pose\"\n");
+    let out = bedpose(t.path()).args(["plan", "m.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("m.toml") && stderr(&out).contains("data.dataset"), "{}", stderr(&out));
+}
+
+#[test]
+fn a_stage_runs_once_before_the_folds_that_need_it() {
+    let t = tempfile::tempdir().unwrap();
+    let spec = "seed = 7\n[data]\nsimulate = { preset = \"tiny\" }\ntrain_stride = 8\ntest_stride = 8\n[model]\nkind = \"kinematic\"\nmc_passes = 2\npretrain = { epochs = 1, stride = 16 }\n[train]\nepochs = 1\nbatch = 16\n[folds]\nholdout = [4]\n[sweep]\n\"model.mc_passes\" = [2, 3]\n";
+    write_spec(t.path(), "kin.toml", spec);
+    let out = bedpose(t.path()).args(["plan", "kin.toml"]).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(stdout(&out).matches("stage pretrain").count(), 1, "{}", stdout(&out));
+    assert!(stdout(&out).contains(": pending"), "{}", stdout(&out));
+    let out = bedpose(t.path()).args(["run", "kin.toml"]).output().unwrap();
+    assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
+    assert!(stdout(&out).contains("2 units: 2 run"), "{}", stdout(&out));
+    assert_eq!(stderr(&out).matches(": done in").count(), 3, "one stage and two folds:\n{}", stderr(&out));
+    let stages: Vec<String> = files_under(&t.path().join("results/_stages")).into_iter().filter(|f| f.ends_with("stage.json")).collect();
+    assert_eq!(stages.len(), 1, "{stages:?}");
+    let out = bedpose(t.path()).args(["plan", "kin.toml"]).output().unwrap();
+    assert!(stdout(&out).contains(": cached") && stdout(&out).contains("2 cached, 0 pending"), "{}", stdout(&out));
+}

@@ -4,7 +4,7 @@
 
 use super::CliError;
 use crate::data::import_original::{self, ImportError};
-use crate::data::DataError;
+use crate::data::{DataError, Role};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -38,7 +38,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         args.out.display()
     );
     for p in &imp.manifest.participants {
-        println!("  participant {:>2}  {:?}  {} frames", p.id, p.role, p.frames);
+        println!("  participant {:>2}  {:<6}  {} frames", p.id, match p.role { Role::Design => "design", Role::Cv => "cv" }, p.frames);
     }
     Ok(())
 }

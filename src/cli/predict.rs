@@ -42,38 +42,60 @@ pub struct Args {
 
 fn find_record(unit: &Path) -> Result<PathBuf, CliError> {
     for dir in [Some(unit), unit.parent()].into_iter().flatten() {
-        let Ok(rd) = std::fs::read_dir(dir) else { continue };
+        let Ok(rd) = std::fs::read_dir(dir) else {
+            continue;
+        };
         let mut c: Vec<PathBuf> = rd
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("fold-") && n.ends_with(".json")))
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("fold-") && n.ends_with(".json"))
+            })
             .collect();
         c.sort();
         if c.len() == 1 {
             return Ok(c.remove(0));
         }
         if c.len() > 1 {
-            return Err(CliError::Input(format!("{}: several fold-*.json records; pick one with --record", dir.display())));
+            return Err(CliError::Input(format!(
+                "{}: several fold-*.json records; pick one with --record",
+                dir.display()
+            )));
         }
     }
-    Err(CliError::Input(format!("{}: no fold-*.json record here or in the parent folder; give --record", unit.display())))
+    Err(CliError::Input(format!(
+        "{}: no fold-*.json record here or in the parent folder; give --record",
+        unit.display()
+    )))
 }
 
 pub fn run(a: Args) -> Result<(), CliError> {
     let wpath = a.unit.join(WEIGHTS_FILE);
     if !wpath.exists() {
-        return Err(CliError::Input(format!("{}: no trained weights (is this a ConvNet unit folder?)", wpath.display())));
+        return Err(CliError::Input(format!(
+            "{}: no trained weights (is this a ConvNet unit folder?)",
+            wpath.display()
+        )));
     }
     let rpath = match &a.record {
         Some(r) => r.clone(),
         None => find_record(&a.unit)?,
     };
     let rec = UnitRecord::read(&rpath).map_err(|e| CliError::Input(e.to_string()))?;
-    let model: ModelSpec = serde_json::from_value(rec.spec.get("model").cloned().unwrap_or_default())
-        .map_err(|e| CliError::Input(format!("{}: spec.model: {e}", rpath.display())))?;
+    let model: ModelSpec =
+        serde_json::from_value(rec.spec.get("model").cloned().unwrap_or_default())
+            .map_err(|e| CliError::Input(format!("{}: spec.model: {e}", rpath.display())))?;
     let cfg = match &model {
         ModelSpec::Direct(p) => NetConfig::direct(p),
         ModelSpec::Kinematic(p) => NetConfig::kinematic(p),
-        other => return Err(CliError::Input(format!("{}: model kind `{}` is not a ConvNet", rpath.display(), other.kind()))),
+        other => {
+            return Err(CliError::Input(format!(
+                "{}: model kind `{}` is not a ConvNet",
+                rpath.display(),
+                other.kind()
+            )))
+        }
     };
     let passes = a.passes.unwrap_or(cfg.mc_passes);
     if passes == 0 {
@@ -81,21 +103,40 @@ pub fn run(a: Args) -> Result<(), CliError> {
     }
     let ds = Dataset::load(&a.dataset).map_err(|e| CliError::Input(e.to_string()))?;
     let mat = ds.manifest.mat.clone();
-    let all = Frames::gather(&ds, &[a.participant], FrameFilter { stride: 1, main: true, uncertainty_sets: true }).map_err(CliError::Input)?;
+    let all = Frames::gather(
+        &ds,
+        &[a.participant],
+        FrameFilter {
+            stride: 1,
+            main: true,
+            uncertainty_sets: true,
+        },
+    )
+    .map_err(CliError::Input)?;
     let pos = all
         .frame_index
         .iter()
         .position(|&f| f == a.frame)
-        .ok_or_else(|| CliError::Input(format!("participant {} has no frame {}", a.participant, a.frame)))?;
+        .ok_or_else(|| {
+            CliError::Input(format!(
+                "participant {} has no frame {}",
+                a.participant, a.frame
+            ))
+        })?;
     let one = all.select(&[pos]);
     let flat = net::flat_features(2 * mat.rows, 2 * mat.cols);
-    let w = net::Weights::load_npz(&wpath, cfg.in_ch(), cfg.n_out(), flat).map_err(CliError::Input)?;
+    let w =
+        net::Weights::load_npz(&wpath, cfg.in_ch(), cfg.n_out(), flat).map_err(CliError::Input)?;
     let const_lengths: Option<[f32; N_LINKS]> = {
         let f = a.unit.join("const_lengths.json");
         if f.exists() {
-            let txt = std::fs::read(&f).map_err(|e| CliError::Input(format!("{}: {e}", f.display())))?;
-            let v: Vec<f32> = serde_json::from_slice(&txt).map_err(|e| CliError::Input(format!("{}: {e}", f.display())))?;
-            let arr: [f32; N_LINKS] = v.try_into().map_err(|_| CliError::Input(format!("{}: expected {N_LINKS} lengths", f.display())))?;
+            let txt =
+                std::fs::read(&f).map_err(|e| CliError::Input(format!("{}: {e}", f.display())))?;
+            let v: Vec<f32> = serde_json::from_slice(&txt)
+                .map_err(|e| CliError::Input(format!("{}: {e}", f.display())))?;
+            let arr: [f32; N_LINKS] = v.try_into().map_err(|_| {
+                CliError::Input(format!("{}: expected {N_LINKS} lengths", f.display()))
+            })?;
             Some(arr)
         } else {
             None
@@ -103,11 +144,45 @@ pub fn run(a: Args) -> Result<(), CliError> {
     };
     let x = select_channels(&network_input(&one, &mat), cfg.channels);
     let seed = a.seed.unwrap_or(rec.seed);
-    let dev = crate::models::convnet::train::device_for(crate::spec::Backend::Flex).map_err(|e| CliError::Failed(e.to_string()))?;
-    let r = mc::mc_estimate(&cfg, &w, &x, const_lengths.as_ref(), passes, seed, &[], &dev, &NoProgress).map_err(|e| CliError::Failed(e.to_string()))?;
-    let gt: Vec<[f32; 3]> = (0..10).map(|j| [one.markers_m[[0, j, 0]] * 1000.0, one.markers_m[[0, j, 1]] * 1000.0, one.markers_m[[0, j, 2]] * 1000.0]).collect();
-    let pred: Vec<[f32; 3]> = (0..10).map(|j| [r.mean_mm[[0, j, 0]], r.mean_mm[[0, j, 1]], r.mean_mm[[0, j, 2]]]).collect();
-    let err: Vec<f32> = pred.iter().zip(&gt).map(|(p, g)| ((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2) + (p[2] - g[2]).powi(2)).sqrt()).collect();
+    let dev = crate::models::convnet::train::device_for(crate::spec::Backend::Flex)
+        .map_err(|e| CliError::Failed(e.to_string()))?;
+    let r = mc::mc_estimate(
+        &cfg,
+        &w,
+        &x,
+        const_lengths.as_ref(),
+        passes,
+        seed,
+        &[],
+        &dev,
+        &NoProgress,
+    )
+    .map_err(|e| CliError::Failed(e.to_string()))?;
+    let gt: Vec<[f32; 3]> = (0..10)
+        .map(|j| {
+            [
+                one.markers_m[[0, j, 0]] * 1000.0,
+                one.markers_m[[0, j, 1]] * 1000.0,
+                one.markers_m[[0, j, 2]] * 1000.0,
+            ]
+        })
+        .collect();
+    let pred: Vec<[f32; 3]> = (0..10)
+        .map(|j| {
+            [
+                r.mean_mm[[0, j, 0]],
+                r.mean_mm[[0, j, 1]],
+                r.mean_mm[[0, j, 2]],
+            ]
+        })
+        .collect();
+    let err: Vec<f32> = pred
+        .iter()
+        .zip(&gt)
+        .map(|(p, g)| {
+            ((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2) + (p[2] - g[2]).powi(2)).sqrt()
+        })
+        .collect();
     let mut out = serde_json::json!({
         "unit": a.unit,
         "record": rpath,
@@ -126,10 +201,15 @@ pub fn run(a: Args) -> Result<(), CliError> {
         "error_mm": err,
     });
     if let Some(e) = &r.extra_mean_mm {
-        let ex: Vec<[f32; 3]> = (0..EXTRA_JOINT_NAMES.len()).map(|j| [e[[0, j, 0]], e[[0, j, 1]], e[[0, j, 2]]]).collect();
+        let ex: Vec<[f32; 3]> = (0..EXTRA_JOINT_NAMES.len())
+            .map(|j| [e[[0, j, 0]], e[[0, j, 1]], e[[0, j, 2]]])
+            .collect();
         out["extra_joint_names"] = serde_json::json!(EXTRA_JOINT_NAMES);
         out["extra_pred_mm"] = serde_json::json!(ex);
     }
-    println!("{}", serde_json::to_string_pretty(&out).map_err(|e| CliError::Failed(e.to_string()))?);
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&out).map_err(|e| CliError::Failed(e.to_string()))?
+    );
     Ok(())
 }

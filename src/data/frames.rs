@@ -110,3 +110,36 @@ impl Frames {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gather_filters_strides_and_keeps_order() {
+        let p = crate::sim::SimParams::preset("tiny").unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let ds = crate::sim::materialise(&p, &dir.path().join("tiny")).unwrap();
+        let ids = [5u32, 2];
+        let all = Frames::gather(&ds, &ids, FrameFilter::TEST).unwrap();
+        let n5 = ds.participant(5).unwrap().n_frames();
+        let n2 = ds.participant(2).unwrap().n_frames();
+        assert_eq!(all.len(), n5 + n2);
+        assert_eq!(all.participant[0], 5);
+        assert_eq!(all.participant[n5], 2);
+        assert_eq!(all.frame_index[n5 + 3], 3);
+        let p5 = ds.participant(5).unwrap();
+        assert_eq!(all.pressure.index_axis(Axis(0), 7), p5.pressure.index_axis(Axis(0), 7));
+        assert!((all.height_m[0] as f64 - ds.manifest.participant(5).unwrap().height_m).abs() < 1e-6);
+        let train = Frames::gather(&ds, &ids, FrameFilter::TRAIN).unwrap();
+        assert!(train.subset.iter().all(|s| *s == 0));
+        assert!(train.len() < all.len());
+        let half = Frames::gather(&ds, &ids, FrameFilter { stride: 2, ..FrameFilter::TRAIN }).unwrap();
+        assert!(half.len() < train.len() && 2 * half.len() + 2 * 5 >= train.len(), "{} of {}", half.len(), train.len());
+        // The main set comes first in each file, so the kept main frames have even indices.
+        assert!(half.frame_index.iter().all(|f| f % 2 == 0));
+        let sel = all.select(&[3, 0]);
+        assert_eq!(sel.frame_index.to_vec(), vec![3, 0]);
+        assert!(Frames::gather(&ds, &[99], FrameFilter::TEST).unwrap_err().contains("99"));
+    }
+}

@@ -105,3 +105,40 @@ impl Manifest {
         hex::encode(Sha256::digest(text.as_bytes()))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_names_the_problem() {
+        let info = |id| ParticipantInfo { id, role: Role::Design, sex: "M".into(), height_m: 1.7, weight_kg: 70.0, frames: 1, sha256: String::new() };
+        let mut m = Manifest {
+            format_version: FORMAT_VERSION,
+            generator: "t".into(),
+            source: String::new(),
+            seed: None,
+            mat: MatGeometry::paper(),
+            motions: vec![],
+            participants: vec![info(2), info(3)],
+            params: toml::Table::new(),
+        };
+        m.validate().unwrap();
+        assert_eq!(m.ids_with_role(Role::Design), vec![2, 3]);
+        assert_eq!(m.motion_name(4), "unknown");
+        let h = m.content_hash();
+        m.participants[1].sha256 = "x".into();
+        assert_ne!(h, m.content_hash());
+        m.participants[1].id = 2;
+        assert!(m.validate().unwrap_err().contains("listed twice"));
+        m.participants[1].id = 3;
+        m.participants[1].weight_kg = -1.0;
+        assert!(m.validate().unwrap_err().contains("weight_kg"));
+        m.participants[1].weight_kg = 70.0;
+        m.format_version = 9;
+        assert!(m.validate().unwrap_err().contains("format_version"));
+        m.format_version = FORMAT_VERSION;
+        m.mat.rows = 0;
+        assert!(m.validate().unwrap_err().contains("[mat]"));
+    }
+}

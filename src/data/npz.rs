@@ -89,12 +89,21 @@ impl Dataset {
             .map_err(|source| DataError::Io { path: parent.to_path_buf(), source })?;
         let mut manifest = manifest.clone();
         manifest.format_version = FORMAT_VERSION;
-        for p in participants {
-            let path = tmp.path().join(ParticipantData::file_name(p.id));
-            write_participant(&path, p)?;
-            let bytes = std::fs::read(&path).map_err(|source| DataError::Io { path: path.clone(), source })?;
-            use sha2::{Digest, Sha256};
-            let sha = hex::encode(Sha256::digest(&bytes));
+        // Compress the participants' files in parallel (each file depends only on its data, and
+        // the results are collected in order, so the bytes do not depend on the thread count).
+        use rayon::prelude::*;
+        let shas: Vec<Result<String, DataError>> = participants
+            .par_iter()
+            .map(|p| {
+                let path = tmp.path().join(ParticipantData::file_name(p.id));
+                write_participant(&path, p)?;
+                let bytes = std::fs::read(&path).map_err(|source| DataError::Io { path: path.clone(), source })?;
+                use sha2::{Digest, Sha256};
+                Ok(hex::encode(Sha256::digest(&bytes)))
+            })
+            .collect();
+        for (p, sha) in participants.iter().zip(shas) {
+            let sha = sha?;
             let info = manifest
                 .participants
                 .iter_mut()
@@ -205,4 +214,160 @@ pub fn read_participant(path: &Path, id: u32, mat: &MatGeometry, manifest: &Mani
         return Err(bad("motion", format!("motion id {v} is not named in the manifest")));
     }
     Ok(ParticipantData { id, pressure, markers, bed_angle_deg, posture, motion, subset, joints_true, contact })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::{MotionInfo, ParticipantInfo, Role};
+    use ndarray::Array;
+
+    fn manifest(n_frames: usize) -> Manifest {
+        Manifest {
+            format_version: FORMAT_VERSION,
+            generator: "test".into(),
+            source: String::new(),
+            seed: Some(1),
+            mat: MatGeometry::paper(),
+            motions: vec![MotionInfo { id: 0, name: "a".into() }, MotionInfo { id: 3, name: "b".into() }],
+            participants: vec![ParticipantInfo { id: 9, role: Role::Cv, sex: "F".into(), height_m: 1.6, weight_kg: 55.0, frames: n_frames, sha256: String::new() }],
+            params: toml::Table::new(),
+        }
+    }
+
+    fn data(n: usize) -> ParticipantData {
+        ParticipantData {
+            id: 9,
+            pressure: Array::from_shape_fn((n, 64, 27), |(f, r, c)| ((f * 7 + r * 3 + c) % 101) as f32),
+            markers: Array::from_shape_fn((n, 10, 3), |(f, m, k)| 0.1 * (f + m + k) as f32),
+            bed_angle_deg: Array::from_shape_fn(n, |f| if f % 2 == 0 { 0.0 } else { 60.0 }),
+            posture: Array::from_shape_fn(n, |f| (f % 2) as u8),
+            motion: Array::from_shape_fn(n, |f| if f < 2 { 0 } else { 3 }),
+            subset: Array::from_shape_fn(n, |f| (f % 3) as u8),
+            joints_true: Some(Array::zeros((n, 5, 3))),
+            contact: Some(Array::ones((n, 16))),
+        }
+    }
+
+    #[test]
+    fn dataset_round_trip_is_exact_and_atomic() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("ds");
+        let m = Dataset::write(&out, &manifest(4), &[data(4)], false).unwrap();
+        assert_eq!(m.participants[0].sha256.len(), 64);
+        let ds = Dataset::load(&out).unwrap();
+        assert_eq!(ds.participants, vec![data(4)]);
+        assert_eq!(ds.manifest, m);
+        // Same data, same bytes.
+        let a = std::fs::read(out.join("p9.npz")).unwrap();
+        assert!(matches!(Dataset::write(&out, &manifest(4), &[data(4)], false), Err(DataError::Exists { .. })));
+        Dataset::write(&out, &manifest(4), &[data(4)], true).unwrap();
+        assert_eq!(a, std::fs::read(out.join("p9.npz")).unwrap());
+        // Nothing but the dataset is left in the parent.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    fn expect_err(p: &ParticipantData, array: &str, what: &str) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p9.npz");
+        write_participant(&path, p).unwrap();
+        let m = manifest(p.n_frames());
+        let e = read_participant(&path, 9, &m.mat, &m).unwrap_err();
+        let text = e.to_string();
+        assert!(text.contains("p9.npz") && text.contains(&format!("`{array}`")) && text.contains(what), "{text}");
+    }
+
+    #[test]
+    fn reader_names_the_file_and_array_that_is_wrong() {
+        let mut p = data(3);
+        p.pressure[[1, 2, 3]] = 150.0;
+        expect_err(&p, "pressure", "outside");
+        let mut p = data(3);
+        p.pressure[[0, 0, 0]] = f32::NAN;
+        expect_err(&p, "pressure", "outside");
+        let mut p = data(3);
+        p.pressure = Array::zeros((3, 64, 28));
+        expect_err(&p, "pressure", "shape");
+        let mut p = data(3);
+        p.markers = Array::zeros((3, 9, 3));
+        expect_err(&p, "markers", "shape");
+        let mut p = data(3);
+        p.posture[2] = 4;
+        expect_err(&p, "posture", "code 4");
+        let mut p = data(3);
+        p.subset[0] = 9;
+        expect_err(&p, "subset", "code 9");
+        let mut p = data(3);
+        p.motion[0] = 7;
+        expect_err(&p, "motion", "not named");
+        let mut p = data(3);
+        p.bed_angle_deg = Array::zeros(2);
+        expect_err(&p, "bed_angle_deg", "length 2");
+        let mut p = data(3);
+        p.bed_angle_deg[1] = 120.0;
+        expect_err(&p, "bed_angle_deg", "outside");
+
+        // A wrong dtype and a missing array.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p9.npz");
+        let p = data(2);
+        {
+            let mut w = NpzWriter::new(File::create(&path).unwrap());
+            w.add_array("pressure", &p.pressure.mapv(|v| v as f64)).unwrap();
+            w.add_array("markers", &p.markers).unwrap();
+            w.finish().unwrap();
+        }
+        let m = manifest(2);
+        let e = read_participant(&path, 9, &m.mat, &m).unwrap_err().to_string();
+        assert!(e.contains("p9.npz") && e.contains("`pressure`") && e.contains("dtype"), "{e}");
+        {
+            let mut w = NpzWriter::new(File::create(&path).unwrap());
+            w.add_array("pressure", &p.pressure).unwrap();
+            w.finish().unwrap();
+        }
+        let e = read_participant(&path, 9, &m.mat, &m).unwrap_err().to_string();
+        assert!(e.contains("`markers`") && e.contains("missing"), "{e}");
+        std::fs::write(&path, b"garbage").unwrap();
+        let e = read_participant(&path, 9, &m.mat, &m).unwrap_err().to_string();
+        assert!(e.contains("p9.npz") && e.contains("npz"), "{e}");
+    }
+
+    #[test]
+    fn frame_count_must_match_the_manifest() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("ds");
+        Dataset::write(&out, &manifest(4), &[data(4)], false).unwrap();
+        let text = std::fs::read_to_string(out.join("manifest.toml")).unwrap().replace("frames = 4", "frames = 5");
+        std::fs::write(out.join("manifest.toml"), text).unwrap();
+        let e = Dataset::load(&out).unwrap_err().to_string();
+        assert!(e.contains("p9.npz") && e.contains("manifest says 5"), "{e}");
+        std::fs::write(out.join("manifest.toml"), "format_version = 1\n").unwrap();
+        let e = Dataset::load(&out).unwrap_err().to_string();
+        assert!(e.contains("manifest.toml"), "{e}");
+        assert!(matches!(Dataset::load(dir.path()), Err(DataError::NotADataset { .. })));
+    }
+
+    #[test]
+    fn numpy_loads_what_we_write() {
+        let ok = std::process::Command::new("python3").args(["-c", "import numpy"]).env("OPENBLAS_CORETYPE", "Haswell").output().map(|o| o.status.success()).unwrap_or(false);
+        if !ok {
+            println!("skipped: python3 with numpy is not available");
+            return;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p9.npz");
+        write_participant(&path, &data(3)).unwrap();
+        let script = format!(
+            "import numpy as np\nz = np.load(r'{}')\nprint(sorted(z.files), z['pressure'].dtype, z['pressure'].shape, float(z['pressure'][2, 5, 7]), z['motion'].tolist(), z['contact'].dtype)",
+            path.display()
+        );
+        let o = std::process::Command::new("python3").args(["-c", &script]).env("OPENBLAS_CORETYPE", "Haswell").output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout).trim().to_string();
+        let v = data(3).pressure[[2, 5, 7]];
+        assert_eq!(
+            text,
+            format!("['bed_angle_deg', 'contact', 'joints_true', 'markers', 'motion', 'posture', 'pressure', 'subset'] float32 (3, 64, 27) {v:?} [0, 0, 3] uint8")
+        );
+    }
 }

@@ -49,10 +49,21 @@ pub fn discard_curve(error_mm: &[f64], std_mm: &[f64], n_thresholds: usize) -> D
     let total = prefix[n];
     let max_s = pairs.last().map(|p| p.0).unwrap_or(0.0);
     let m = n_thresholds.max(2);
-    let mut c = DiscardCurve { threshold_mm: vec![], kept_fraction: vec![], kept_mpjpe_mm: vec![], discarded_fraction: vec![], discarded_mpjpe_mm: vec![], n };
+    let mut c = DiscardCurve {
+        threshold_mm: vec![],
+        kept_fraction: vec![],
+        kept_mpjpe_mm: vec![],
+        discarded_fraction: vec![],
+        discarded_mpjpe_mm: vec![],
+        n,
+    };
     for i in 0..m {
         // np.linspace(max, 0, m): exact at both ends.
-        let tau = if i == m - 1 { 0.0 } else { max_s - max_s * i as f64 / (m - 1) as f64 };
+        let tau = if i == m - 1 {
+            0.0
+        } else {
+            max_s - max_s * i as f64 / (m - 1) as f64
+        };
         let kept = pairs.partition_point(|p| p.0 <= tau);
         let below = pairs.partition_point(|p| p.0 < tau);
         let disc = n - below;
@@ -61,7 +72,8 @@ pub fn discard_curve(error_mm: &[f64], std_mm: &[f64], n_thresholds: usize) -> D
         c.kept_fraction.push(frac(kept));
         c.kept_mpjpe_mm.push(if kept == 0 { 0.0 } else { prefix[kept] / kept as f64 });
         c.discarded_fraction.push(frac(disc));
-        c.discarded_mpjpe_mm.push(if disc == 0 { 0.0 } else { (total - prefix[below]) / disc as f64 });
+        c.discarded_mpjpe_mm
+            .push(if disc == 0 { 0.0 } else { (total - prefix[below]) / disc as f64 });
     }
     c
 }
@@ -82,8 +94,17 @@ pub fn error_threshold_curve(error_mm: &[f64], max_mm: f64, step_mm: f64) -> Thr
     let mut e: Vec<f64> = error_mm.iter().copied().filter(|v| v.is_finite()).collect();
     e.sort_by(|a, b| a.total_cmp(b));
     let n = e.len();
-    let steps = if step_mm > 0.0 && max_mm >= 0.0 { (max_mm / step_mm).round() as usize } else { 0 };
-    let mut c = ThresholdCurve { threshold_mm: vec![], within_fraction: vec![], above_fraction: vec![], n };
+    let steps = if step_mm > 0.0 && max_mm >= 0.0 {
+        (max_mm / step_mm).round() as usize
+    } else {
+        0
+    };
+    let mut c = ThresholdCurve {
+        threshold_mm: vec![],
+        within_fraction: vec![],
+        above_fraction: vec![],
+        n,
+    };
     for i in 0..=steps {
         let th = i as f64 * step_mm;
         let k = e.partition_point(|&v| v <= th);
@@ -129,7 +150,11 @@ mod tests {
         for (k, &tau) in c.threshold_mm.iter().enumerate() {
             let kept: Vec<f64> = e.iter().zip(&s).filter(|(_, &v)| v <= tau).map(|(&x, _)| x).collect();
             assert!((c.kept_fraction[k] - kept.len() as f64 / 50.0).abs() < 1e-15);
-            let m = if kept.is_empty() { 0.0 } else { kept.iter().sum::<f64>() / kept.len() as f64 };
+            let m = if kept.is_empty() {
+                0.0
+            } else {
+                kept.iter().sum::<f64>() / kept.len() as f64
+            };
             assert!((c.kept_mpjpe_mm[k] - m).abs() < 1e-9);
         }
     }

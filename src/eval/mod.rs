@@ -44,9 +44,24 @@ pub enum Method {
 
 impl Method {
     /// The paper's order (Table I, the per-joint figure).
-    pub const PAPER: [Method; 6] = [Method::Knn, Method::Lrr, Method::Krr, Method::Direct, Method::KinConst, Method::KinRegr];
+    pub const PAPER: [Method; 6] = [
+        Method::Knn,
+        Method::Lrr,
+        Method::Krr,
+        Method::Direct,
+        Method::KinConst,
+        Method::KinRegr,
+    ];
     /// Every method in table order.
-    pub const ALL: [Method; 7] = [Method::Knn, Method::Lrr, Method::Krr, Method::Direct, Method::KinConst, Method::KinRegr, Method::MeanPose];
+    pub const ALL: [Method; 7] = [
+        Method::Knn,
+        Method::Lrr,
+        Method::Krr,
+        Method::Direct,
+        Method::KinConst,
+        Method::KinRegr,
+        Method::MeanPose,
+    ];
 
     /// The label of the paper's figure legend.
     pub fn label(self) -> &'static str {
@@ -117,7 +132,11 @@ pub struct Selection {
 impl Selection {
     /// The main test set of one posture (None: both).
     pub fn main(posture: Option<Posture>) -> Self {
-        Self { posture, subset: Subset::Main, joint: None }
+        Self {
+            posture,
+            subset: Subset::Main,
+            joint: None,
+        }
     }
     fn keeps(&self, t: &PredictionTable, i: usize) -> bool {
         t.subset[i] == self.subset.name()
@@ -128,7 +147,9 @@ impl Selection {
 
 /// The rows of `tables` that `sel` keeps, in table order then row order.
 pub fn selected_rows<'a>(tables: &'a [&'a PredictionTable], sel: Selection) -> impl Iterator<Item = (&'a PredictionTable, usize)> + 'a {
-    tables.iter().flat_map(move |t| (0..t.len()).filter(move |&i| sel.keeps(t, i)).map(move |i| (*t, i)))
+    tables
+        .iter()
+        .flat_map(move |t| (0..t.len()).filter(move |&i| sel.keeps(t, i)).map(move |i| (*t, i)))
 }
 
 /// Per-(image, joint) errors (mm) pooled over `tables`, in table then row order.
@@ -138,12 +159,24 @@ pub fn errors(tables: &[&PredictionTable], sel: Selection) -> Vec<f64> {
 
 /// Pairs (error, MC std) of the rows that have a std (mm).
 pub fn errors_and_stds(tables: &[&PredictionTable], sel: Selection) -> (Vec<f64>, Vec<f64>) {
-    selected_rows(tables, sel).filter_map(|(t, i)| t.std_mm[i].map(|s| (t.error_mm[i], s))).unzip()
+    selected_rows(tables, sel)
+        .filter_map(|(t, i)| t.std_mm[i].map(|s| (t.error_mm[i], s)))
+        .unzip()
 }
 
 /// Per-joint error mean and std (ddof 0, pooled over images and folds; §7.3), `MARKER_NAMES` order.
 pub fn per_joint(tables: &[&PredictionTable], posture: Option<Posture>) -> Vec<Option<Summary>> {
-    (0..N_MARKERS).map(|j| Summary::of(&errors(tables, Selection { joint: Some(j), ..Selection::main(posture) }))).collect()
+    (0..N_MARKERS)
+        .map(|j| {
+            Summary::of(&errors(
+                tables,
+                Selection {
+                    joint: Some(j),
+                    ..Selection::main(posture)
+                },
+            ))
+        })
+        .collect()
 }
 
 /// MPJPE of one posture (or both): pooled over (image, joint) and per fold.
@@ -168,7 +201,12 @@ pub fn mpjpe(folds: &[&FoldResult], posture: Option<Posture>) -> Mpjpe {
         .filter_map(|f| Summary::of(&errors(&[&f.table], Selection::main(posture))).map(|s| (f.record.fold_id.clone(), s.mean)))
         .collect();
     let v: Vec<f64> = per_fold.iter().map(|p| p.1).collect();
-    Mpjpe { pooled, fold_mean: if v.is_empty() { f64::NAN } else { stats::mean(&v) }, fold_std: stats::std_sample(&v), per_fold }
+    Mpjpe {
+        pooled,
+        fold_mean: if v.is_empty() { f64::NAN } else { stats::mean(&v) },
+        fold_std: stats::std_sample(&v),
+        per_fold,
+    }
 }
 
 /// Table I's three numbers for one run.
@@ -180,7 +218,11 @@ pub struct Scores {
 }
 
 pub fn scores(folds: &[&FoldResult]) -> Scores {
-    Scores { supine: mpjpe(folds, Some(Posture::Supine)), seated: mpjpe(folds, Some(Posture::Seated)), overall: mpjpe(folds, None) }
+    Scores {
+        supine: mpjpe(folds, Some(Posture::Supine)),
+        seated: mpjpe(folds, Some(Posture::Seated)),
+        overall: mpjpe(folds, None),
+    }
 }
 
 /// Joint name → index in `MARKER_NAMES`.
@@ -248,13 +290,20 @@ pub(crate) mod tests {
         // Fold a: 1 image supine (errors 0..9, mean 4.5); fold b: 3 images supine, base 10
         // (errors 10+i+j, mean 10 + 1 + 4.5 = 15.5). Pooled: (10·4.5 + 30·15.5)/40 = 12.75,
         // per-fold mean (4.5 + 15.5)/2 = 10: pooling weights by image count, not by fold.
-        let a = FoldResult { record: record("a"), table: table(0.0, 1, &["supine"]) };
-        let b = FoldResult { record: record("b"), table: table(10.0, 3, &["supine", "seated"]) };
+        let a = FoldResult {
+            record: record("a"),
+            table: table(0.0, 1, &["supine"]),
+        };
+        let b = FoldResult {
+            record: record("b"),
+            table: table(10.0, 3, &["supine", "seated"]),
+        };
         let m = mpjpe(&[&a, &b], Some(Posture::Supine));
         assert!((m.pooled.unwrap().mean - 12.75).abs() < 1e-12);
         assert_eq!(m.pooled.unwrap().n, 40);
         assert!((m.fold_mean - 10.0).abs() < 1e-12);
-        assert!((m.fold_std - (50.0f64).sqrt()).abs() < 1e-12);
+        // Sample std of (4.5, 15.5): 11 / √2.
+        assert!((m.fold_std - (60.5f64).sqrt()).abs() < 1e-12);
         // Seated: only fold b.
         let s = mpjpe(&[&a, &b], Some(Posture::Seated));
         assert_eq!(s.per_fold.len(), 1);

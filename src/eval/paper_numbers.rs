@@ -19,12 +19,36 @@ pub struct PaperTableRow {
 
 /// Table I of the paper, in `Method::PAPER` order (KNN, LRR, KRR, Direct, Kin. const., Kin. regr.).
 pub const PAPER_TABLE1: [PaperTableRow; 6] = [
-    PaperTableRow { supine_mm: 102.01, seated_mm: 93.42, overall_mm: 99.06 },
-    PaperTableRow { supine_mm: 117.01, seated_mm: 114.76, overall_mm: 116.24 },
-    PaperTableRow { supine_mm: 99.25, seated_mm: 97.10, overall_mm: 98.51 },
-    PaperTableRow { supine_mm: 73.49, seated_mm: 82.44, overall_mm: 76.56 },
-    PaperTableRow { supine_mm: 99.74, seated_mm: 99.70, overall_mm: 99.72 },
-    PaperTableRow { supine_mm: 75.43, seated_mm: 79.19, overall_mm: 76.72 },
+    PaperTableRow {
+        supine_mm: 102.01,
+        seated_mm: 93.42,
+        overall_mm: 99.06,
+    },
+    PaperTableRow {
+        supine_mm: 117.01,
+        seated_mm: 114.76,
+        overall_mm: 116.24,
+    },
+    PaperTableRow {
+        supine_mm: 99.25,
+        seated_mm: 97.10,
+        overall_mm: 98.51,
+    },
+    PaperTableRow {
+        supine_mm: 73.49,
+        seated_mm: 82.44,
+        overall_mm: 76.56,
+    },
+    PaperTableRow {
+        supine_mm: 99.74,
+        seated_mm: 99.70,
+        overall_mm: 99.72,
+    },
+    PaperTableRow {
+        supine_mm: 75.43,
+        seated_mm: 79.19,
+        overall_mm: 76.72,
+    },
 ];
 
 /// Per-joint mean error, supine (mm), `Method::PAPER` order × `MARKER_NAMES` order.

@@ -25,7 +25,11 @@ impl Summary {
         }
         let m = mean(x);
         let var = x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / x.len() as f64;
-        Some(Self { n: x.len(), mean: m, std: var.sqrt() })
+        Some(Self {
+            n: x.len(),
+            mean: m,
+            std: var.sqrt(),
+        })
     }
 }
 
@@ -89,16 +93,26 @@ pub fn two_sided_p(t: f64, df: f64) -> Result<f64, EvalError> {
     if t.is_nan() {
         return Ok(f64::NAN);
     }
-    let dist = StudentsT::new(0.0, 1.0, df).map_err(|e| EvalError::Stats { what: format!("Student t with df = {df}"), msg: e.to_string() })?;
+    let dist = StudentsT::new(0.0, 1.0, df).map_err(|e| EvalError::Stats {
+        what: format!("Student t with df = {df}"),
+        msg: e.to_string(),
+    })?;
     Ok((2.0 * dist.cdf(-t.abs())).min(1.0))
 }
 
 fn check(name: &str, x: &[f64], min_n: usize) -> Result<(), EvalError> {
     if x.len() < min_n {
-        return Err(EvalError::TooFew { what: name.to_string(), n: x.len(), need: min_n });
+        return Err(EvalError::TooFew {
+            what: name.to_string(),
+            n: x.len(),
+            need: min_n,
+        });
     }
     if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-        return Err(EvalError::Stats { what: name.to_string(), msg: format!("value {} at index {i} is not finite", x[i]) });
+        return Err(EvalError::Stats {
+            what: name.to_string(),
+            msg: format!("value {} at index {i} is not finite", x[i]),
+        });
     }
     Ok(())
 }
@@ -114,7 +128,16 @@ pub fn student_t(a: &[f64], b: &[f64]) -> Result<TTest, EvalError> {
     let sp2 = ((na - 1.0) * va + (nb - 1.0) * vb) / df;
     let se = (sp2 * (1.0 / na + 1.0 / nb)).sqrt();
     let t = (ma - mb) / se;
-    Ok(TTest { kind: TestKind::Student, t, df, p: two_sided_p(t, df)?, n_a: a.len(), n_b: b.len(), mean_a: ma, mean_b: mb })
+    Ok(TTest {
+        kind: TestKind::Student,
+        t,
+        df,
+        p: two_sided_p(t, df)?,
+        n_a: a.len(),
+        n_b: b.len(),
+        mean_a: ma,
+        mean_b: mb,
+    })
 }
 
 /// Welch's unpaired t-test (scipy `ttest_ind(a, b, equal_var=False)`), Welch–Satterthwaite df.
@@ -126,13 +149,25 @@ pub fn welch_t(a: &[f64], b: &[f64]) -> Result<TTest, EvalError> {
     let (qa, qb) = (var_sample(a) / na, var_sample(b) / nb);
     let t = (ma - mb) / (qa + qb).sqrt();
     let df = (qa + qb).powi(2) / (qa * qa / (na - 1.0) + qb * qb / (nb - 1.0));
-    Ok(TTest { kind: TestKind::Welch, t, df, p: two_sided_p(t, df)?, n_a: a.len(), n_b: b.len(), mean_a: ma, mean_b: mb })
+    Ok(TTest {
+        kind: TestKind::Welch,
+        t,
+        df,
+        p: two_sided_p(t, df)?,
+        n_a: a.len(),
+        n_b: b.len(),
+        mean_a: ma,
+        mean_b: mb,
+    })
 }
 
 /// Paired t-test of a against b (scipy `ttest_rel(a, b)`): a one-sample t on a − b, df = n − 1.
 pub fn paired_t(a: &[f64], b: &[f64]) -> Result<TTest, EvalError> {
     if a.len() != b.len() {
-        return Err(EvalError::Stats { what: "paired t-test".into(), msg: format!("samples differ in length ({} vs {})", a.len(), b.len()) });
+        return Err(EvalError::Stats {
+            what: "paired t-test".into(),
+            msg: format!("samples differ in length ({} vs {})", a.len(), b.len()),
+        });
     }
     check("sample a", a, 2)?;
     check("sample b", b, 2)?;
@@ -140,7 +175,16 @@ pub fn paired_t(a: &[f64], b: &[f64]) -> Result<TTest, EvalError> {
     let n = d.len() as f64;
     let t = mean(&d) / (var_sample(&d) / n).sqrt();
     let df = n - 1.0;
-    Ok(TTest { kind: TestKind::Paired, t, df, p: two_sided_p(t, df)?, n_a: a.len(), n_b: b.len(), mean_a: mean(a), mean_b: mean(b) })
+    Ok(TTest {
+        kind: TestKind::Paired,
+        t,
+        df,
+        p: two_sided_p(t, df)?,
+        n_a: a.len(),
+        n_b: b.len(),
+        mean_a: mean(a),
+        mean_b: mean(b),
+    })
 }
 
 #[cfg(test)]
@@ -222,5 +266,41 @@ mod tests {
     fn sign_follows_a_minus_b() {
         let r = welch_t(&[5.0, 6.0, 7.0], &[1.0, 2.0, 3.5]).unwrap();
         assert!(r.t > 0.0 && r.mean_a > r.mean_b && r.p < 0.05);
+    }
+
+    /// Student, Welch and paired t against scipy.stats (`ttest_ind`, `ttest_rel`) on the same
+    /// arrays; skipped when scipy is not importable.
+    #[test]
+    fn matches_scipy() {
+        let py = |code: &str| {
+            std::process::Command::new("python3")
+                .args(["-c", code])
+                .env("OPENBLAS_CORETYPE", "Haswell")
+                .output()
+        };
+        if !py("import scipy").map(|o| o.status.success()).unwrap_or(false) {
+            println!("skipped: scipy not importable");
+            return;
+        }
+        // Uneven samples with unequal variances and sizes.
+        let a: Vec<f64> = (0..37).map(|i| 70.0 + ((i * 37 % 23) as f64) * 1.7 - (i % 5) as f64).collect();
+        let b: Vec<f64> = (0..37).map(|i| 74.0 + ((i * 11 % 31) as f64) * 2.9).collect();
+        let b_short = &b[..29];
+        let code = format!(
+            "import json, scipy.stats as st\na={a:?}\nb={b:?}\nc=b[:29]\nr=[st.ttest_ind(a,c,equal_var=True), st.ttest_ind(a,c,equal_var=False), st.ttest_rel(a,b)]\nprint(json.dumps([[float(x.statistic), float(x.df), float(x.pvalue)] for x in r]))"
+        );
+        let o = py(&code).unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let want: Vec<[f64; 3]> = serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
+        let got = [
+            student_t(&a, b_short).unwrap(),
+            welch_t(&a, b_short).unwrap(),
+            paired_t(&a, &b).unwrap(),
+        ];
+        for (g, w) in got.iter().zip(&want) {
+            assert!(close(g.t, w[0], 1e-10), "{:?} t {} vs {}", g.kind, g.t, w[0]);
+            assert!(close(g.df, w[1], 1e-10), "{:?} df {} vs {}", g.kind, g.df, w[1]);
+            assert!(close(g.p, w[2], 1e-8), "{:?} p {} vs {}", g.kind, g.p, w[2]);
+        }
     }
 }

@@ -40,8 +40,13 @@ impl Side {
 /// The side a motion name says moves, if it says.
 pub fn side_from_motion(motion: &str) -> Option<Side> {
     let lower = motion.to_ascii_lowercase();
-    let tokens: Vec<&str> = lower.split(|c: char| !c.is_ascii_alphanumeric()).filter(|t| !t.is_empty()).collect();
-    let right = tokens.iter().any(|t| *t == "right" || *t == "r" || *t == "rleg" || *t == "rightleg");
+    let tokens: Vec<&str> = lower
+        .split(|c: char| !c.is_ascii_alphanumeric())
+        .filter(|t| !t.is_empty())
+        .collect();
+    let right = tokens
+        .iter()
+        .any(|t| *t == "right" || *t == "r" || *t == "rleg" || *t == "rightleg");
     let left = tokens.iter().any(|t| *t == "left" || *t == "l" || *t == "lleg" || *t == "leftleg");
     match (right, left) {
         (true, false) => Some(Side::Right),
@@ -71,7 +76,10 @@ pub fn moving_leg_stds(tables: &[&PredictionTable], subset: Subset, ankle: bool)
         let mut groups: BTreeMap<(u32, &str), Vec<u32>> = BTreeMap::new();
         for i in 0..t.len() {
             if t.subset[i] == subset.name() {
-                groups.entry((t.participant[i], t.posture[i].as_str())).or_default().push(t.frame[i]);
+                groups
+                    .entry((t.participant[i], t.posture[i].as_str()))
+                    .or_default()
+                    .push(t.frame[i]);
             }
         }
         for v in groups.values_mut() {
@@ -86,7 +94,11 @@ pub fn moving_leg_stds(tables: &[&PredictionTable], subset: Subset, ankle: bool)
             let side = side_from_motion(&t.motion[i]).unwrap_or_else(|| {
                 let frames = &groups[&(t.participant[i], t.posture[i].as_str())];
                 let rank = frames.partition_point(|&f| f < t.frame[i]);
-                if 2 * rank < frames.len() { Side::Right } else { Side::Left }
+                if 2 * rank < frames.len() {
+                    Side::Right
+                } else {
+                    Side::Left
+                }
             });
             let (knee, ank) = side.knee_ankle();
             let want = if ankle { ank } else { knee };
@@ -115,7 +127,13 @@ pub fn uncertainty_test(tables: &[&PredictionTable]) -> Vec<UncertaintyRow> {
             ),
         ];
         for (side, a, m) in sides {
-            rows.push(UncertaintyRow { joint, side, air: Summary::of(&a), mat: Summary::of(&m), welch: welch_t(&a, &m).ok() });
+            rows.push(UncertaintyRow {
+                joint,
+                side,
+                air: Summary::of(&a),
+                mat: Summary::of(&m),
+                welch: welch_t(&a, &m).ok(),
+            });
         }
     }
     rows
@@ -155,11 +173,35 @@ mod tests {
         let mut t = PredictionTable::default();
         // Named sides: right frames have std 10+f on the right knee, left frames 20+f on the left.
         for f in 0..4u32 {
-            push(&mut t, "leg_air", "leg_air_right", f, |j| if j == 6 { 10.0 + f as f64 } else { 999.0 });
-            push(&mut t, "leg_air", "leg_air_left", 10 + f, |j| if j == 7 { 20.0 + f as f64 } else { 999.0 });
+            push(
+                &mut t,
+                "leg_air",
+                "leg_air_right",
+                f,
+                |j| if j == 6 { 10.0 + f as f64 } else { 999.0 },
+            );
+            push(&mut t, "leg_air", "leg_air_left", 10 + f, |j| {
+                if j == 7 {
+                    20.0 + f as f64
+                } else {
+                    999.0
+                }
+            });
             // Unnamed sides: first half right, second half left (frames 100..108).
-            push(&mut t, "leg_mat", "leg_mat", 100 + f, |j| if j == 6 { 1.0 + f as f64 } else { 999.0 });
-            push(&mut t, "leg_mat", "leg_mat", 104 + f, |j| if j == 7 { 2.0 + f as f64 } else { 999.0 });
+            push(
+                &mut t,
+                "leg_mat",
+                "leg_mat",
+                100 + f,
+                |j| if j == 6 { 1.0 + f as f64 } else { 999.0 },
+            );
+            push(
+                &mut t,
+                "leg_mat",
+                "leg_mat",
+                104 + f,
+                |j| if j == 7 { 2.0 + f as f64 } else { 999.0 },
+            );
         }
         let air = moving_leg_stds(&[&t], Subset::LegAir, false);
         assert_eq!(air[&Side::Right], vec![10.0, 11.0, 12.0, 13.0]);

@@ -512,7 +512,7 @@ mod tests {
     /// swap would be visible), and the markers at the blob centres.
     fn blobs(mat: &MatGeometry) -> (Array2<f32>, Array2<f32>) {
         let centres: [(f64, f64); N_MARKERS] =
-            [(4.0, 13.0), (16.0, 13.0), (14.0, 5.0), (14.0, 21.5), (22.0, 3.0), (24.0, 23.0), (40.0, 8.0), (41.0, 18.0), (56.0, 9.0), (57.0, 17.5)];
+            [(4.0, 13.0), (16.0, 13.0), (14.0, 5.0), (14.0, 21.0), (22.0, 3.0), (24.0, 23.0), (40.0, 8.0), (41.0, 18.0), (56.0, 9.0), (57.0, 17.0)];
         let mut p = Array2::<f32>::zeros((mat.rows, mat.cols));
         let mut mk = Array2::<f32>::zeros((N_MARKERS, 3));
         for (j, &(r, c)) in centres.iter().enumerate() {
@@ -530,15 +530,15 @@ mod tests {
         (p, mk)
     }
 
-    /// Weighted centroid (padded row, col) of channel 0 around the marker's position, and the
+    /// Weighted centroid (padded row, col) of channel 0 in a 7×7 window around the marker, and the
     /// peak value there (distinguishes the blobs).
     fn blob_at(st: &Array3<f32>, x: f32, y: f32, mat: &MatGeometry) -> (f64, f64, f32) {
         let h = mat.padded_rows() as f64;
         let c = x as f64 / mat.pitch_m;
         let r = h - 1.0 - y as f64 / mat.pitch_m;
         let (mut sw, mut sr, mut sc, mut peak) = (0.0, 0.0, 0.0, 0.0f32);
-        for rr in (r.round() as i64 - 1)..=(r.round() as i64 + 1) {
-            for cc in (c.round() as i64 - 1)..=(c.round() as i64 + 1) {
+        for rr in (r.round() as i64 - 3)..=(r.round() as i64 + 3) {
+            for cc in (c.round() as i64 - 3)..=(c.round() as i64 + 3) {
                 if rr < 0 || cc < 0 || rr >= h as i64 || cc >= mat.padded_cols() as i64 {
                     continue;
                 }
@@ -629,7 +629,7 @@ mod tests {
                 assert_eq!(m2[[j, 2]], mk[[j, 2]]);
             }
             // Pixel (r, c) of the original is at (r + dr, c + dc) now.
-            assert_eq!(s2[[0, 10 + 16 + dr as usize, 10 + 13 + dc as usize]], st[[0, 10 + 16, 10 + 13]]);
+            assert_eq!(s2[[0, (26 + dr) as usize, (23 + dc) as usize]], st[[0, 26, 23]]);
             check_markers_over_blobs(&s2, &m2, &mat, 0.15, Some(&peaks_of(&st, &mk, &mat)));
         }
     }
@@ -645,11 +645,14 @@ mod tests {
             let g = scale_channels(&mut s2, &[0, 1], m, &mat);
             scale_markers(&mut m2, &g, ScaleLabels::Exact, &mat);
             check_markers_over_blobs(&s2, &m2, &mat, 0.2, None);
-            // The code's x formula is off by (m − 1)·d at most; y is the same up to the zoom factor.
+            // The code's x formula is off by (m − 1)·d plus what comes of using m for the real
+            // zoom factor zc = (n′ − 1)/(n − 1): |m − zc|·x; y agrees up to the same effect.
             let mut m3 = mk.clone();
             scale_markers(&mut m3, &g, ScaleLabels::Code, &mat);
+            let zc = (g.new_cols as f64 - 1.0) / (mat.padded_cols() as f64 - 1.0);
             for j in 0..N_MARKERS {
-                assert!(((m3[[j, 0]] - m2[[j, 0]]) as f64).abs() <= (m - 1.0).abs() * mat.pitch_m + 1e-5);
+                let bound = (m - 1.0).abs() * mat.pitch_m + (m - zc).abs() * mk[[j, 0]] as f64 + 1e-5;
+                assert!(((m3[[j, 0]] - m2[[j, 0]]) as f64).abs() <= bound);
                 assert!(((m3[[j, 1]] - m2[[j, 1]]) as f64).abs() < 0.5 * mat.pitch_m);
             }
             // Values stay in [0, saturation].

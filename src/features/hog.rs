@@ -88,37 +88,49 @@ pub fn hog_slice(img: &[f64], h: usize, w: usize, p: &HogParams) -> Vec<f64> {
     let (ncr, ncc) = p.cells(h, w);
     let no = p.orientations;
     let per = 180.0 / no as f64;
+    // The bin of each pixel, by skimage's exact test: bin i holds per·i ≤ o < per·(i + 1)
+    // (none if o reaches 180, which numpy's `% 180` can round to).
+    let bin_of = |o: f64| -> Option<usize> {
+        let mut b = ((o / per).floor().max(0.0) as usize).min(no - 1);
+        while b > 0 && o < per * b as f64 {
+            b -= 1;
+        }
+        while b < no && o >= per * (b + 1) as f64 {
+            b += 1;
+        }
+        (b < no && o >= per * b as f64).then_some(b)
+    };
+    let bins: Vec<Option<usize>> = ori.iter().map(|&o| bin_of(o)).collect();
     let mut hist = vec![0.0f64; ncr * ncc * no];
     let cell = p.cell;
     // skimage's cell window: rows [centre − cell/2, centre + (cell+1)/2) with centre = cell/2 + k·cell.
     let (lo, hi) = (-((cell / 2) as i64), ((cell + 1) / 2) as i64);
+    let mut total = vec![0.0f32; no];
     for ci in 0..ncr {
         for cj in 0..ncc {
             let r0 = (cell / 2 + ci * cell) as i64;
             let c0 = (cell / 2 + cj * cell) as i64;
-            for b in 0..no {
-                let o_start = per * (b + 1) as f64;
-                let o_end = per * b as f64;
-                let mut total = 0.0f32;
-                for dr in lo..hi {
-                    let rr = r0 + dr;
-                    if rr < 0 || rr >= h as i64 {
+            total.iter_mut().for_each(|t| *t = 0.0);
+            // Row-major over the cell, as skimage; each bin's sum keeps skimage's order of
+            // additions, in f32 as its `cdef float total`.
+            for dr in lo..hi {
+                let rr = r0 + dr;
+                if rr < 0 || rr >= h as i64 {
+                    continue;
+                }
+                for dc in lo..hi {
+                    let cc = c0 + dc;
+                    if cc < 0 || cc >= w as i64 {
                         continue;
                     }
-                    for dc in lo..hi {
-                        let cc = c0 + dc;
-                        if cc < 0 || cc >= w as i64 {
-                            continue;
-                        }
-                        let k = rr as usize * w + cc as usize;
-                        let o = ori[k];
-                        if o >= o_start || o < o_end {
-                            continue;
-                        }
-                        total = (total as f64 + mag[k]) as f32;
+                    let k = rr as usize * w + cc as usize;
+                    if let Some(b) = bins[k] {
+                        total[b] = (total[b] as f64 + mag[k]) as f32;
                     }
                 }
-                hist[(ci * ncc + cj) * no + b] = (total / (cell * cell) as f32) as f64;
+            }
+            for b in 0..no {
+                hist[(ci * ncc + cj) * no + b] = (total[b] / (cell * cell) as f32) as f64;
             }
         }
     }

@@ -74,7 +74,7 @@ pub fn ours(model: &str, x: &Array2<f64>, y: &Array2<f64>, q: &Array2<f64>, thre
         let t0 = Instant::now();
         match model {
             "knn" => {
-                let p = knn_predict(x, y, q, 10, KnnWeights::Distance, KnnSearch::Linear).map_err(|e| e.to_string())?;
+                let p = knn_predict(x, y, q, 10, KnnWeights::Distance, KnnSearch::Brute).map_err(|e| e.to_string())?;
                 Ok((0.0, t0.elapsed().as_secs_f64(), p))
             }
             "ridge" => {
@@ -179,20 +179,23 @@ mod tests {
     /// with scikit-learn.
     #[test]
     fn baselines_match_sklearn() {
-        let (x, y, q) = random_problem(300, 25, 64, 11);
-        let dir = tempfile::tempdir().expect("tempdir");
-        for (name, a) in [("x.npy", &x), ("y.npy", &y), ("q.npy", &q)] {
-            ndarray_npy::write_npy(dir.path().join(name), a).expect("write npy");
-        }
-        for m in ["knn", "ridge", "kernel_ridge"] {
-            let (_, _, ours) = ours(m, &x, &y, &q, 1).expect("ours");
-            let Some((_, _, skl)) = sklearn("python3", m, dir.path(), 1).expect("sklearn ran") else {
-                eprintln!("skipped baselines_match_sklearn: python3 with scikit-learn is not available");
-                return;
-            };
-            let d = max_rel_diff(&ours, &skl);
-            eprintln!("{m} vs scikit-learn: max relative difference {d:e}");
-            assert!(d < 1e-4, "{m}: max rel diff {d}");
+        // More samples than features (ridge's primal form), then fewer (its dual form).
+        for (n, seed) in [(300, 11), (40, 12)] {
+            let (x, y, q) = random_problem(n, 25, 64, seed);
+            let dir = tempfile::tempdir().expect("tempdir");
+            for (name, a) in [("x.npy", &x), ("y.npy", &y), ("q.npy", &q)] {
+                ndarray_npy::write_npy(dir.path().join(name), a).expect("write npy");
+            }
+            for m in ["knn", "ridge", "kernel_ridge"] {
+                let (_, _, ours) = ours(m, &x, &y, &q, 1).expect("ours");
+                let Some((_, _, skl)) = sklearn("python3", m, dir.path(), 1).expect("sklearn ran") else {
+                    eprintln!("skipped baselines_match_sklearn: python3 with scikit-learn is not available");
+                    return;
+                };
+                let d = max_rel_diff(&ours, &skl);
+                eprintln!("{m} (n = {n}, d = 64) vs scikit-learn: max relative difference {d:e}");
+                assert!(d < 1e-4, "{m}: max rel diff {d}");
+            }
         }
     }
 }

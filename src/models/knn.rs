@@ -2,12 +2,19 @@
 //! `KNeighborsRegressor(n_neighbors=10, weights='distance', metric='minkowski', p=2)`:
 //! Euclidean distance on the 3328 HOG features, prediction Σ wᵢyᵢ / Σ wᵢ with wᵢ = 1/dᵢ; a query
 //! at distance 0 from some training points takes the plain mean of those points (sklearn's rule).
-//! The neighbour search is linfa-nn's (rust-stack-notes.md §5; linear search is the fastest at
-//! this dimension). Targets and predictions in millimetres.
+//! The neighbour search (`search`): `brute` (default), an exact brute-force search like
+//! scikit-learn's `algorithm='brute'`: squared distances ‖q‖² − 2q·x + ‖x‖² by faer GEMM in
+//! chunks of queries, the k smallest selected, then their distances recomputed directly; or
+//! linfa-nn's `linear`, `ball_tree`, `kd_tree` indexes (rust-stack-notes.md §5). All are exact and
+//! the tests check that they agree; linfa-nn's linear search took 72 s for one quick-profile fold
+//! (530 queries × 3,870 × 3,328) where the GEMM search takes about a second, hence the default.
+//! Targets and predictions in millimetres.
 
 use super::{FoldInput, FoldOutput, ModelContext, ModelError, ParamError, PoseModel};
 use crate::features::baseline::{fold_sets, to_pred_mm, with_pool};
 use crate::features::hog::HogParams;
+use super::ridge::{a_bt, as_faer, standard};
+use faer::Par;
 use linfa_nn::{distance::L2Dist, CommonNearestNeighbour, NearestNeighbour};
 use ndarray::{Array2, ArrayView1};
 use rayon::prelude::*;
@@ -24,11 +31,12 @@ pub enum KnnWeights {
     Uniform,
 }
 
-/// The linfa-nn index.
+/// The neighbour search: brute force by GEMM, or a linfa-nn index.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum KnnSearch {
     #[default]
+    Brute,
     Linear,
     BallTree,
     KdTree,
@@ -46,7 +54,7 @@ pub struct KnnParams {
 
 impl Default for KnnParams {
     fn default() -> Self {
-        Self { k: 10, weights: KnnWeights::Distance, search: KnnSearch::Linear, hog: HogParams::default() }
+        Self { k: 10, weights: KnnWeights::Distance, search: KnnSearch::Brute, hog: HogParams::default() }
     }
 }
 
@@ -59,6 +67,64 @@ impl KnnParams {
     }
 }
 
+/// The k nearest training rows of every query, as (distance, index) sorted by distance (then
+/// index), by GEMM in chunks of queries. Runs on the current rayon pool.
+pub fn brute_neighbours(x: &Array2<f64>, q: &Array2<f64>, k: usize, par: Par) -> Vec<Vec<(f64, usize)>> {
+    let x = standard(x.clone());
+    let xn: Vec<f64> = x.rows().into_iter().map(|r| r.dot(&r)).collect();
+    let n = x.nrows();
+    let mut out = Vec::with_capacity(q.nrows());
+    const CHUNK: usize = 256;
+    let mut start = 0;
+    while start < q.nrows() {
+        let end = (start + CHUNK).min(q.nrows());
+        let qc = standard(q.slice(ndarray::s![start..end, ..]).to_owned());
+        let g = a_bt(as_faer(&qc), as_faer(&x), par);
+        let rows: Vec<Vec<(f64, usize)>> = (0..qc.nrows())
+            .into_par_iter()
+            .map(|i| {
+                let qi = qc.row(i);
+                let qn = qi.dot(&qi);
+                let mut d2: Vec<(f64, usize)> = (0..n).map(|j| ((qn - 2.0 * g[(i, j)] + xn[j]).max(0.0), j)).collect();
+                let cmp = |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+                if k < n {
+                    d2.select_nth_unstable_by(k - 1, cmp);
+                    d2.truncate(k);
+                }
+                // Exact distances for the chosen few.
+                let mut nb: Vec<(f64, usize)> = d2
+                    .iter()
+                    .map(|&(_, j)| (x.row(j).iter().zip(qi.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt(), j))
+                    .collect();
+                nb.sort_by(cmp);
+                nb
+            })
+            .collect();
+        out.extend(rows);
+        start = end;
+    }
+    out
+}
+
+/// The k nearest training rows of every query with a linfa-nn index.
+fn linfa_neighbours(x: &Array2<f64>, q: &Array2<f64>, k: usize, search: KnnSearch) -> Result<Vec<Vec<(f64, usize)>>, ModelError> {
+    let algo = match search {
+        KnnSearch::BallTree => CommonNearestNeighbour::BallTree,
+        KnnSearch::KdTree => CommonNearestNeighbour::KdTree,
+        _ => CommonNearestNeighbour::LinearSearch,
+    };
+    let index = algo.from_batch(x, L2Dist).map_err(|e| ModelError::Other(format!("knn index: {e}")))?;
+    (0..q.nrows())
+        .into_par_iter()
+        .map(|i| {
+            let qi = q.row(i);
+            let nb = index.k_nearest(qi, k).map_err(|e| ModelError::Other(format!("knn query {i}: {e}")))?;
+            let dist = |p: &ArrayView1<f64>| -> f64 { p.iter().zip(qi.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt() };
+            Ok(nb.iter().map(|(p, j)| (dist(p), *j)).collect())
+        })
+        .collect()
+}
+
 /// Fit (index) `x`/`y` and predict `q`: N_q × n_outputs. Runs on the current rayon pool.
 pub fn knn_predict(x: &Array2<f64>, y: &Array2<f64>, q: &Array2<f64>, k: usize, weights: KnnWeights, search: KnnSearch) -> Result<Array2<f64>, ModelError> {
     let n = x.nrows();
@@ -68,46 +134,34 @@ pub fn knn_predict(x: &Array2<f64>, y: &Array2<f64>, q: &Array2<f64>, k: usize, 
     if q.ncols() != x.ncols() {
         return Err(ModelError::Data(format!("knn: queries have {} features, training {}", q.ncols(), x.ncols())));
     }
-    let algo = match search {
-        KnnSearch::Linear => CommonNearestNeighbour::LinearSearch,
-        KnnSearch::BallTree => CommonNearestNeighbour::BallTree,
-        KnnSearch::KdTree => CommonNearestNeighbour::KdTree,
-    };
-    let index = algo.from_batch(x, L2Dist).map_err(|e| ModelError::Other(format!("knn index: {e}")))?;
     let m = y.ncols();
-    let rows: Vec<Result<Vec<f64>, ModelError>> = (0..q.nrows())
-        .into_par_iter()
-        .map(|i| {
-            let qi = q.row(i);
-            let nb = index.k_nearest(qi, k).map_err(|e| ModelError::Other(format!("knn query {i}: {e}")))?;
-            let dist = |p: &ArrayView1<f64>| -> f64 { p.iter().zip(qi.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt() };
-            let ds: Vec<(f64, usize)> = nb.iter().map(|(p, j)| (dist(p), *j)).collect();
-            let w: Vec<f64> = match weights {
-                KnnWeights::Uniform => vec![1.0; ds.len()],
-                KnnWeights::Distance => {
-                    if ds.iter().any(|(d, _)| *d == 0.0) {
-                        ds.iter().map(|(d, _)| if *d == 0.0 { 1.0 } else { 0.0 }).collect()
-                    } else {
-                        ds.iter().map(|(d, _)| 1.0 / d).collect()
-                    }
-                }
-            };
-            let sw: f64 = w.iter().sum();
-            let mut out = vec![0.0; m];
-            for (wi, (_, j)) in w.iter().zip(ds.iter()) {
-                for (o, yv) in out.iter_mut().zip(y.row(*j).iter()) {
-                    *o += wi * yv;
-                }
-            }
-            for o in out.iter_mut() {
-                *o /= sw;
-            }
-            Ok(out)
-        })
-        .collect();
     let mut pred = Array2::zeros((q.nrows(), m));
-    for (i, r) in rows.into_iter().enumerate() {
-        pred.row_mut(i).assign(&ArrayView1::from(&r?));
+    if q.nrows() == 0 {
+        return Ok(pred);
+    }
+    let neighbours = match search {
+        KnnSearch::Brute => brute_neighbours(x, q, k, Par::rayon(rayon::current_num_threads())),
+        other => linfa_neighbours(x, q, k, other)?,
+    };
+    for (i, ds) in neighbours.iter().enumerate() {
+        let w: Vec<f64> = match weights {
+            KnnWeights::Uniform => vec![1.0; ds.len()],
+            KnnWeights::Distance => {
+                if ds.iter().any(|(d, _)| *d == 0.0) {
+                    ds.iter().map(|(d, _)| if *d == 0.0 { 1.0 } else { 0.0 }).collect()
+                } else {
+                    ds.iter().map(|(d, _)| 1.0 / d).collect()
+                }
+            }
+        };
+        let sw: f64 = w.iter().sum();
+        let mut row = pred.row_mut(i);
+        for (wi, (_, j)) in w.iter().zip(ds.iter()) {
+            for (o, yv) in row.iter_mut().zip(y.row(*j).iter()) {
+                *o += wi * yv;
+            }
+        }
+        row.mapv_inplace(|v| v / sw);
     }
     Ok(pred)
 }
@@ -152,7 +206,7 @@ mod tests {
     #[test]
     fn matches_a_brute_force_distance_weighted_mean() {
         let (x, y, q) = random_problem(60, 6, 3, 7, 9);
-        let got = knn_predict(&x, &y, &q, 10, KnnWeights::Distance, KnnSearch::Linear).expect("knn");
+        let got = knn_predict(&x, &y, &q, 10, KnnWeights::Distance, KnnSearch::Brute).expect("knn");
         for i in 0..q.nrows() {
             let mut d: Vec<(f64, usize)> = (0..x.nrows())
                 .map(|j| (x.row(j).iter().zip(q.row(i).iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt(), j))
@@ -164,10 +218,12 @@ mod tests {
                 assert!((got[[i, o]] - want).abs() < 1e-9 * (1.0 + want.abs()));
             }
         }
-        // The trees find the same neighbours.
-        let bt = knn_predict(&x, &y, &q, 10, KnnWeights::Distance, KnnSearch::BallTree).expect("ball tree");
-        for (a, b) in bt.iter().zip(got.iter()) {
-            assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()));
+        // linfa-nn's indexes find the same neighbours.
+        for s in [KnnSearch::Linear, KnnSearch::BallTree, KnnSearch::KdTree] {
+            let other = knn_predict(&x, &y, &q, 10, KnnWeights::Distance, s).expect("linfa-nn");
+            for (a, b) in other.iter().zip(got.iter()) {
+                assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "{s:?}");
+            }
         }
     }
 
@@ -175,8 +231,10 @@ mod tests {
     fn an_exact_match_returns_its_target() {
         let (x, y, _) = random_problem(20, 4, 2, 1, 3);
         let q = x.slice(ndarray::s![3..4, ..]).to_owned();
-        let got = knn_predict(&x, &y, &q, 5, KnnWeights::Distance, KnnSearch::Linear).expect("knn");
-        assert!((got[[0, 0]] - y[[3, 0]]).abs() < 1e-12);
+        for s in [KnnSearch::Brute, KnnSearch::Linear] {
+            let got = knn_predict(&x, &y, &q, 5, KnnWeights::Distance, s).expect("knn");
+            assert!((got[[0, 0]] - y[[3, 0]]).abs() < 1e-12, "{s:?}");
+        }
         assert!(knn_predict(&x, &y, &q, 21, KnnWeights::Distance, KnnSearch::Linear).is_err());
     }
     /// The baselines' specs in experiments/ parse, validate and carry the paper's settings.

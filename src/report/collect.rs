@@ -66,7 +66,10 @@ pub fn load_fold(json: &Path) -> Result<FoldResult, ReportError> {
     let record = UnitRecord::read(json)?;
     let parquet = json.with_extension("parquet");
     if !parquet.is_file() {
-        return Err(ReportError::Input { path: parquet, msg: "the fold's Parquet file is missing (an interrupted run?)".into() });
+        return Err(ReportError::Input {
+            path: parquet,
+            msg: "the fold's Parquet file is missing (an interrupted run?)".into(),
+        });
     }
     let table = PredictionTable::read_parquet(&parquet)?;
     Ok(FoldResult { record, table })
@@ -80,14 +83,21 @@ pub fn scan(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
         for p in entries {
             if p.is_dir() {
                 walk(&p, out)?;
-            } else if p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("fold-") && n.ends_with(".json")) {
+            } else if p
+                .file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("fold-") && n.ends_with(".json"))
+            {
                 out.push(p);
             }
         }
         Ok(())
     }
     let mut out = Vec::new();
-    walk(dir, &mut out).map_err(|e| ReportError::Input { path: dir.to_path_buf(), msg: e.to_string() })?;
+    walk(dir, &mut out).map_err(|e| ReportError::Input {
+        path: dir.to_path_buf(),
+        msg: e.to_string(),
+    })?;
     Ok(out)
 }
 
@@ -118,55 +128,71 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Rep
     let mut scanned: BTreeMap<(String, String), Vec<FoldResult>> = BTreeMap::new();
     for input in inputs {
         if !input.exists() {
-            return Err(ReportError::Input { path: input.clone(), msg: "no such file or folder".into() });
+            return Err(ReportError::Input {
+                path: input.clone(),
+                msg: "no such file or folder".into(),
+            });
         }
         if input.is_dir() {
             for json in scan(input)? {
                 match load_fold(&json) {
-                    Ok(f) => scanned.entry((f.record.spec_name.clone(), f.record.point.clone())).or_default().push(f),
+                    Ok(f) => scanned
+                        .entry((f.record.spec_name.clone(), f.record.point.clone()))
+                        .or_default()
+                        .push(f),
                     Err(e) => c.missing.push(format!("unreadable: {e}")),
                 }
             }
         } else {
-            let spec = crate::spec::load(input).map_err(|e| ReportError::Input { path: input.clone(), msg: e.to_string() })?;
+            let spec = crate::spec::load(input).map_err(|e| ReportError::Input {
+                path: input.clone(),
+                msg: e.to_string(),
+            })?;
             if spec.points.len() > 1 || spec.points.iter().any(|p| !p.label.is_empty()) {
                 c.has_sweep = true;
             }
-            let dir = results_root.join(&spec.name);
-            let jsons = if dir.is_dir() { scan(&dir)? } else { Vec::new() };
-            let mut found: Vec<FoldResult> = Vec::new();
-            for json in jsons {
-                match load_fold(&json) {
-                    Ok(f) => found.push(f),
-                    Err(e) => c.missing.push(format!("unreadable: {e}")),
-                }
-            }
-            for point in &spec.points {
-                let want = identity(&point.spec.to_json());
-                let mut folds: Vec<FoldResult> = Vec::new();
-                for f in found.iter().filter(|f| f.record.spec_name == spec.name && f.record.point == point.label) {
-                    if identity(&f.record.spec) != want {
-                        c.missing.push(format!(
-                            "stale: {} fold {} (hash {}) was run with another version of the spec; rerun `bedpose run {}`",
-                            spec.name,
-                            f.record.fold_id,
-                            f.record.hash,
-                            input.display()
-                        ));
-                        continue;
+            match crate::runner::plan_specs(std::slice::from_ref(input), results_root) {
+                Ok(units) => {
+                    for point in &spec.points {
+                        let mut folds: Vec<FoldResult> = Vec::new();
+                        for u in units.iter().filter(|u| u.point_label == point.label) {
+                            let what = if point.label.is_empty() {
+                                spec.name.clone()
+                            } else {
+                                format!("{} [{}]", spec.name, point.label)
+                            };
+                            if !u.cached {
+                                c.missing.push(format!(
+                                    "not run: {what} fold {} (unit {}; run `bedpose run {}`)",
+                                    u.fold_id,
+                                    u.hash,
+                                    input.display()
+                                ));
+                                continue;
+                            }
+                            match load_fold(&u.record_path()) {
+                                Ok(f) => folds.push(f),
+                                Err(e) => c.missing.push(format!("unreadable: {what} fold {}: {e}", u.fold_id)),
+                            }
+                        }
+                        folds.sort_by(|a, b| a.record.fold_id.cmp(&b.record.fold_id));
+                        let method = Method::from_spec(&point.spec.to_json(), "");
+                        c.rows.push(Row {
+                            spec_name: spec.name.clone(),
+                            point: point.label.clone(),
+                            spec_path: Some(input.clone()),
+                            method,
+                            folds,
+                        });
                     }
-                    if folds.iter().any(|g| g.record.fold_id == f.record.fold_id) {
-                        continue;
-                    }
-                    folds.push(f.clone());
                 }
-                folds.sort_by(|a, b| a.record.fold_id.cmp(&b.record.fold_id));
-                if folds.is_empty() {
-                    let what = if point.label.is_empty() { spec.name.clone() } else { format!("{} [{}]", spec.name, point.label) };
-                    c.missing.push(format!("not run: {what} (no cached fold under {}; run `bedpose run {}`)", dir.display(), input.display()));
+                Err(e) => {
+                    c.missing.push(format!(
+                        "could not plan {} ({e}); looked for its results by name instead",
+                        input.display()
+                    ));
+                    scan_spec(&mut c, input, &spec, results_root)?;
                 }
-                let method = Method::from_spec(&point.spec.to_json(), "");
-                c.rows.push(Row { spec_name: spec.name.clone(), point: point.label.clone(), spec_path: Some(input.clone()), method, folds });
             }
         }
     }
@@ -180,9 +206,73 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Rep
             continue;
         }
         let method = folds.first().and_then(method_of);
-        c.rows.push(Row { spec_name, point, spec_path: None, method, folds });
+        c.rows.push(Row {
+            spec_name,
+            point,
+            spec_path: None,
+            method,
+            folds,
+        });
     }
     Ok(c)
+}
+
+/// Without a plan (e.g. its dataset cannot be resolved): the spec's folds found under
+/// `results_root/<name>/` whose resolved spec matches the current one.
+fn scan_spec(c: &mut Collected, input: &Path, spec: &crate::spec::SpecFile, results_root: &Path) -> Result<(), ReportError> {
+    let dir = results_root.join(&spec.name);
+    let jsons = if dir.is_dir() { scan(&dir)? } else { Vec::new() };
+    let mut found: Vec<FoldResult> = Vec::new();
+    for json in jsons {
+        match load_fold(&json) {
+            Ok(f) => found.push(f),
+            Err(e) => c.missing.push(format!("unreadable: {e}")),
+        }
+    }
+    for point in &spec.points {
+        let want = identity(&point.spec.to_json());
+        let mut folds: Vec<FoldResult> = Vec::new();
+        for f in found
+            .iter()
+            .filter(|f| f.record.spec_name == spec.name && f.record.point == point.label)
+        {
+            if identity(&f.record.spec) != want {
+                c.missing.push(format!(
+                    "stale: {} fold {} (unit {}) was run with another version of the spec; rerun `bedpose run {}`",
+                    spec.name,
+                    f.record.fold_id,
+                    f.record.hash,
+                    input.display()
+                ));
+                continue;
+            }
+            if !folds.iter().any(|g| g.record.fold_id == f.record.fold_id) {
+                folds.push(f.clone());
+            }
+        }
+        folds.sort_by(|a, b| a.record.fold_id.cmp(&b.record.fold_id));
+        if folds.is_empty() {
+            let what = if point.label.is_empty() {
+                spec.name.clone()
+            } else {
+                format!("{} [{}]", spec.name, point.label)
+            };
+            c.missing.push(format!(
+                "not run: {what} (no cached fold under {}; run `bedpose run {}`)",
+                dir.display(),
+                input.display()
+            ));
+        }
+        let method = Method::from_spec(&point.spec.to_json(), "");
+        c.rows.push(Row {
+            spec_name: spec.name.clone(),
+            point: point.label.clone(),
+            spec_path: Some(input.to_path_buf()),
+            method,
+            folds,
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -198,7 +288,9 @@ mod tests {
         r.spec = serde_json::json!({"model": {"kind": kind}});
         let d = dir.join(spec_name).join("hash");
         std::fs::create_dir_all(&d).unwrap();
-        table(1.0, 2, &["supine"]).write_parquet(&d.join(format!("fold-{fold}.parquet"))).unwrap();
+        table(1.0, 2, &["supine"])
+            .write_parquet(&d.join(format!("fold-{fold}.parquet")))
+            .unwrap();
         r.write(&d.join(format!("fold-{fold}.json"))).unwrap();
     }
 

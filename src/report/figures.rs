@@ -31,18 +31,31 @@ macro_rules! render_both {
         ensure_font();
         let png = stem.with_extension("png");
         let svg = stem.with_extension("svg");
-        let plot_err = |path: &Path, msg: String| ReportError::Plot { path: path.to_path_buf(), msg };
+        let plot_err = |path: &Path, msg: String| ReportError::Plot {
+            path: path.to_path_buf(),
+            msg,
+        };
         let dir = stem.parent().unwrap_or(Path::new("."));
-        std::fs::create_dir_all(dir).map_err(|e| ReportError::Write { path: dir.to_path_buf(), msg: e.to_string() })?;
+        std::fs::create_dir_all(dir).map_err(|e| ReportError::Write {
+            path: dir.to_path_buf(),
+            msg: e.to_string(),
+        })?;
         // PNG: the encoder picks the format from the extension, so the temporary keeps `.png`.
-        let tmp = dir.join(format!(".{}.tmp-{}.png", stem.file_name().and_then(|n| n.to_str()).unwrap_or("figure"), std::process::id()));
+        let tmp = dir.join(format!(
+            ".{}.tmp-{}.png",
+            stem.file_name().and_then(|n| n.to_str()).unwrap_or("figure"),
+            std::process::id()
+        ));
         {
             let $root = BitMapBackend::new(&tmp, size).into_drawing_area();
             let r: DrawResult = $draw;
             r.map_err(|m| plot_err(&png, m))?;
             $root.present().map_err(|e| plot_err(&png, e.to_string()))?;
         }
-        std::fs::rename(&tmp, &png).map_err(|e| ReportError::Write { path: png.clone(), msg: e.to_string() })?;
+        std::fs::rename(&tmp, &png).map_err(|e| ReportError::Write {
+            path: png.clone(),
+            msg: e.to_string(),
+        })?;
         let mut text = String::new();
         {
             let $root = SVGBackend::with_string(&mut text, size).into_drawing_area();
@@ -50,7 +63,10 @@ macro_rules! render_both {
             r.map_err(|m| plot_err(&svg, m))?;
             $root.present().map_err(|e| plot_err(&svg, e.to_string()))?;
         }
-        write_atomic(&svg, text.as_bytes()).map_err(|e| ReportError::Write { path: svg.clone(), msg: e.to_string() })?;
+        write_atomic(&svg, text.as_bytes()).map_err(|e| ReportError::Write {
+            path: svg.clone(),
+            msg: e.to_string(),
+        })?;
         Ok::<Vec<PathBuf>, ReportError>(vec![png, svg])
     }};
 }
@@ -88,13 +104,24 @@ fn text_style(size: f64) -> TextStyle<'static> {
 
 /// Grouped bars in the layout of §8.2: bar k of group g spans [g + k·w, g + (k+1)·w],
 /// w = 0.78 / (number of series) (0.13 for six), ticks at the group centres.
-pub fn draw_grouped_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, y_desc: &str, groups: &[String], series: &[BarSeries], legend: bool) -> DrawResult {
+pub fn draw_grouped_bars<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    y_desc: &str,
+    groups: &[String],
+    series: &[BarSeries],
+    legend: bool,
+) -> DrawResult {
     root.fill(&WHITE).map_err(e2s)?;
     let n = series.len().max(1);
     let w = 0.78 / n as f64;
     let g = groups.len().max(1) as f64;
     let x_max = (g - 1.0 + n as f64 * w + 0.1).max(g - 1.0 + 4.0 * w + 0.4);
-    let max_mean = series.iter().flat_map(|s| s.mean.iter().copied()).filter(|v| v.is_finite()).fold(0.0f64, f64::max);
+    let max_mean = series
+        .iter()
+        .flat_map(|s| s.mean.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
     let y_max = if max_mean > 0.0 { 1.2 * max_mean } else { 1.0 };
     let (w_px, _) = root.dim_in_pixel();
     let top = if legend { 70 } else { 40 };
@@ -131,10 +158,17 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, titl
             }
             let xc = gi as f64 + (k as f64 + 0.5) * w;
             let (lo, hi) = ((m - sd).max(0.0), (m + sd).min(y_max));
-            chart.draw_series(std::iter::once(PathElement::new(vec![(xc, lo), (xc, hi)], BLACK.stroke_width(1)))).map_err(e2s)?;
+            chart
+                .draw_series(std::iter::once(PathElement::new(vec![(xc, lo), (xc, hi)], BLACK.stroke_width(1))))
+                .map_err(e2s)?;
             for y in [lo, hi] {
                 if y < y_max {
-                    chart.draw_series(std::iter::once(PathElement::new(vec![(xc - w * 0.25, y), (xc + w * 0.25, y)], BLACK.stroke_width(1)))).map_err(e2s)?;
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(
+                            vec![(xc - w * 0.25, y), (xc + w * 0.25, y)],
+                            BLACK.stroke_width(1),
+                        )))
+                        .map_err(e2s)?;
                 }
             }
         }
@@ -142,10 +176,14 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, titl
     // Group labels at the group centres, under the axis.
     for (gi, name) in groups.iter().enumerate() {
         let (px, py) = chart.backend_coord(&(gi as f64 + n as f64 * w / 2.0, 0.0));
-        root.draw(&Text::new(name.clone(), (px, py + 8), text_style(12.0).pos(plotters::style::text_anchor::Pos::new(
-            plotters::style::text_anchor::HPos::Center,
-            plotters::style::text_anchor::VPos::Top,
-        ))))
+        root.draw(&Text::new(
+            name.clone(),
+            (px, py + 8),
+            text_style(12.0).pos(plotters::style::text_anchor::Pos::new(
+                plotters::style::text_anchor::HPos::Center,
+                plotters::style::text_anchor::VPos::Top,
+            )),
+        ))
         .map_err(e2s)?;
     }
     if legend && !series.is_empty() {
@@ -154,7 +192,8 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, titl
         for (k, s) in series.iter().enumerate() {
             let x = 80 + k as i32 * slot;
             let y = top - 45;
-            root.draw(&Rectangle::new([(x, y), (x + 18, y + 12)], s.color.mix(0.5).filled())).map_err(e2s)?;
+            root.draw(&Rectangle::new([(x, y), (x + 18, y + 12)], s.color.mix(0.5).filled()))
+                .map_err(e2s)?;
             root.draw(&Text::new(s.label.clone(), (x + 24, y), text_style(12.0))).map_err(e2s)?;
         }
     }
@@ -162,7 +201,15 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, titl
 }
 
 /// Write a grouped-bar figure to `<stem>.png|svg`.
-pub fn grouped_bars(stem: &Path, size: (u32, u32), title: &str, y_desc: &str, groups: &[String], series: &[BarSeries], legend: bool) -> Result<Vec<PathBuf>, ReportError> {
+pub fn grouped_bars(
+    stem: &Path,
+    size: (u32, u32),
+    title: &str,
+    y_desc: &str,
+    groups: &[String],
+    series: &[BarSeries],
+    legend: bool,
+) -> Result<Vec<PathBuf>, ReportError> {
     render_both!(stem, size, |root| draw_grouped_bars(&root, title, y_desc, groups, series, legend))
 }
 
@@ -210,7 +257,13 @@ pub fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, axes: &Axes
         .draw()
         .map_err(e2s)?;
     if let Some((desc, _)) = &axes.y2 {
-        chart.configure_secondary_axes().y_desc(desc).label_style(text_style(13.0)).axis_desc_style(text_style(13.0)).draw().map_err(e2s)?;
+        chart
+            .configure_secondary_axes()
+            .y_desc(desc)
+            .label_style(text_style(13.0))
+            .axis_desc_style(text_style(13.0))
+            .draw()
+            .map_err(e2s)?;
     }
     for l in lines {
         let style = l.color.stroke_width(l.width);
@@ -220,16 +273,32 @@ pub fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, axes: &Axes
         let legend = move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width));
         match (l.secondary, l.dashed) {
             (false, false) => {
-                chart.draw_series(LineSeries::new(pts, style)).map_err(e2s)?.label(&l.label).legend(legend);
+                chart
+                    .draw_series(LineSeries::new(pts, style))
+                    .map_err(e2s)?
+                    .label(&l.label)
+                    .legend(legend);
             }
             (false, true) => {
-                chart.draw_series(DashedLineSeries::new(pts, 8, 5, style)).map_err(e2s)?.label(&l.label).legend(legend);
+                chart
+                    .draw_series(DashedLineSeries::new(pts, 8, 5, style))
+                    .map_err(e2s)?
+                    .label(&l.label)
+                    .legend(legend);
             }
             (true, false) => {
-                chart.draw_secondary_series(LineSeries::new(pts, style)).map_err(e2s)?.label(&l.label).legend(legend);
+                chart
+                    .draw_secondary_series(LineSeries::new(pts, style))
+                    .map_err(e2s)?
+                    .label(&l.label)
+                    .legend(legend);
             }
             (true, true) => {
-                chart.draw_secondary_series(DashedLineSeries::new(pts, 8, 5, style)).map_err(e2s)?.label(&l.label).legend(legend);
+                chart
+                    .draw_secondary_series(DashedLineSeries::new(pts, 8, 5, style))
+                    .map_err(e2s)?
+                    .label(&l.label)
+                    .legend(legend);
             }
         }
     }
@@ -250,141 +319,69 @@ pub fn lines(stem: &Path, size: (u32, u32), axes: &Axes, lines: &[Line]) -> Resu
     render_both!(stem, size, |root| draw_lines(&root, axes, lines))
 }
 
-/// matplotlib's `bwr` colormap at t ∈ [0, 1]: blue → white → red.
-pub fn bwr(t: f64) -> RGBColor {
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
-    if t < 0.5 {
-        let u = t / 0.5;
-        RGBColor((255.0 * u) as u8, (255.0 * u) as u8, 255)
-    } else {
-        let u = (t - 0.5) / 0.5;
-        RGBColor(255, (255.0 * (1.0 - u)) as u8, (255.0 * (1.0 - u)) as u8)
-    }
-}
-
-/// Skeleton edges by joint name: the kinematic chain (§5.1) when its internal joints are
-/// there, else straight from the chest.
-const SKELETON: [(&str, &str); 17] = [
-    ("chest", "upper_spine"),
-    ("upper_spine", "neck"),
-    ("neck", "head"),
-    ("neck", "r_shoulder"),
-    ("neck", "l_shoulder"),
-    ("r_shoulder", "r_elbow"),
-    ("r_elbow", "r_wrist"),
-    ("l_shoulder", "l_elbow"),
-    ("l_elbow", "l_wrist"),
-    ("chest", "lower_spine"),
-    ("lower_spine", "pelvis"),
-    ("pelvis", "r_hip"),
-    ("pelvis", "l_hip"),
-    ("r_hip", "r_knee"),
-    ("r_knee", "r_ankle"),
-    ("l_hip", "l_knee"),
-    ("l_knee", "l_ankle"),
-];
-const SKELETON_MARKERS: [(&str, &str); 9] = [
-    ("head", "chest"),
-    ("chest", "r_elbow"),
-    ("r_elbow", "r_wrist"),
-    ("chest", "l_elbow"),
-    ("l_elbow", "l_wrist"),
-    ("chest", "r_knee"),
-    ("r_knee", "r_ankle"),
-    ("chest", "l_knee"),
-    ("l_knee", "l_ankle"),
-];
-
-/// Skeleton segments (taxel coordinates) between the named joints that exist.
-pub fn skeleton_segments(named: &[(String, (f64, f64))]) -> Vec<[(f64, f64); 2]> {
-    let find = |n: &str| named.iter().find(|(m, _)| m == n).map(|p| p.1);
-    let edges: &[(&str, &str)] = if find("neck").is_some() { &SKELETON } else { &SKELETON_MARKERS };
-    let mut out: Vec<[(f64, f64); 2]> = edges.iter().filter_map(|(a, b)| Some([find(a)?, find(b)?])).collect();
-    if find("neck").is_some() {
-        // The kinematic chain joins the chest directly when the spine points are missing.
-        for (a, b) in [("chest", "neck"), ("chest", "pelvis")] {
-            if find("upper_spine").is_none() || find("lower_spine").is_none() {
-                if let (Some(p), Some(q)) = (find(a), find(b)) {
-                    out.push([p, q]);
-                }
-            }
-        }
-    }
-    out
-}
-
-/// Millimetres (mat frame) → (column, row) of the unpadded taxel grid.
-pub fn mm_to_taxel(g: &MatGeometry, p: [f32; 3]) -> (f64, f64) {
-    (g.x_to_col(p[0] as f64 / 1000.0), g.y_to_row(p[1] as f64 / 1000.0))
-}
-
-/// The pressure map of a showcase frame with truth, estimate, skeleton and MC samples.
-pub fn draw_showcase<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Showcase, title: &str) -> DrawResult {
-    root.fill(&WHITE).map_err(e2s)?;
-    let g = MatGeometry { rows: s.rows, cols: s.cols, ..MatGeometry::paper() };
-    let (rows, cols) = (s.rows as f64, s.cols as f64);
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, text_style(13.0))
-        .margin(8)
-        .x_label_area_size(30)
-        .y_label_area_size(35)
-        .build_cartesian_2d(-2.0..cols + 1.0, (rows + 1.0)..-2.0)
-        .map_err(e2s)?;
-    chart.configure_mesh().disable_mesh().x_desc("column").y_desc("row").label_style(text_style(11.0)).draw().map_err(e2s)?;
-    chart.plotting_area().fill(&RGBColor(0, 255, 255)).map_err(e2s)?;
-    if s.pressure.len() == s.rows * s.cols {
-        chart
-            .draw_series((0..s.rows).flat_map(|r| (0..s.cols).map(move |c| (r, c))).map(|(r, c)| {
-                let v = s.pressure[r * s.cols + c] as f64;
-                Rectangle::new([(c as f64 - 0.5, r as f64 - 0.5), (c as f64 + 0.5, r as f64 + 0.5)], bwr(v / 100.0).filled())
-            }))
-            .map_err(e2s)?;
-    }
-    // MC samples: a small cloud per joint.
-    if let Some(mc) = &s.mc {
-        let cloud = RGBColor(255, 140, 0).mix(0.6).filled();
-        chart
-            .draw_series(mc.samples_mm.iter().flat_map(|pass| pass.iter()).map(|&p| Circle::new(mm_to_taxel(&g, p), 2, cloud)))
-            .map_err(e2s)?
-            .label("MC-dropout samples")
-            .legend(move |(x, y)| Circle::new((x + 10, y), 3, cloud));
-    }
-    // Estimated skeleton (markers and the model's extra joints).
-    let mut named: Vec<(String, (f64, f64))> =
-        crate::data::MARKER_NAMES.iter().zip(&s.pred_mm).map(|(n, &p)| (n.to_string(), mm_to_taxel(&g, p))).collect();
-    named.extend(s.extra_joint_names.iter().zip(&s.extra_pred_mm).map(|(n, &p)| (n.clone(), mm_to_taxel(&g, p))));
-    let bone = RGBColor(255, 255, 0).stroke_width(2);
-    for seg in skeleton_segments(&named) {
-        chart.draw_series(std::iter::once(PathElement::new(seg.to_vec(), bone))).map_err(e2s)?;
-    }
-    chart
-        .draw_series(named.iter().map(|(_, p)| Circle::new(*p, 5, RGBColor(255, 255, 0).filled())))
-        .map_err(e2s)?
-        .label("estimate")
-        .legend(|(x, y)| Circle::new((x + 10, y), 5, RGBColor(255, 255, 0).filled()));
-    // Ground truth: green circles with black edges.
-    let gt: Vec<(f64, f64)> = s.gt_mm.iter().map(|&p| mm_to_taxel(&g, p)).collect();
-    chart.draw_series(gt.iter().map(|&p| Circle::new(p, 6, RGBColor(0, 200, 0).filled()))).map_err(e2s)?;
-    chart
-        .draw_series(gt.iter().map(|&p| Circle::new(p, 6, BLACK.stroke_width(1))))
-        .map_err(e2s)?
-        .label("ground truth")
-        .legend(|(x, y)| Circle::new((x + 10, y), 5, RGBColor(0, 200, 0).filled()));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(text_style(11.0))
-        .draw()
-        .map_err(e2s)?;
-    Ok(())
-}
-
+/// The pressure map of a showcase frame (paper Fig. 7; §8.7) through
+/// `report::pressure_map::draw_pressure_map`: MC-dropout samples (a cloud), the estimate with the
+/// paper's skeleton (yellow), the model's extra joints (yellow dots), ground truth (green
+/// markers). Writes `<stem>.png` and `<stem>.svg`.
 pub fn showcase(stem: &Path, s: &Showcase, title: &str) -> Result<Vec<PathBuf>, ReportError> {
-    let h = (s.rows.max(1) as u32 + 4) * 9 + 80;
-    let w = (s.cols.max(1) as u32 + 4) * 9 + 60;
-    render_both!(stem, (w.max(300), h.max(300)), |root| draw_showcase(&root, s, title))
+    use super::pressure_map::{draw_pressure_map, Overlay, OverlayKind};
+    ensure_font();
+    let mat = MatGeometry {
+        rows: s.rows,
+        cols: s.cols,
+        ..MatGeometry::paper()
+    };
+    let img = ndarray::ArrayView2::from_shape((s.rows, s.cols), &s.pressure[..]).map_err(|e| ReportError::Plot {
+        path: stem.to_path_buf(),
+        msg: format!("showcase image: {e}"),
+    })?;
+    let m = |v: &[[f32; 3]]| {
+        v.iter()
+            .map(|p| [p[0] / 1000.0, p[1] / 1000.0, p[2] / 1000.0])
+            .collect::<Vec<[f32; 3]>>()
+    };
+    let mut overlays = Vec::new();
+    if let Some(mc) = &s.mc {
+        let pts: Vec<[f32; 3]> = mc.samples_mm.iter().flat_map(|pass| m(pass)).collect();
+        overlays.push(Overlay {
+            points_m: pts,
+            color: RGBColor(255, 140, 0),
+            kind: OverlayKind::Cloud,
+            label: Some(format!("MC-dropout samples ({} passes)", mc.samples_mm.len())),
+        });
+    }
+    overlays.push(Overlay {
+        points_m: m(&s.pred_mm),
+        color: RGBColor(255, 255, 0),
+        kind: OverlayKind::Skeleton,
+        label: Some("estimate".into()),
+    });
+    if !s.extra_pred_mm.is_empty() {
+        overlays.push(Overlay {
+            points_m: m(&s.extra_pred_mm),
+            color: RGBColor(255, 255, 0),
+            kind: OverlayKind::Skeleton,
+            label: None,
+        });
+    }
+    overlays.push(Overlay {
+        points_m: m(&s.gt_mm),
+        color: RGBColor(0, 200, 0),
+        kind: OverlayKind::Markers,
+        label: Some("ground truth".into()),
+    });
+    let dir = stem.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| ReportError::Write {
+        path: dir.to_path_buf(),
+        msg: e.to_string(),
+    })?;
+    let mut out = Vec::new();
+    for ext in ["png", "svg"] {
+        let p = stem.with_extension(ext);
+        draw_pressure_map(&p, img, &mat, &overlays, title).map_err(|msg| ReportError::Plot { path: p.clone(), msg })?;
+        out.push(p);
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -392,38 +389,45 @@ mod tests {
     use super::*;
 
     #[test]
-    fn bwr_ends_and_middle() {
-        assert_eq!(bwr(0.0), RGBColor(0, 0, 255));
-        assert_eq!(bwr(0.5), RGBColor(255, 255, 255));
-        assert_eq!(bwr(1.0), RGBColor(255, 0, 0));
-        assert_eq!(bwr(f64::NAN), RGBColor(0, 0, 255));
-    }
-
-    #[test]
-    fn skeleton_uses_the_chain_when_it_exists() {
-        let markers: Vec<(String, (f64, f64))> = crate::data::MARKER_NAMES.iter().map(|n| (n.to_string(), (0.0, 0.0))).collect();
-        assert_eq!(skeleton_segments(&markers).len(), 9);
-        let mut all = markers.clone();
-        for n in ["neck", "r_shoulder", "l_shoulder", "upper_spine", "lower_spine", "pelvis", "r_hip", "l_hip"] {
-            all.push((n.to_string(), (1.0, 1.0)));
-        }
-        assert_eq!(skeleton_segments(&all).len(), 17);
-    }
-
-    #[test]
     fn bars_and_lines_write_png_and_svg() {
         let tmp = tempfile::tempdir().unwrap();
-        let s = vec![BarSeries { label: "KNN".into(), color: method_color(Method::Knn), mean: vec![10.0, f64::NAN], std: vec![2.0, 1.0] }];
+        let s = vec![BarSeries {
+            label: "KNN".into(),
+            color: method_color(Method::Knn),
+            mean: vec![10.0, f64::NAN],
+            std: vec![2.0, 1.0],
+        }];
         let files = grouped_bars(&tmp.path().join("bars"), (500, 300), "t", "mm", &["a".into(), "b".into()], &s, true).unwrap();
         for f in &files {
             assert!(std::fs::metadata(f).unwrap().len() > 500, "{f:?}");
         }
         let svg = std::fs::read_to_string(&files[1]).unwrap();
         assert!(svg.contains("<svg") && svg.contains("KNN"));
-        let axes = Axes { title: "c".into(), x_desc: "x".into(), x: (0.0, 1.0), y_desc: "y".into(), y: (0.0, 1.0), y2: Some(("z".into(), (0.0, 10.0))) };
+        let axes = Axes {
+            title: "c".into(),
+            x_desc: "x".into(),
+            x: (0.0, 1.0),
+            y_desc: "y".into(),
+            y: (0.0, 1.0),
+            y2: Some(("z".into(), (0.0, 10.0))),
+        };
         let l = vec![
-            Line { label: "a".into(), color: BLUE, dashed: false, width: 2, points: vec![(0.0, 0.0), (1.0, 1.0)], secondary: false },
-            Line { label: "b".into(), color: GREEN, dashed: true, width: 2, points: vec![(0.0, 5.0), (1.0, 2.0)], secondary: true },
+            Line {
+                label: "a".into(),
+                color: BLUE,
+                dashed: false,
+                width: 2,
+                points: vec![(0.0, 0.0), (1.0, 1.0)],
+                secondary: false,
+            },
+            Line {
+                label: "b".into(),
+                color: GREEN,
+                dashed: true,
+                width: 2,
+                points: vec![(0.0, 5.0), (1.0, 2.0)],
+                secondary: true,
+            },
         ];
         let files = lines(&tmp.path().join("lines"), (500, 300), &axes, &l).unwrap();
         assert!(files.iter().all(|f| f.is_file()));

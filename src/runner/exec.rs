@@ -190,29 +190,25 @@ fn holder_msg(what: &str, h: &Holder) -> String {
 
 /// Make sure a unit's dataset is on disk (simulating it once, under a lock) and load it.
 pub fn ensure_dataset(d: &DataRef, rep: &Reporter) -> Result<Dataset, String> {
-    if let DataSource::Simulated(params) = &d.source {
-        if !d.dir.join("manifest.toml").is_file() {
-            let lock = lock_wait(&sibling(&d.dir, ".lock"), &|h| rep.log(&holder_msg(&d.dir.display().to_string(), h)), &interrupted)
+    match &d.source {
+        DataSource::Simulated(params) => {
+            // One simulating process per dataset; the others wait and then load it.
+            let _lock = lock_wait(&sibling(&d.dir, ".lock"), &|h| rep.log(&holder_msg(&d.dir.display().to_string(), h)), &interrupted)
                 .map_err(|e| format!("{}: {e}", d.dir.display()))?
                 .ok_or("interrupted")?;
             if !d.dir.join("manifest.toml").is_file() {
-                rep.log(&format!("simulating {} (preset {}) into {}", &d.hash[..16.min(d.hash.len())], params.preset, d.dir.display()));
-                let (m, data) = crate::sim::simulate(params).map_err(|e| e.to_string())?;
-                if interrupted() {
-                    return Err("interrupted".into());
-                }
-                Dataset::write(&d.dir, &m, &data, false).map_err(|e| e.to_string())?;
+                rep.log(&format!("simulating preset {} ({}) into {}", params.preset, &d.hash[..16.min(d.hash.len())], d.dir.display()));
             }
-            drop(lock);
+            crate::sim::materialise(params, &d.dir).map_err(|e| format!("{}: {e}", d.dir.display()))
+        }
+        DataSource::Folder => {
+            let ds = Dataset::load(&d.dir).map_err(|e| e.to_string())?;
+            if ds.manifest.content_hash() != d.hash {
+                return Err(format!("{}: the dataset changed since it was planned", d.dir.display()));
+            }
+            Ok(ds)
         }
     }
-    let ds = Dataset::load(&d.dir).map_err(|e| e.to_string())?;
-    if let DataSource::Folder = d.source {
-        if ds.manifest.content_hash() != d.hash {
-            return Err(format!("{}: the dataset changed since it was planned", d.dir.display()));
-        }
-    }
-    Ok(ds)
 }
 
 /// Deterministic showcase frames: 2 supine and 2 seated main-set frames, 1 leg-in-air frame.
@@ -562,4 +558,36 @@ pub fn run_units(units: &[PlannedUnit], opts: &RunOptions, rep: &Reporter) -> Re
     }
     let outcomes: Vec<UnitOutcome> = slots.into_iter().enumerate().map(|(i, o)| o.unwrap_or_else(|| outcome(&units[i], UnitStatus::Interrupted, 0.0))).collect();
     Ok(RunSummary { outcomes, interrupted: interrupted() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::{Array1, Array3};
+
+    #[test]
+    fn showcase_picks_are_deterministic_and_per_posture() {
+        let n = 20;
+        let mut f = Frames { pressure: Array3::zeros((n, 2, 2)), markers_m: Array3::zeros((n, N_MARKERS, 3)), ..Default::default() };
+        f.posture = Array1::from_shape_fn(n, |i| if i < 10 { 0 } else { 1 });
+        f.subset = Array1::from_shape_fn(n, |i| if i >= 18 { 1 } else { 0 });
+        let p = pick_showcase(&f);
+        assert_eq!(p, pick_showcase(&f));
+        assert_eq!(p.len(), 5);
+        assert_eq!(p.iter().filter(|&&i| f.posture[i] == 0 && f.subset[i] == 0).count(), 2);
+        assert_eq!(p.iter().filter(|&&i| f.posture[i] == 1 && f.subset[i] == 0).count(), 2);
+        assert_eq!(p.iter().filter(|&&i| f.subset[i] == 1).count(), 1);
+        f.subset.fill(0);
+        f.posture.fill(0);
+        assert_eq!(pick_showcase(&f).len(), 2);
+    }
+
+    #[test]
+    fn output_shapes_are_checked() {
+        let mut out = FoldOutput { pred_mm: Array3::zeros((3, N_MARKERS, 3)), ..Default::default() };
+        assert!(check_output(&out, 3).is_ok());
+        assert!(check_output(&out, 4).unwrap_err().contains("[4, 10, 3]"));
+        out.pred_mm[[0, 0, 0]] = f32::NAN;
+        assert!(check_output(&out, 3).unwrap_err().contains("non-finite"));
+    }
 }

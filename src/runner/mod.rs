@@ -11,7 +11,7 @@
 //!
 //! The code version in a unit's hash is `CARGO_PKG_VERSION` plus [`RESULTS_EPOCH`], *not* the git
 //! revision: a docs commit must not invalidate the cache. Bump `RESULTS_EPOCH` in a change that
-//! alters results. The git revision and dirty flag are recorded in each unit's provenance only.
+//! alters results (it also re-keys the simulated datasets in `data/sim-<hash>/`). The git revision and dirty flag are recorded in each unit's provenance only.
 //!
 //! Folds follow original-method.md §7.1: leave-one-participant-out over the cross-validation
 //! participants, training on the *other cross-validation participants only* (the design

@@ -137,7 +137,8 @@ pub fn resolve_data(spec: &ExperimentSpec, spec_path: &Path) -> Result<DataRef, 
         let who = crate::sim::study::draw_participants(&params);
         let ids = |r: Role| who.iter().filter(|w| w.role == r).map(|w| w.id).collect::<Vec<u32>>();
         let (design, cv) = (ids(Role::Design), ids(Role::Cv));
-        let dir = data_root().join(format!("sim-{}", &hash[..HASH_LEN.min(hash.len())]));
+        // The folder also keys on the code version, so that bumping RESULTS_EPOCH re-simulates.
+        let dir = data_root().join(format!("sim-{}", short_hash(&json!({ "sim": hash, "code": super::code_version() }))));
         Ok(DataRef { dir, hash, source: DataSource::Simulated(Box::new(params)), design, cv })
     } else if let Some(dir) = &spec.data.dataset {
         let manifest = Manifest::read(dir).map_err(|e| RunnerError::Data { path: spec_path.to_path_buf(), msg: format!("key `data.dataset`: {e}") })?;
@@ -260,11 +261,9 @@ pub fn plan_specs(spec_paths: &[PathBuf], results_root: &Path) -> Result<Vec<Pla
             for fold in folds_of(spec, &data, path)? {
                 let hash = short_hash(&unit_identity(spec, &data, &fold));
                 let dir = results_root.join(&spec.name).join(&hash);
-                if let Some(other) = units.iter().find(|u| u.dir == dir) {
-                    // The same experiment twice (two files naming the same spec and content).
-                    if other.spec_path == *path {
-                        return Err(RunnerError::Spec(SpecError::key(path, "sweep", format!("two points give the same unit {hash}"))));
-                    }
+                if units.iter().any(|u| u.dir == dir) {
+                    // The same unit twice (a file given twice, or two points differing only in
+                    // cosmetic keys): plan it once.
                     continue;
                 }
                 let cached = unit_complete(&dir, &fold.id);
@@ -321,6 +320,8 @@ pub struct EmitContext {
     pub exe: PathBuf,
     pub cwd: PathBuf,
     pub results_root: PathBuf,
+    /// Where simulated studies live (`BEDPOSE_DATA_DIR` of the emitted commands).
+    pub data_root: PathBuf,
 }
 
 impl EmitContext {
@@ -329,12 +330,14 @@ impl EmitContext {
             exe: std::env::current_exe().unwrap_or_else(|_| PathBuf::from("bedpose")),
             cwd: std::env::current_dir().unwrap_or_else(|_| PathBuf::from(".")),
             results_root: abs(results_root),
+            data_root: abs(&data_root()),
         }
     }
     fn command(&self, u: &PlannedUnit) -> String {
         format!(
-            "cd {} && {} run --results {} --unit {} {}",
+            "cd {} && BEDPOSE_DATA_DIR={} {} run --results {} --unit {} {}",
             shell_quote(&self.cwd.to_string_lossy()),
+            shell_quote(&self.data_root.to_string_lossy()),
             shell_quote(&self.exe.to_string_lossy()),
             shell_quote(&self.results_root.to_string_lossy()),
             u.hash,
@@ -370,10 +373,107 @@ pub fn emit_slurm(units: &[PlannedUnit], ctx: &EmitContext) -> String {
     }
     s.push_str(")\n");
     s.push_str(&format!("cd {}\n", shell_quote(&ctx.cwd.to_string_lossy())));
+    s.push_str(&format!("export BEDPOSE_DATA_DIR={}\n", shell_quote(&ctx.data_root.to_string_lossy())));
     s.push_str(&format!(
         "exec {} run --jobs 1 --results {} --unit \"${{UNITS[$SLURM_ARRAY_TASK_ID]}}\" \"${{SPECS[$SLURM_ARRAY_TASK_ID]}}\"\n",
         shell_quote(&ctx.exe.to_string_lossy()),
         shell_quote(&ctx.results_root.to_string_lossy())
     ));
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec_file(dir: &Path, name: &str, extra: &str) -> PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, format!("seed = 3\n[data]\nsimulate = {{ preset = \"tiny\" }}\n[model]\nkind = \"mean_pose\"\n{extra}")).unwrap();
+        p
+    }
+
+    fn data(design: Vec<u32>, cv: Vec<u32>) -> DataRef {
+        DataRef { dir: PathBuf::from("d"), hash: "h".into(), source: DataSource::Folder, design, cv }
+    }
+
+    fn point(p: &Path) -> ExperimentSpec {
+        crate::spec::load(p).unwrap().points.remove(0).spec
+    }
+
+    #[test]
+    fn loso_trains_on_the_other_cv_participants_only() {
+        let d = tempfile::tempdir().unwrap();
+        let s = point(&spec_file(d.path(), "a.toml", ""));
+        let folds = folds_of(&s, &data(vec![2, 3], vec![9, 10, 11]), Path::new("a.toml")).unwrap();
+        assert_eq!(folds.len(), 3);
+        assert_eq!(folds[0], Fold { id: "p9".into(), train: vec![10, 11], test: vec![9] });
+        let s = point(&spec_file(d.path(), "b.toml", "[folds]\nholdout = [10]\n"));
+        let folds = folds_of(&s, &data(vec![2], vec![9, 10, 11]), Path::new("b.toml")).unwrap();
+        assert_eq!(folds, vec![Fold { id: "p10".into(), train: vec![9, 11], test: vec![10] }]);
+        let e = folds_of(&s, &data(vec![10], vec![9, 11]), Path::new("b.toml")).unwrap_err().to_string();
+        assert!(e.contains("b.toml") && e.contains("folds.holdout") && e.contains("participant 10"), "{e}");
+    }
+
+    #[test]
+    fn design_and_list_schemes() {
+        let d = tempfile::tempdir().unwrap();
+        let s = point(&spec_file(d.path(), "a.toml", "[folds]\nscheme = \"design\"\n"));
+        let folds = folds_of(&s, &data(vec![2, 3, 4, 5], vec![9, 10]), Path::new("a.toml")).unwrap();
+        assert_eq!(folds, vec![Fold { id: "design-p4".into(), train: vec![2, 3, 5], test: vec![4] }]);
+        let e = folds_of(&s, &data(vec![2, 3], vec![9, 10]), Path::new("a.toml")).unwrap_err().to_string();
+        assert!(e.contains("folds.design_test"), "{e}");
+        let s = point(&spec_file(d.path(), "b.toml", "[folds]\nscheme = \"list\"\nfolds = [{ id = \"x\", train = [9], test = [10] }, { id = \"y\", train = [9], test = [12] }]\n"));
+        let e = folds_of(&s, &data(vec![2], vec![9, 10]), Path::new("b.toml")).unwrap_err().to_string();
+        assert!(e.contains("folds.folds[1].test") && e.contains("12"), "{e}");
+    }
+
+    #[test]
+    fn hashes_are_stable_and_cover_what_decides_the_result() {
+        let d = tempfile::tempdir().unwrap();
+        let a = spec_file(d.path(), "a.toml", "");
+        let units = plan_specs(&[a.clone()], &d.path().join("results")).unwrap();
+        assert_eq!(units.len(), 3);
+        assert!(units.iter().all(|u| !u.cached && u.hash.len() == HASH_LEN && u.dir.ends_with(format!("results/a/{}", u.hash))));
+        let again = plan_specs(&[a.clone()], &d.path().join("results")).unwrap();
+        assert_eq!(units, again);
+        let fold = Fold { id: "p9".into(), train: vec![10], test: vec![9] };
+        let s = point(&a);
+        let base = short_hash(&unit_identity(&s, &data(vec![], vec![9, 10]), &fold));
+        let mut other_data = data(vec![], vec![9, 10]);
+        other_data.hash = "other".into();
+        assert_ne!(base, short_hash(&unit_identity(&s, &other_data, &fold)));
+        let mut s2 = s.clone();
+        s2.description = "words".into();
+        s2.name = "renamed".into();
+        assert_eq!(base, short_hash(&unit_identity(&s2, &data(vec![], vec![9, 10]), &fold)), "cosmetic keys are not hashed");
+        s2.seed = 4;
+        assert_ne!(base, short_hash(&unit_identity(&s2, &data(vec![], vec![9, 10]), &fold)));
+        let fold2 = Fold { train: vec![10, 11], ..fold.clone() };
+        assert_ne!(base, short_hash(&unit_identity(&s, &data(vec![], vec![9, 10]), &fold2)));
+        // A simulation override changes the dataset hash and so every unit hash.
+        let b = d.path().join("b.toml");
+        std::fs::write(&b, std::fs::read_to_string(&a).unwrap().replace("preset = \"tiny\"", "preset = \"tiny\", seed = 99")).unwrap();
+        let ub = plan_specs(&[b], &d.path().join("results")).unwrap();
+        assert!(ub.iter().all(|u| units.iter().all(|v| v.hash != u.hash)));
+        // The same spec twice is planned once.
+        assert_eq!(plan_specs(&[a.clone(), a], &d.path().join("results")).unwrap().len(), 3);
+    }
+
+    #[test]
+    fn unit_lookup_and_emitted_commands() {
+        let d = tempfile::tempdir().unwrap();
+        let a = spec_file(d.path(), "a.toml", "");
+        let units = plan_specs(&[a], &d.path().join("results")).unwrap();
+        assert_eq!(find_unit(&units, &units[1].hash).unwrap().hash, units[1].hash);
+        assert_eq!(find_unit(&units, &units[1].hash[..10]).unwrap().hash, units[1].hash);
+        assert!(matches!(find_unit(&units, "zz"), Err(RunnerError::NoSuchUnit(_))));
+        assert!(matches!(find_unit(&units, ""), Err(RunnerError::NoSuchUnit(_))));
+        let ctx = EmitContext { exe: "/x/bedpose".into(), cwd: "/w d".into(), results_root: "/r".into(), data_root: "/d".into() };
+        let sh = emit_shell(&units, &ctx);
+        assert_eq!(sh.lines().count(), 3);
+        assert!(sh.starts_with(&format!("cd '/w d' && BEDPOSE_DATA_DIR=/d /x/bedpose run --results /r --unit {} ", units[0].hash)), "{sh}");
+        let sl = emit_slurm(&units, &ctx);
+        assert!(sl.contains("#SBATCH --array=0-2") && sl.contains("SLURM_ARRAY_TASK_ID"), "{sl}");
+        assert_eq!(shell_quote("it's"), "'it'\\''s'");
+    }
 }

@@ -293,7 +293,7 @@ mod tests {
         let a = [0.1, 0.2, 0.05];
         let b = [0.3, 0.25, 0.4];
         let r = 0.04;
-        for &(qx, qs) in &[(0.12, 0.2), (0.2, 0.22), (0.29, 0.26), (0.1, 0.16)] {
+        for &(qx, qs) in &[(0.12, 0.2), (0.2, 0.22), (0.29, 0.26), (0.1, 0.17), (0.1, 0.155)] {
             let exact = capsule_floor(qx, qs, a, b, r);
             let mut best = f64::INFINITY;
             for k in 0..=20000 {
@@ -304,7 +304,10 @@ mod tests {
                     best = best.min(p[2] - (r * r - d2).sqrt());
                 }
             }
-            assert!((exact - best).abs() < 1e-4, "{exact} vs {best}");
+            assert!(exact.is_infinite() == best.is_infinite(), "{exact} vs {best}");
+            if exact.is_finite() {
+                assert!((exact - best).abs() < 1e-4, "{exact} vs {best}");
+            }
         }
     }
 

@@ -376,7 +376,7 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
         caps.extend(ab.into_iter().map(|c| (ABDOMEN, c)));
     }
 
-    // Head: nodded down until it rests on the bed, then the pose's own nod and turn.
+    // Head: nodded until the back of the head rests on the bed, then the pose's own nod and turn.
     let head_dir = |nod: f64| -> V3 {
         let d = rotate(ft.y, ft.x, nod);
         rotate(d, ft.z, pose.head_yaw)
@@ -386,8 +386,9 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
         let c = axpy(neck, body.neck_m, d);
         Capsule { a: axpy(c, -0.5 * body.head_m, d), b: axpy(c, 0.5 * body.head_m, d), r: r[HEAD] }
     };
-    let nod_rest = drape(-0.9, 0.9, |a| cap_clear(bed, &head_cap(-a)));
-    let nod = -nod_rest + pose.head_nod;
+    // A positive nod lifts the head off the bed (clearance increases with it).
+    let nod_rest = drape(-0.9, 0.9, |a| cap_clear(bed, &head_cap(a)));
+    let nod = nod_rest + pose.head_nod;
     let hc = head_cap(nod);
     caps.push((HEAD, hc));
     let hd = head_dir(nod);

@@ -26,6 +26,10 @@
 use super::bed::{Bed, Plane};
 use super::body::{Body, Capsule, Posed, N_SEG, PARENT, PELVIS};
 use super::params::ContactParams;
+use super::body::{FOOT, HEAD};
+
+/// Share of a limb capsule's axis, from its proximal joint, that does not count as touching.
+const PROXIMAL_SKIP: f64 = 0.3;
 
 /// Reusable buffers for one bed grid (one per thread).
 pub struct ContactSolver {
@@ -97,7 +101,16 @@ impl ContactSolver {
                 continue;
             }
             let h_min = local[s].iter().map(|c| c.a[2].min(c.b[2]) - c.r).fold(f64::INFINITY, f64::min);
-            if h_min > p.contact_gap_m {
+            // A limb touches the bed only when more than its proximal end does: a forearm raised
+            // from a resting elbow meets the bed with its elbow cap alone, which is the upper
+            // arm's contact, so it carries nothing and loads its parent. (Not for the feet, whose
+            // capsule starts at the heel.)
+            let h_touch = if s > HEAD && !FOOT.contains(&s) {
+                local[s].iter().map(|c| (c.a[2] + PROXIMAL_SKIP * (c.b[2] - c.a[2])).min(c.b[2]) - c.r).fold(f64::INFINITY, f64::min)
+            } else {
+                h_min
+            };
+            if h_touch > p.contact_gap_m {
                 continue;
             }
             let reach = h_min + p.max_sink_m;
@@ -314,8 +327,8 @@ mod tests {
         let t = [0.0, 0.01, 0.02, 0.03];
         let (d, f) = solve_sink(&t, 1000.0, 25.0, 0.2);
         assert!((f - 25.0).abs() < 1e-9);
-        // 1000·(d + d−0.01 + d−0.02) = 25 → d = 0.01833…
-        assert!((d - (0.025 + 0.03) / 3.0).abs() < 1e-12, "{d}");
+        // 1000·(d + d−0.01) = 25 → d = 0.0175 (below the third point).
+        assert!((d - 0.0175).abs() < 1e-12, "{d}");
         let (d, f) = solve_sink(&t, 1000.0, 1e9, 0.05);
         assert_eq!(d, 0.05);
         assert!((f - 1000.0 * (0.05 + 0.04 + 0.03 + 0.02)).abs() < 1e-9);

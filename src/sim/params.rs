@@ -299,7 +299,7 @@ impl Default for BodyParams {
 }
 impl Default for ContactParams {
     fn default() -> Self {
-        Self { stiffness_pa_per_m: 1.2e5, contact_gap_m: 0.015, max_sink_m: 0.10, gravity_m_s2: 9.81, overlap_iterations: 3 }
+        Self { stiffness_pa_per_m: 1.2e5, contact_gap_m: 0.025, max_sink_m: 0.10, gravity_m_s2: 9.81, overlap_iterations: 3 }
     }
 }
 impl Default for SensorParams {

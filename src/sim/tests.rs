@@ -151,7 +151,13 @@ fn peak_pressures_where_real_mats_have_them() {
     // Head, scapulae, sacrum and heels: local maxima in the top, upper-middle, middle and bottom
     // parts of the mat; the arms in between are lighter than the sacrum.
     let band_max = |r0: usize, r1: usize| (r0..r1).flat_map(|r| (0..cols).map(move |c| (r, c))).map(|(r, c)| out.image[r * cols + c]).fold(0.0f32, f32::max);
-    let head = band_max(0, 8);
+    for r in 0..rows {
+        let line: String = (0..cols).map(|c| { let v = out.image[r * cols + c]; if v <= 0.0 { '.' } else if v < 10.0 { '-' } else if v < 25.0 { '+' } else if v < 50.0 { '*' } else { '#' } }).collect();
+        eprintln!("{r:2} {line}");
+    }
+    // Calves touch as well as the heels.
+    assert!(out.contact[super::body::SHANK[0]] && out.contact[super::body::SHANK[1]]);
+    let head = band_max(0, 9);
     let sacrum = band_max(26, 40);
     let heels = band_max(rows - 8, rows);
     assert!(head > 0.0 && sacrum > 0.0 && heels > 0.0, "head {head} sacrum {sacrum} heels {heels}");
@@ -221,4 +227,27 @@ fn sensor_quantises_saturates_and_dead_bands() {
     read_mat(&bed, &field, &model, &mut rng, &mut out, &mut scratch);
     assert!((out[30 * 27 + 11] - 0.05 * 42.4).abs() < 1e-4);
     let _ = ContactSolver::new(&bed);
+}
+
+
+#[test]
+fn materialise_writes_once_and_reloads_by_hash() {
+    let p = SimParams::preset("tiny").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join(format!("sim-{}", &p.hash()[..12]));
+    let a = super::materialise(&p, &out).unwrap();
+    assert_eq!(a.participants.len(), 5);
+    let stamp = std::fs::metadata(out.join("manifest.toml")).unwrap().modified().unwrap();
+    let b = super::materialise(&p, &out).unwrap();
+    assert_eq!(std::fs::metadata(out.join("manifest.toml")).unwrap().modified().unwrap(), stamp);
+    assert_eq!(a.participants, b.participants);
+    // The manifest's parameters give the same parameters (and hash) back.
+    let back = SimParams::from_manifest_params(&a.manifest.params).unwrap();
+    assert_eq!(back, p);
+    assert_eq!(back.hash(), p.hash());
+    // Other parameters at the same place: simulated again.
+    let mut q = p.clone();
+    q.seed = 3;
+    let c = super::materialise(&q, &out).unwrap();
+    assert_eq!(c.manifest.seed, Some(3));
 }

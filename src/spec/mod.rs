@@ -847,4 +847,69 @@ mod tests {
         let e = load(&p).unwrap_err().to_string();
         assert!(e.contains("line 1") && !e.contains('\n'), "{e}");
     }
+
+    #[test]
+    fn model_parameters_sweep_and_are_checked() {
+        let d = tempfile::tempdir().unwrap();
+        let knn = "[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"knn\"\n";
+        let p = write(d.path(), "k.toml", &format!("{knn}[sweep]\n\"model.k\" = [1, 5, 10]\n"));
+        let s = load(&p).unwrap();
+        assert_eq!(s.points.len(), 3);
+        assert_eq!(s.points.iter().map(|p| p.label.as_str()).collect::<Vec<_>>(), ["model.k=1", "model.k=5", "model.k=10"]);
+        let p = write(d.path(), "k2.toml", &format!("{knn}k = 0\n"));
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("k2.toml") && e.contains("key `model.k`"), "{e}");
+        let p = write(d.path(), "k3.toml", &format!("{knn}kk = 3\n"));
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("key `model.kk`") && e.contains("did you mean `k`"), "{e}");
+        let p = write(d.path(), "k4.toml", &format!("{knn}k = \"five\"\n"));
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("key `model.k`") && e.contains("invalid type"), "{e}");
+    }
+
+    #[test]
+    fn data_and_structure_errors() {
+        let d = tempfile::tempdir().unwrap();
+        let p = write(d.path(), "a.toml", "[data]\nsimulate = { preset = \"tiny\" }\ndataset = \"x\"\n[model]\nkind = \"mean_pose\"\n");
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("key `data`") && e.contains("not both"), "{e}");
+        let p = write(d.path(), "b.toml", "[model]\nkind = \"mean_pose\"\n");
+        assert!(load(&p).unwrap_err().to_string().contains("key `data`"));
+        let p = write(d.path(), "c.toml", "[data]\nsimulate = { preset = \"tiny\" }\n");
+        assert!(load(&p).unwrap_err().to_string().contains("key `model`"));
+        let p = write(d.path(), "e.toml", &format!("name = \"../up\"\n{BASE}"));
+        assert!(load(&p).unwrap_err().to_string().contains("key `name`"));
+        let p = write(d.path(), "f.toml", &format!("{BASE}[sweep]\n\"train.epochs\" = 3\n"));
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("sweep") && e.contains("list"), "{e}");
+        let p = write(d.path(), "g.toml", &format!("{BASE}[folds]\nscheme = \"list\"\nfolds = [{{ id = \"a\", train = [1, 2], test = [2] }}]\n"));
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("key `folds.folds[0].test`") && e.contains("both"), "{e}");
+        let p = write(d.path(), "h.toml", &format!("{BASE}[folds]\nholdout = [9, 9]\n"));
+        assert!(load(&p).unwrap_err().to_string().contains("key `folds.holdout`"));
+        let p = write(d.path(), "i.toml", "include = \"nope.toml\"\n");
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("i.toml") && e.contains("key `include`") && e.contains("nope.toml"), "{e}");
+        let e = load(&d.path().join("missing.toml")).unwrap_err().to_string();
+        assert!(e.contains("missing.toml") && e.contains("cannot read"), "{e}");
+    }
+
+    #[test]
+    fn includes_stack_in_order_and_sweeps_apply_to_the_merged_spec() {
+        let d = tempfile::tempdir().unwrap();
+        write(d.path(), "a.toml", &format!("{BASE}[train]\nepochs = 5\nbatch = 7\n"));
+        write(d.path(), "b.toml", "[train]\nbatch = 9\nlr = 0.5\n");
+        let p = write(d.path(), "sub/c.toml", "include = [\"../a.toml\", \"../b.toml\"]\ndescription = \"ablation\"\n[sweep]\n\"train.epochs\" = [1, 2]\n");
+        let s = load(&p).unwrap();
+        assert_eq!(s.name, "c");
+        assert_eq!(s.points.len(), 2);
+        let t = &s.points[1].spec.train;
+        assert_eq!((t.epochs, t.batch, t.lr), (2, 9, 0.5));
+        assert_eq!(s.points[0].spec.seed, 3);
+        assert_eq!(s.points[0].spec.description, "ablation");
+        // The identity drops the cosmetic keys and the data location only.
+        let id = s.points[0].spec.identity_json();
+        assert!(id.get("description").is_none() && id.get("name").is_none() && id.get("seed").is_some());
+        assert!(id["data"].get("simulate").is_none() && id["data"].get("train_stride").is_some());
+    }
 }

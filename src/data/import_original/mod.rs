@@ -549,8 +549,12 @@ fn build_manifest(src: &Path, participants: Vec<ParticipantInfo>, files: &[Sourc
 
 /// Read `src` completely, then write the dataset to `out` (atomically). Returns what was written.
 pub fn import(src: &Path, out: &Path, force: bool, log: &mut dyn FnMut(&str)) -> Result<Imported, ImportError> {
+    // Fail before reading hundreds of megabytes if the output cannot be written anyway.
     if out.join("manifest.toml").exists() && !force {
         return Err(DataError::Exists { path: out.to_path_buf() }.into());
+    }
+    if !out.join("manifest.toml").exists() && out.read_dir().map(|mut d| d.next().is_some()).unwrap_or(false) {
+        return Err(ImportError::Folder { path: out.to_path_buf(), msg: "exists, is not empty and is not a dataset: not overwritten".into() });
     }
     let mut imp = read_folder(src, log)?;
     imp.manifest = Dataset::write(out, &imp.manifest, &imp.participants, force)?;

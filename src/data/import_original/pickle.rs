@@ -1166,6 +1166,52 @@ mod tests {
     // Python 2 cPickle, protocol 0, of numpy.array([1.5, -2.0]) (hand-written as cPickle does).
     const P0_ARRAY: &[u8] = b"cnumpy.core.multiarray\n_reconstruct\np0\n(cnumpy\nndarray\np1\n(I0\ntp2\nS'b'\np3\ntp4\nRp5\n(I1\n(I2\ntp6\ncnumpy\ndtype\np7\n(S'f8'\np8\nI0\nI1\ntp9\nRp10\n(I3\nS'<'\np11\nNNNI-1\nI-1\nI0\ntp12\nbI00\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\xf8?\\x00\\x00\\x00\\x00\\x00\\x00\\x00\\xc0'\np13\ntp14\nb.";
 
+    /// Verbatim output of Python 2.7.18 `cPickle.dumps(d)` (protocol 0) with numpy 1.16.6 for
+    /// `z = np.float64(0); d = {'images': [[z, np.float64(1.5), z], [np.float64(2.0), z, z]],
+    /// 'markers_xyz_m': [np.array([1.5, -2.0]), np.array([0.25, 3.0])], 'bed_angle_deg':
+    /// [np.float64(0.0), np.float64(45.0)], 'joint_lengths_U_m': [1], 'x': 0.1}`: memo ids from 1,
+    /// temporaries not memoised, the shared zero as a GET.
+    const CPICKLE_PY2: &[u8] = b"(dp1\nS'images'\np2\n(lp3\n(lp4\ncnumpy.core.multiarray\nscalar\np5\n(cnumpy\ndtype\np6\n(S'f8'\nI0\nI1\ntRp7\n(I3\nS'<'\nNNNI-1\nI-1\nI0\ntbS'\\x00\\x00\\x00\\x00\\x00\\x00\\x00\\x00'\ntRp8\nag5\n(g7\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\xf8?'\ntRp9\nag8\naa(lp10\ng5\n(g7\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\x00@'\ntRp11\nag8\nag8\naasS'markers_xyz_m'\np12\n(lp13\ncnumpy.core.multiarray\n_reconstruct\np14\n(cnumpy\nndarray\np15\n(I0\ntS'b'\ntRp16\n(I1\n(I2\ntg7\nI00\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\xf8?\\x00\\x00\\x00\\x00\\x00\\x00\\x00\\xc0'\ntbag14\n(g15\n(I0\ntS'b'\ntRp17\n(I1\n(I2\ntg7\nI00\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\xd0?\\x00\\x00\\x00\\x00\\x00\\x00\\x08@'\ntbasS'joint_lengths_U_m'\np18\n(lp19\nI1\nasS'bed_angle_deg'\np20\n(lp21\ng5\n(g7\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\x00\\x00'\ntRp22\nag5\n(g7\nS'\\x00\\x00\\x00\\x00\\x00\\x80F@'\ntRp23\nasS'x'\nF0.10000000000000001\ns.";
+
+    /// The same dict through Python 2.7.18 `cPickle.dumps(d, 1)` and `cPickle.dumps(d, 2)`.
+const CPICKLE_PY2_P1: &[u8] = b"}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnumpy.core.multiarray\nscalar\nq\x05(cnumpy\ndtype\nq\x06(U\x02f8K\x00K\x01tRq\x07(K\x03U\x01<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tbU\x08\x00\x00\x00\x00\x00\x00\x00\x00tRq\x08h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x00\xf8?tRq\x09h\x08e]q\n(h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x00\x00@tRq\x0bh\x08h\x08eeU\x0dmarkers_xyz_mq\x0c]q\x0d(cnumpy.core.multiarray\n_reconstruct\nq\x0e(cnumpy\nndarray\nq\x0f(K\x00tU\x01btRq\x10(K\x01(K\x02th\x07I00\nU\x10\x00\x00\x00\x00\x00\x00\xf8?\x00\x00\x00\x00\x00\x00\x00\xc0tbh\x0e(h\x0f(K\x00tU\x01btRq\x11(K\x01(K\x02th\x07I00\nU\x10\x00\x00\x00\x00\x00\x00\xd0?\x00\x00\x00\x00\x00\x00\x08@tbeU\x11joint_lengths_U_mq\x12]q\x13K\x01aU\x0dbed_angle_degq\x14]q\x15(h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x00\x00\x00tRq\x16h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x80F@tRq\x17eU\x01xG?\xb9\x99\x99\x99\x99\x99\x9au.";
+const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnumpy.core.multiarray\nscalar\nq\x05cnumpy\ndtype\nq\x06U\x02f8K\x00K\x01\x87Rq\x07(K\x03U\x01<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tbU\x08\x00\x00\x00\x00\x00\x00\x00\x00\x86Rq\x08h\x05h\x07U\x08\x00\x00\x00\x00\x00\x00\xf8?\x86Rq\x09h\x08e]q\n(h\x05h\x07U\x08\x00\x00\x00\x00\x00\x00\x00@\x86Rq\x0bh\x08h\x08eeU\x0dmarkers_xyz_mq\x0c]q\x0d(cnumpy.core.multiarray\n_reconstruct\nq\x0ecnumpy\nndarray\nq\x0fK\x00\x85U\x01b\x87Rq\x10(K\x01K\x02\x85h\x07\x89U\x10\x00\x00\x00\x00\x00\x00\xf8?\x00\x00\x00\x00\x00\x00\x00\xc0tbh\x0eh\x0fK\x00\x85U\x01b\x87Rq\x11(K\x01K\x02\x85h\x07\x89U\x10\x00\x00\x00\x00\x00\x00\xd0?\x00\x00\x00\x00\x00\x00\x08@tbeU\x11joint_lengths_U_mq\x12]q\x13K\x01aU\x0dbed_angle_degq\x14]q\x15(h\x05h\x07U\x08\x00\x00\x00\x00\x00\x00\x00\x00\x86Rq\x16h\x05h\x07U\x08\x00\x00\x00\x00\x00\x80F@\x86Rq\x17eU\x01xG?\xb9\x99\x99\x99\x99\x99\x9au.";
+
+    #[test]
+    fn real_python2_cpickle_output() {
+        for (proto, bytes) in [(0, CPICKLE_PY2), (1, CPICKLE_PY2_P1), (2, CPICKLE_PY2_P2)] {
+            check_cpickle_dict(bytes).unwrap_or_else(|e| panic!("protocol {proto}: {e}"));
+        }
+    }
+
+    fn check_cpickle_dict(bytes: &[u8]) -> Result<(), String> {
+        let v = load(bytes).map_err(|e| e.to_string())?;
+        let nums = |v: &Value| -> Vec<f64> {
+            let Value::List(items) = v else { panic!("not a list: {v:?}") };
+            items.iter().map(|x| x.as_f64().unwrap()).collect()
+        };
+        let Value::List(images) = v.get("images").unwrap() else { panic!() };
+        assert_eq!(nums(&images[0]), vec![0.0, 1.5, 0.0]);
+        assert_eq!(nums(&images[1]), vec![2.0, 0.0, 0.0]);
+        let Value::List(markers) = v.get("markers_xyz_m").unwrap() else { panic!() };
+        let arrays: Vec<Vec<f64>> = markers.iter().map(|m| match m {
+            Value::Array(a) => {
+                assert_eq!(a.shape, vec![2]);
+                a.to_f64()
+            }
+            other => panic!("{other:?}"),
+        }).collect();
+        assert_eq!(arrays, vec![vec![1.5, -2.0], vec![0.25, 3.0]]);
+        assert_eq!(nums(v.get("bed_angle_deg").unwrap()), vec![0.0, 45.0]);
+        assert_eq!(v.get("joint_lengths_U_m"), Some(&Value::List(vec![Value::Int(1)])));
+        assert_eq!(v.get("x"), Some(&Value::Float(0.1)));
+        // Cut anywhere, it is refused as truncated (or malformed), never accepted.
+        for cut in (1..bytes.len()).step_by(7) {
+            assert!(load(&bytes[..cut]).is_err(), "accepted a pickle cut at byte {cut}");
+        }
+        Ok(())
+    }
+
     #[test]
     fn protocol0_scalars_and_containers() {
         assert_eq!(load(b"N.").unwrap(), Value::None);
@@ -1192,7 +1238,7 @@ mod tests {
     #[test]
     fn protocol0_memo_shares_mutated_objects() {
         // A list is PUT before it is filled; a GET afterwards must see the items.
-        let v = load(b"(lp0\n(lp1\nI5\nag1\na.").unwrap();
+        let v = load(b"(lp0\n(lp1\nI5\naag1\na.").unwrap();
         let inner = Value::List(vec![Value::Int(5)]);
         assert_eq!(v, Value::List(vec![inner.clone(), inner]));
         assert!(err(b"g3\n.").contains("memo id 3 was never stored"));
@@ -1280,7 +1326,7 @@ mod tests {
         assert_eq!(d[1].0, Value::Int(1 << 40));
         // BINGET / LONG_BINGET / LONG_BINPUT, TUPLE1/2, NEWFALSE, BINSTRING, LONG4
         let mut p: Vec<u8> = vec![0x80, 2, b'K', 7, b'r', 9, 0, 0, 0, 0x85, b'j', 9, 0, 0, 0, 0x89, 0x86];
-        p.extend([b'T', 1, 0, 0, 0, b'z', 0x8b, 1, 0, 0, 0, 0xfe, 0x86, 0x86, b'.']);
+        p.extend([b'T', 1, 0, 0, 0, b'z', 0x8b, 1, 0, 0, 0, 0xfe, 0x86, 0x86, 0x86, b'.']);
         let v = load(&p).unwrap();
         let t = |x: Vec<Value>| Value::Tuple(x);
         assert_eq!(v, t(vec![t(vec![Value::Int(7)]), t(vec![t(vec![Value::Int(7), Value::Bool(false)]), t(vec![Value::Bytes(b"z".to_vec()), Value::Int(-2)])])]));
@@ -1307,6 +1353,9 @@ mod tests {
     fn refuses_forbidden_globals_and_opcodes() {
         let e = err(b"cos\nsystem\n(S'echo hi'\ntR.");
         assert!(e.contains("`os.system`") && e.contains("byte 0"), "{e}");
+        // Python 2's generic object reconstructor (what protocols 0-1 use for plain classes).
+        assert!(err(b"ccopy_reg\n_reconstructor\n(c__main__\nX\nc__builtin__\nobject\nNtR.").contains("`copy_reg._reconstructor`"));
+        assert!(err(b"ccopyreg\n_reconstructor\n.").contains("`copyreg._reconstructor`"));
         let e = err(b"c__builtin__\neval\n(S'1'\ntR.");
         assert!(e.contains("__builtin__.eval"), "{e}");
         let mut p = vec![0x80, 4];
@@ -1373,11 +1422,11 @@ mod tests {
     #[test]
     fn shared_references_cannot_explode() {
         // A list appended to itself 20 times by reference: 2^20 nodes from ~100 bytes.
-        let mut p = b"(lp0\nI1\na".to_vec();
+        let mut p = b"(lp0\nI1\na0".to_vec();
         for i in 0..20 {
-            p.extend(format!("(lp{}\ng{}\nag{}\na", i + 1, i, i).as_bytes());
+            p.extend(format!("(lp{}\ng{}\nag{}\na0", i + 1, i, i).as_bytes());
         }
-        p.push(b'.');
+        p.extend(b"g20\n.");
         assert!(err(&p).contains("expands to far more objects"));
         // A list that contains itself.
         assert!(err(b"(lp0\ng0\na.").contains("nested more than"));

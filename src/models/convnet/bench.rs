@@ -64,12 +64,20 @@ pub fn time_burn(a: &BenchArgs) -> (f64, f64) {
         let g: Vec<Vec<f32>> = p
             .list()
             .iter()
-            .map(|r| match r {
-                net::ParamRef::R1(t) => t.grad(&grads).map(|g| g.to_data().try_to_vec::<f32>().unwrap_or_default()),
-                net::ParamRef::R2(t) => t.grad(&grads).map(|g| g.to_data().try_to_vec::<f32>().unwrap_or_default()),
-                net::ParamRef::R4(t) => t.grad(&grads).map(|g| g.to_data().try_to_vec::<f32>().unwrap_or_default()),
-            }
-            .unwrap_or_default())
+            .map(|r| {
+                match r {
+                    net::ParamRef::R1(t) => t
+                        .grad(&grads)
+                        .map(|g| g.to_data().try_to_vec::<f32>().unwrap_or_default()),
+                    net::ParamRef::R2(t) => t
+                        .grad(&grads)
+                        .map(|g| g.to_data().try_to_vec::<f32>().unwrap_or_default()),
+                    net::ParamRef::R4(t) => t
+                        .grad(&grads)
+                        .map(|g| g.to_data().try_to_vec::<f32>().unwrap_or_default()),
+                }
+                .unwrap_or_default()
+            })
             .collect();
         adam.step(&mut w.tensors, &g);
         if s > 0 {
@@ -81,7 +89,17 @@ pub fn time_burn(a: &BenchArgs) -> (f64, f64) {
     let mut mc = Vec::new();
     for r in 0..a.mc_reps + 1 {
         let t0 = Instant::now();
-        let _ = super::mc::mc_estimate(&cfg, &w, &x1, None, a.passes, r as u64, &[], &pdev, &NoProgress);
+        let _ = super::mc::mc_estimate(
+            &cfg,
+            &w,
+            &x1,
+            None,
+            a.passes,
+            r as u64,
+            &[],
+            &pdev,
+            &NoProgress,
+        );
         if r > 0 {
             mc.push(t0.elapsed().as_secs_f64() * 1000.0);
         }
@@ -91,21 +109,39 @@ pub fn time_burn(a: &BenchArgs) -> (f64, f64) {
 
 /// Run `tools/bench_torch.py`: Ok((train ms, mc ms)) or Err(why not).
 fn time_torch(a: &BenchArgs) -> Result<(f64, f64), String> {
-    let ok = std::process::Command::new(&a.python).args(["-c", "import torch"]).env("OPENBLAS_CORETYPE", "Haswell").output().map_err(|e| format!("{}: {e}", a.python))?;
+    let ok = std::process::Command::new(&a.python)
+        .args(["-c", "import torch"])
+        .env("OPENBLAS_CORETYPE", "Haswell")
+        .output()
+        .map_err(|e| format!("{}: {e}", a.python))?;
     if !ok.status.success() {
         return Err("torch is missing (`python3 -c \"import torch\"` failed)".into());
     }
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bench_torch.py");
     let out = std::process::Command::new(&a.python)
         .arg(&script)
-        .args(["--steps", &a.steps.to_string(), "--batch", &a.batch.to_string(), "--passes", &a.passes.to_string(), "--mc-reps", &a.mc_reps.to_string()])
+        .args([
+            "--steps",
+            &a.steps.to_string(),
+            "--batch",
+            &a.batch.to_string(),
+            "--passes",
+            &a.passes.to_string(),
+            "--mc-reps",
+            &a.mc_reps.to_string(),
+        ])
         .env("OPENBLAS_CORETYPE", "Haswell")
         .output()
         .map_err(|e| format!("{}: {e}", script.display()))?;
     if !out.status.success() {
-        return Err(format!("{} failed: {}", script.display(), String::from_utf8_lossy(&out.stderr)));
+        return Err(format!(
+            "{} failed: {}",
+            script.display(),
+            String::from_utf8_lossy(&out.stderr)
+        ));
     }
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| format!("bad output of {}: {e}", script.display()))?;
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .map_err(|e| format!("bad output of {}: {e}", script.display()))?;
     match (v["train_step_ms"].as_f64(), v["mc_ms"].as_f64()) {
         (Some(t), Some(m)) => Ok((t, m)),
         _ => Err(format!("bad output of {}", script.display())),
@@ -114,20 +150,32 @@ fn time_torch(a: &BenchArgs) -> Result<(f64, f64), String> {
 
 pub fn run(a: BenchArgs) -> Result<(), CliError> {
     if a.steps == 0 || a.batch == 0 || a.passes == 0 || a.mc_reps == 0 {
-        return Err(CliError::Input("--steps, --batch, --passes and --mc-reps must be ≥ 1".into()));
+        return Err(CliError::Input(
+            "--steps, --batch, --passes and --mc-reps must be ≥ 1".into(),
+        ));
     }
     let threads = rayon::current_num_threads();
     println!("convnet benchmark: paper net (§4.1, direct head), train step at batch {}, MC dropout {} passes on one frame; {threads} threads", a.batch, a.passes);
     let (bt, bm) = time_burn(&a);
-    println!("burn flex : train step {bt:9.1} ms   MC {} passes {bm:8.1} ms", a.passes);
+    println!(
+        "burn flex : train step {bt:9.1} ms   MC {} passes {bm:8.1} ms",
+        a.passes
+    );
     if a.no_torch {
         println!("pytorch   : skipped (--no-torch)");
         return Ok(());
     }
     match time_torch(&a) {
         Ok((tt, tm)) => {
-            println!("pytorch   : train step {tt:9.1} ms   MC {} passes {tm:8.1} ms", a.passes);
-            println!("ratio burn/pytorch: train {:.2}×, MC {:.2}×", bt / tt, bm / tm);
+            println!(
+                "pytorch   : train step {tt:9.1} ms   MC {} passes {tm:8.1} ms",
+                a.passes
+            );
+            println!(
+                "ratio burn/pytorch: train {:.2}×, MC {:.2}×",
+                bt / tt,
+                bm / tm
+            );
         }
         Err(why) => println!("pytorch   : not compared: {why}"),
     }

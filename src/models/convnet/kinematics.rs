@@ -19,8 +19,10 @@ pub const D_RAD: f64 = 100.0 * std::f64::consts::PI / 180.0;
 
 /// Per-angle (offset, clamp) in network units (§5.2 table); `None` = no clamp. Indices 18 and 19
 /// are radians (no D factor).
-pub const ANGLE_OFFSET: [f64; N_ANGLES] =
-    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.5, 1.5, 0.0, 0.0, 0.0, 0.0, -0.6, -0.6, -0.6, -0.6, 1.5, 1.5, 0.2, 0.0];
+pub const ANGLE_OFFSET: [f64; N_ANGLES] = [
+    0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.5, 1.5, 0.0, 0.0, 0.0, 0.0, -0.6, -0.6, -0.6, -0.6, 1.5, 1.5,
+    0.2, 0.0,
+];
 pub const ANGLE_CLAMP: [Option<(f64, f64)>; N_ANGLES] = [
     Some((-1.8, 1.8)),
     Some((-1.8, 1.8)),
@@ -45,18 +47,46 @@ pub const ANGLE_CLAMP: [Option<(f64, f64)>; N_ANGLES] = [
 ];
 
 /// Link-length offsets m_k in metres (§5.3), in link order.
-pub const LINK_OFFSET_M: [f64; N_LINKS] = [0.10, 0.26, 0.17, 0.17, 0.28, 0.28, 0.19, 0.19, 0.28, 0.14, 0.19, 0.10, 0.10, 0.40, 0.40, 0.30, 0.30];
+pub const LINK_OFFSET_M: [f64; N_LINKS] = [
+    0.10, 0.26, 0.17, 0.17, 0.28, 0.28, 0.19, 0.19, 0.28, 0.14, 0.19, 0.10, 0.10, 0.40, 0.40, 0.30,
+    0.30,
+];
 pub const LINK_NAMES: [&str; N_LINKS] = [
-    "chest_upper_spine", "upper_spine_neck", "neck_r_shoulder", "neck_l_shoulder", "r_upper_arm", "l_upper_arm", "r_forearm", "l_forearm",
-    "neck_head", "chest_lower_spine", "lower_spine_pelvis", "pelvis_r_hip", "pelvis_l_hip", "r_thigh", "l_thigh", "r_shin", "l_shin",
+    "chest_upper_spine",
+    "upper_spine_neck",
+    "neck_r_shoulder",
+    "neck_l_shoulder",
+    "r_upper_arm",
+    "l_upper_arm",
+    "r_forearm",
+    "l_forearm",
+    "neck_head",
+    "chest_lower_spine",
+    "lower_spine_pelvis",
+    "pelvis_r_hip",
+    "pelvis_l_hip",
+    "r_thigh",
+    "l_thigh",
+    "r_shin",
+    "l_shin",
 ];
 /// L/R link pairs swapped by a left–right flip (§3.4).
-pub const LINK_FLIP_PAIRS: [(usize, usize); 6] = [(2, 3), (4, 5), (6, 7), (11, 12), (13, 14), (15, 16)];
+pub const LINK_FLIP_PAIRS: [(usize, usize); 6] =
+    [(2, 3), (4, 5), (6, 7), (11, 12), (13, 14), (15, 16)];
 /// Root offset (m), also the direct head's per-joint output offset (§4.2, §5.3).
 pub const ROOT_OFFSET_M: [f64; 3] = [0.6, 1.3, 0.1];
 
 /// The unlabelled points the FK also returns (§5.1), in this order.
-pub const EXTRA_JOINT_NAMES: [&str; 8] = ["neck", "r_shoulder", "l_shoulder", "upper_spine", "lower_spine", "pelvis", "r_hip", "l_hip"];
+pub const EXTRA_JOINT_NAMES: [&str; 8] = [
+    "neck",
+    "r_shoulder",
+    "l_shoulder",
+    "upper_spine",
+    "lower_spine",
+    "pelvis",
+    "r_hip",
+    "l_hip",
+];
 
 /// Which upper-arm length the right-wrist equation uses (§5.4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default)]
@@ -79,7 +109,11 @@ pub struct V3 {
 
 impl V3 {
     fn add(&self, o: &V3) -> V3 {
-        V3 { x: self.x.clone() + o.x.clone(), y: self.y.clone() + o.y.clone(), z: self.z.clone() + o.z.clone() }
+        V3 {
+            x: self.x.clone() + o.x.clone(),
+            y: self.y.clone() + o.y.clone(),
+            z: self.z.clone() + o.z.clone(),
+        }
     }
     /// Rotation about x by the angle with cosine `c` and sine `s`.
     fn rx(&self, c: &Tensor<2>, s: &Tensor<2>) -> V3 {
@@ -141,7 +175,11 @@ pub fn decode(out: Tensor<2>) -> Decoded {
     let roff: Vec<f32> = ROOT_OFFSET_M.iter().map(|&v| v as f32).collect();
     let roff = Tensor::<2>::from_data(burn::tensor::TensorData::new(roff, [1, 3]), &dev);
     let root_m = out.narrow(1, N_ANGLES + N_LINKS, 3) + roff;
-    Decoded { angles_rad, lengths_m, root_m }
+    Decoded {
+        angles_rad,
+        lengths_m,
+        root_m,
+    }
 }
 
 /// FK output: the 10 labelled joints in marker order and the unlabelled ones.
@@ -154,7 +192,12 @@ pub struct FkOut {
 
 /// Forward kinematics of §5.4 (the STVL equations). `angles_rad` [B, 20] (already decoded),
 /// `lengths_m` [B, 17], `root_m` [B, 3].
-pub fn forward_kinematics(angles_rad: Tensor<2>, lengths_m: Tensor<2>, root_m: Tensor<2>, wrist: RightWrist) -> FkOut {
+pub fn forward_kinematics(
+    angles_rad: Tensor<2>,
+    lengths_m: Tensor<2>,
+    root_m: Tensor<2>,
+    wrist: RightWrist,
+) -> FkOut {
     let b = angles_rad.dims()[0];
     let dev = angles_rad.device();
     let th = |i: usize| angles_rad.clone().narrow(1, i, 1);
@@ -162,14 +205,26 @@ pub fn forward_kinematics(angles_rad: Tensor<2>, lengths_m: Tensor<2>, root_m: T
     let zero = Tensor::<2>::zeros([b, 1], &dev);
     let v = |x: Tensor<2>, y: Tensor<2>, z: Tensor<2>| V3 { x, y, z };
     let cs = |a: Tensor<2>| (a.clone().cos(), a.sin());
-    let t = v(root_m.clone().narrow(1, 0, 1), root_m.clone().narrow(1, 1, 1), root_m.narrow(1, 2, 1));
+    let t = v(
+        root_m.clone().narrow(1, 0, 1),
+        root_m.clone().narrow(1, 1, 1),
+        root_m.narrow(1, 2, 1),
+    );
     let (cu, su) = cs(th(18));
     let (cl, sl) = cs(th(19));
     // Spine and girdles.
     let upper_spine = v(t.x.clone(), t.y.clone(), t.z.clone() - l(0));
     let lower_spine = v(t.x.clone(), t.y.clone(), t.z.clone() - l(9));
-    let neck = v(t.x.clone(), t.y.clone() + l(1) * cu.clone(), t.z.clone() + l(1) * su.clone() - l(0));
-    let pelvis = v(t.x.clone(), t.y.clone() - l(10) * cl.clone(), t.z.clone() + l(10) * sl.clone() - l(9));
+    let neck = v(
+        t.x.clone(),
+        t.y.clone() + l(1) * cu.clone(),
+        t.z.clone() + l(1) * su.clone() - l(0),
+    );
+    let pelvis = v(
+        t.x.clone(),
+        t.y.clone() - l(10) * cl.clone(),
+        t.z.clone() + l(10) * sl.clone() - l(9),
+    );
     let s_r = v(neck.x.clone() - l(2), neck.y.clone(), neck.z.clone());
     let s_l = v(neck.x.clone() + l(3), neck.y.clone(), neck.z.clone());
     let g_r = v(pelvis.x.clone() - l(11), pelvis.y.clone(), pelvis.z.clone());
@@ -194,69 +249,159 @@ pub fn forward_kinematics(angles_rad: Tensor<2>, lengths_m: Tensor<2>, root_m: T
         let (c_pitch, s_pitch) = cs(pitch);
         let (c_yaw, s_yaw) = cs(yaw);
         let (c_roll, s_roll) = cs(roll_plus_yaw);
-        Limb { c_pitch, s_pitch, c_yaw, s_yaw, c_roll, s_roll }
+        Limb {
+            c_pitch,
+            s_pitch,
+            c_yaw,
+            s_yaw,
+            c_roll,
+            s_roll,
+        }
     };
     let chain = |lb: &Limb, vec: V3, with_roll: bool, co: &Tensor<2>, so: &Tensor<2>| -> V3 {
         let mut w = vec;
         if with_roll {
             w = w.rx(&lb.c_roll, &lb.s_roll);
         }
-        w.rz(&lb.c_pitch, &lb.s_pitch).ry(&lb.c_yaw, &lb.s_yaw).rx(co, so)
+        w.rz(&lb.c_pitch, &lb.s_pitch)
+            .ry(&lb.c_yaw, &lb.s_yaw)
+            .rx(co, so)
     };
     let neg = |a: Tensor<2>| a.neg();
     // Right arm: Q_r = Rx(φu)·Ry(θ4)·Rz(−θ2); lower segment rotated by Rx(−(θ0 + θ4)).
     let ra = limb(neg(th(2)), th(4), neg(th(0) + th(4)));
-    let e_r = s_r.add(&chain(&ra, v(neg(l(4)), zero.clone(), zero.clone()), false, &cu, &su));
+    let e_r = s_r.add(&chain(
+        &ra,
+        v(neg(l(4)), zero.clone(), zero.clone()),
+        false,
+        &cu,
+        &su,
+    ));
     let ua_r = match wrist {
         RightWrist::Intended => l(4),
         RightWrist::Original => l(5),
     };
     let (c6, s6) = cs(th(6));
-    let w_r = s_r.add(&chain(&ra, v(neg(ua_r) + l(6) * c6, zero.clone(), l(6) * s6), true, &cu, &su));
+    let w_r = s_r.add(&chain(
+        &ra,
+        v(neg(ua_r) + l(6) * c6, zero.clone(), l(6) * s6),
+        true,
+        &cu,
+        &su,
+    ));
     // Left arm: Q_l = Rx(φu)·Ry(−θ5)·Rz(θ3); Rx(−(θ1 + θ5)).
     let la = limb(th(3), neg(th(5)), neg(th(1) + th(5)));
-    let e_l = s_l.add(&chain(&la, v(l(5), zero.clone(), zero.clone()), false, &cu, &su));
+    let e_l = s_l.add(&chain(
+        &la,
+        v(l(5), zero.clone(), zero.clone()),
+        false,
+        &cu,
+        &su,
+    ));
     let (c7, s7) = cs(th(7));
-    let w_l = s_l.add(&chain(&la, v(l(5) - l(7) * c7, zero.clone(), l(7) * s7), true, &cu, &su));
+    let w_l = s_l.add(&chain(
+        &la,
+        v(l(5) - l(7) * c7, zero.clone(), l(7) * s7),
+        true,
+        &cu,
+        &su,
+    ));
     // Right leg: U_r = Rx(φl)·Ry(−θ14)·Rz(−θ12); Rx(−(θ10 + θ14)).
     let rl = limb(neg(th(12)), neg(th(14)), neg(th(10) + th(14)));
-    let k_r = g_r.add(&chain(&rl, v(neg(l(13)), zero.clone(), zero.clone()), false, &cl, &sl));
+    let k_r = g_r.add(&chain(
+        &rl,
+        v(neg(l(13)), zero.clone(), zero.clone()),
+        false,
+        &cl,
+        &sl,
+    ));
     let (c16, s16) = cs(th(16));
-    let a_r = g_r.add(&chain(&rl, v(neg(l(13)) + l(15) * c16, zero.clone(), l(15) * s16), true, &cl, &sl));
+    let a_r = g_r.add(&chain(
+        &rl,
+        v(neg(l(13)) + l(15) * c16, zero.clone(), l(15) * s16),
+        true,
+        &cl,
+        &sl,
+    ));
     // Left leg: U_l = Rx(φl)·Ry(θ15)·Rz(θ13); Rx(−(θ11 + θ15)).
     let ll = limb(th(13), th(15), neg(th(11) + th(15)));
-    let k_l = g_l.add(&chain(&ll, v(l(14), zero.clone(), zero.clone()), false, &cl, &sl));
+    let k_l = g_l.add(&chain(
+        &ll,
+        v(l(14), zero.clone(), zero.clone()),
+        false,
+        &cl,
+        &sl,
+    ));
     let (c17, s17) = cs(th(17));
-    let a_l = g_l.add(&chain(&ll, v(l(14) - l(16) * c17, zero.clone(), l(16) * s17), true, &cl, &sl));
+    let a_l = g_l.add(&chain(
+        &ll,
+        v(l(14) - l(16) * c17, zero.clone(), l(16) * s17),
+        true,
+        &cl,
+        &sl,
+    ));
 
     let joints = [&head, &t, &e_r, &e_l, &w_r, &w_l, &k_r, &k_l, &a_r, &a_l];
     let joints_m = Tensor::cat(joints.iter().map(|p| p.cat()).collect(), 1).reshape([b, 10, 3]);
-    let extra = [&neck, &s_r, &s_l, &upper_spine, &lower_spine, &pelvis, &g_r, &g_l];
-    let extra_m = Tensor::cat(extra.iter().map(|p| p.cat()).collect(), 1).reshape([b, EXTRA_JOINT_NAMES.len(), 3]);
+    let extra = [
+        &neck,
+        &s_r,
+        &s_l,
+        &upper_spine,
+        &lower_spine,
+        &pelvis,
+        &g_r,
+        &g_l,
+    ];
+    let extra_m = Tensor::cat(extra.iter().map(|p| p.cat()).collect(), 1).reshape([
+        b,
+        EXTRA_JOINT_NAMES.len(),
+        3,
+    ]);
     FkOut { joints_m, extra_m }
 }
 
 /// Ground-truth link lengths (§5.5) of each frame, N×17 metres, from the markers (N×10×3, m),
 /// the participant's height h (m) and the bed angle β (degrees).
-pub fn link_lengths_gt(markers_m: &Array3<f32>, height_m: &[f32], bed_angle_deg: &[f32]) -> Array2<f32> {
+pub fn link_lengths_gt(
+    markers_m: &Array3<f32>,
+    height_m: &[f32],
+    bed_angle_deg: &[f32],
+) -> Array2<f32> {
     let n = markers_m.shape()[0];
     let mut out = Array2::<f32>::zeros((n, N_LINKS));
     for i in 0..n {
-        let m = |j: usize| [markers_m[[i, j, 0]] as f64, markers_m[[i, j, 1]] as f64, markers_m[[i, j, 2]] as f64];
-        let dist = |a: [f64; 3], b: [f64; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+        let m = |j: usize| {
+            [
+                markers_m[[i, j, 0]] as f64,
+                markers_m[[i, j, 1]] as f64,
+                markers_m[[i, j, 2]] as f64,
+            ]
+        };
+        let dist = |a: [f64; 3], b: [f64; 3]| {
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
         let h = height_m[i] as f64;
         let beta = (bed_angle_deg[i] as f64).to_radians();
         let t = m(1);
         let u0 = 0.10;
         let u1 = 0.2065 * h - 0.0529;
         let u2 = 0.13454 * h - 0.03547;
-        let nk = [t[0], t[1] + u1 * (0.75 * beta).cos(), t[2] + u1 * (0.75 * beta).sin() - u0];
+        let nk = [
+            t[0],
+            t[1] + u1 * (0.75 * beta).cos(),
+            t[2] + u1 * (0.75 * beta).sin() - u0,
+        ];
         let s_r = [nk[0] - u2, nk[1], nk[2]];
         let s_l = [nk[0] + u2, nk[1], nk[2]];
         let l0 = 0.14;
         let l1 = 0.1549 * h - 0.03968;
         let l2 = 0.08072 * h - 0.02128;
-        let p = [t[0], t[1] - l1 * (0.6 * beta).cos(), t[2] - l0 - l1 * (0.6 * beta).sin()];
+        let p = [
+            t[0],
+            t[1] - l1 * (0.6 * beta).cos(),
+            t[2] - l0 - l1 * (0.6 * beta).sin(),
+        ];
         let g_r = [p[0] - l2, p[1], p[2]];
         let g_l = [p[0] + l2, p[1], p[2]];
         let v = [
@@ -297,7 +442,10 @@ mod tests {
         t.to_data().try_to_vec::<f32>().expect("f32")
     }
     fn lens() -> Vec<f32> {
-        vec![0.1, 0.26, 0.17, 0.18, 0.28, 0.27, 0.21, 0.20, 0.3, 0.14, 0.2, 0.10, 0.11, 0.41, 0.43, 0.42, 0.40]
+        vec![
+            0.1, 0.26, 0.17, 0.18, 0.28, 0.27, 0.21, 0.20, 0.3, 0.14, 0.2, 0.10, 0.11, 0.41, 0.43,
+            0.42, 0.40,
+        ]
     }
 
     #[test]
@@ -311,7 +459,12 @@ mod tests {
         }
         let l = lens();
         let root = vec![0.5f32, 1.0, 0.2];
-        let fk = forward_kinematics(t2(a, 1, 20, &dev), t2(l.clone(), 1, 17, &dev), t2(root.clone(), 1, 3, &dev), RightWrist::Intended);
+        let fk = forward_kinematics(
+            t2(a, 1, 20, &dev),
+            t2(l.clone(), 1, 17, &dev),
+            t2(root.clone(), 1, 3, &dev),
+            RightWrist::Intended,
+        );
         let j = vec3(&fk.joints_m);
         let e = vec3(&fk.extra_m);
         let p = |v: &[f32], k: usize| [v[3 * k], v[3 * k + 1], v[3 * k + 2]];
@@ -325,15 +478,27 @@ mod tests {
         let sr = [neck[0] - l[2], neck[1], neck[2]];
         let sl = [neck[0] + l[3], neck[1], neck[2]];
         assert!(close(p(&j, 2), [sr[0] - l[4], sr[1], sr[2]]), "r elbow");
-        assert!(close(p(&j, 4), [sr[0] - l[4] - l[6], sr[1], sr[2]]), "r wrist");
+        assert!(
+            close(p(&j, 4), [sr[0] - l[4] - l[6], sr[1], sr[2]]),
+            "r wrist"
+        );
         assert!(close(p(&j, 3), [sl[0] + l[5], sl[1], sl[2]]), "l elbow");
-        assert!(close(p(&j, 5), [sl[0] + l[5] + l[7], sl[1], sl[2]]), "l wrist");
+        assert!(
+            close(p(&j, 5), [sl[0] + l[5] + l[7], sl[1], sl[2]]),
+            "l wrist"
+        );
         let gr = [pelvis[0] - l[11], pelvis[1], pelvis[2]];
         let gl = [pelvis[0] + l[12], pelvis[1], pelvis[2]];
         assert!(close(p(&j, 6), [gr[0] - l[13], gr[1], gr[2]]), "r knee");
-        assert!(close(p(&j, 8), [gr[0] - l[13] - l[15], gr[1], gr[2]]), "r ankle");
+        assert!(
+            close(p(&j, 8), [gr[0] - l[13] - l[15], gr[1], gr[2]]),
+            "r ankle"
+        );
         assert!(close(p(&j, 7), [gl[0] + l[14], gl[1], gl[2]]), "l knee");
-        assert!(close(p(&j, 9), [gl[0] + l[14] + l[16], gl[1], gl[2]]), "l ankle");
+        assert!(
+            close(p(&j, 9), [gl[0] + l[14] + l[16], gl[1], gl[2]]),
+            "l ankle"
+        );
     }
 
     #[test]
@@ -343,12 +508,22 @@ mod tests {
         a[6] = std::f32::consts::PI;
         let l = lens();
         let run = |w| {
-            let fk = forward_kinematics(t2(a.clone(), 1, 20, &dev), t2(l.clone(), 1, 17, &dev), t2(vec![0.0; 3], 1, 3, &dev), w);
+            let fk = forward_kinematics(
+                t2(a.clone(), 1, 20, &dev),
+                t2(l.clone(), 1, 17, &dev),
+                t2(vec![0.0; 3], 1, 3, &dev),
+                w,
+            );
             vec3(&fk.joints_m)
         };
         let (i, o) = (run(RightWrist::Intended), run(RightWrist::Original));
         // Right wrist x differs by ℓ5 − ℓ4 (the upper arm is along −x); the elbow does not.
-        assert!(((o[12] - i[12]) - (l[4] - l[5])).abs() < 1e-6, "{} {}", o[12], i[12]);
+        assert!(
+            ((o[12] - i[12]) - (l[4] - l[5])).abs() < 1e-6,
+            "{} {}",
+            o[12],
+            i[12]
+        );
         assert_eq!(o[6], i[6]);
     }
 
@@ -362,11 +537,24 @@ mod tests {
         a[4] = t4;
         a[18] = pu;
         let l = lens();
-        let fk = forward_kinematics(t2(a, 1, 20, &dev), t2(l.clone(), 1, 17, &dev), t2(vec![0.0; 3], 1, 3, &dev), RightWrist::Intended);
+        let fk = forward_kinematics(
+            t2(a, 1, 20, &dev),
+            t2(l.clone(), 1, 17, &dev),
+            t2(vec![0.0; 3], 1, 3, &dev),
+            RightWrist::Intended,
+        );
         let j = vec3(&fk.joints_m);
         let e = vec3(&fk.extra_m);
-        let v = [-t2_.cos() * t4.cos() * l[4], t2_.sin() * l[4], t2_.cos() * t4.sin() * l[4]];
-        let r = [v[0], pu.cos() * v[1] - pu.sin() * v[2], pu.sin() * v[1] + pu.cos() * v[2]];
+        let v = [
+            -t2_.cos() * t4.cos() * l[4],
+            t2_.sin() * l[4],
+            t2_.cos() * t4.sin() * l[4],
+        ];
+        let r = [
+            v[0],
+            pu.cos() * v[1] - pu.sin() * v[2],
+            pu.sin() * v[1] + pu.cos() * v[2],
+        ];
         for k in 0..3 {
             assert!((j[6 + k] - e[3 + k] - r[k]).abs() < 1e-5);
         }
@@ -403,18 +591,30 @@ mod tests {
     #[test]
     fn gradients_flow_through_fk_and_match_finite_differences() {
         let dev = Device::flex().autodiff();
-        let base: Vec<f32> = (0..N_KIN_OUT).map(|i| 0.05 * ((i as f32 * 1.7).sin())).collect();
-        let target: Vec<f32> = (0..30).map(|i| 0.5 + 0.3 * ((i as f32 * 0.9).cos())).collect();
+        let base: Vec<f32> = (0..N_KIN_OUT)
+            .map(|i| 0.05 * ((i as f32 * 1.7).sin()))
+            .collect();
+        let target: Vec<f32> = (0..30)
+            .map(|i| 0.5 + 0.3 * ((i as f32 * 0.9).cos()))
+            .collect();
         let loss_of = |o: Tensor<2>| -> Tensor<1> {
             let d = decode(o);
             let fk = forward_kinematics(d.angles_rad, d.lengths_m, d.root_m, RightWrist::Intended);
-            let tg = Tensor::<3>::from_data(TensorData::new(target.clone(), [1, 10, 3]), &fk.joints_m.device());
+            let tg = Tensor::<3>::from_data(
+                TensorData::new(target.clone(), [1, 10, 3]),
+                &fk.joints_m.device(),
+            );
             (fk.joints_m - tg).powf_scalar(2.0).sum_dim(2).sqrt().sum()
         };
         let x = t2(base.clone(), 1, N_KIN_OUT, &dev).require_grad();
         let loss = loss_of(x.clone());
         let grads = loss.backward();
-        let g = x.grad(&grads).expect("grad").to_data().try_to_vec::<f32>().unwrap();
+        let g = x
+            .grad(&grads)
+            .expect("grad")
+            .to_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         let pdev = Device::flex();
         let eval = |v: Vec<f32>| loss_of(t2(v, 1, N_KIN_OUT, &pdev)).into_scalar::<f32>() as f64;
         // A few angles (shoulder pitch, elbow, hip yaw, torso pitch), a length and the root.
@@ -425,7 +625,11 @@ mod tests {
             let mut m = base.clone();
             m[i] -= h;
             let fd = (eval(p) - eval(m)) / (2.0 * h as f64);
-            assert!((fd - g[i] as f64).abs() < 2e-2 * (1.0 + fd.abs()), "output {i}: fd {fd} vs autodiff {}", g[i]);
+            assert!(
+                (fd - g[i] as f64).abs() < 2e-2 * (1.0 + fd.abs()),
+                "output {i}: fd {fd} vs autodiff {}",
+                g[i]
+            );
             assert!(g[i].abs() > 1e-4, "output {i} has no gradient");
         }
         // A clamped angle passes no gradient.
@@ -433,7 +637,12 @@ mod tests {
         c[0] = 5.0;
         let x = t2(c, 1, N_KIN_OUT, &dev).require_grad();
         let grads = loss_of(x.clone()).backward();
-        let g = x.grad(&grads).unwrap().to_data().try_to_vec::<f32>().unwrap();
+        let g = x
+            .grad(&grads)
+            .unwrap()
+            .to_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         assert_eq!(g[0], 0.0);
     }
 

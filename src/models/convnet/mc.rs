@@ -48,7 +48,11 @@ pub fn mc_estimate(
     let kin = cfg.is_kinematic();
     let mut mean_mm = Array3::<f32>::zeros((n, 10, 3));
     let mut std_mm = Array2::<f32>::zeros((n, 10));
-    let mut extra = if kin { Some(Array3::<f32>::zeros((n, EXTRA_JOINT_NAMES.len(), 3))) } else { None };
+    let mut extra = if kin {
+        Some(Array3::<f32>::zeros((n, EXTRA_JOINT_NAMES.len(), 3)))
+    } else {
+        None
+    };
     let mut samples = Vec::new();
     let mut prefix_rows = 0;
     let mut start = 0;
@@ -63,16 +67,30 @@ pub fn mc_estimate(
             }
             let hi = h1.clone().narrow(0, i - start, 1).repeat_dim(0, passes);
             let mut rng = crate::seed::rng(seed, &format!("mc/{i}"));
-            let drop = if cfg.dropout > 0.0 { Some((cfg.dropout, &mut rng)) } else { None };
+            let drop = if cfg.dropout > 0.0 {
+                Some((cfg.dropout, &mut rng))
+            } else {
+                None
+            };
             let out = net::suffix(&p, hi, drop);
             let h = apply_head(cfg, out, const_lengths);
-            let j: Vec<f32> = h.joints_m.into_data().try_into_vec_as::<f32>().map_err(|e| ModelError::Numerical(format!("{e:?}")))?;
+            let j: Vec<f32> = h
+                .joints_m
+                .into_data()
+                .try_into_vec_as::<f32>()
+                .map_err(|e| ModelError::Numerical(format!("{e:?}")))?;
             let ex: Option<Vec<f32>> = match h.extra_m {
-                Some(e) => Some(e.into_data().try_into_vec_as::<f32>().map_err(|e| ModelError::Numerical(format!("{e:?}")))?),
+                Some(e) => Some(
+                    e.into_data()
+                        .try_into_vec_as::<f32>()
+                        .map_err(|e| ModelError::Numerical(format!("{e:?}")))?,
+                ),
                 None => None,
             };
             if j.iter().any(|v| !v.is_finite()) {
-                return Err(ModelError::Numerical(format!("non-finite estimate for test image {i}")));
+                return Err(ModelError::Numerical(format!(
+                    "non-finite estimate for test image {i}"
+                )));
             }
             // Mean and population std per coordinate, in mm.
             for jt in 0..10 {
@@ -90,7 +108,10 @@ pub fn mc_estimate(
             if let (Some(ex), Some(e_out)) = (&ex, extra.as_mut()) {
                 for jt in 0..ne {
                     for ax in 0..3 {
-                        let m = (0..passes).map(|v| ex[(v * ne + jt) * 3 + ax] as f64 * 1000.0).sum::<f64>() / passes as f64;
+                        let m = (0..passes)
+                            .map(|v| ex[(v * ne + jt) * 3 + ax] as f64 * 1000.0)
+                            .sum::<f64>()
+                            / passes as f64;
                         e_out[[i, jt, ax]] = m as f32;
                     }
                 }
@@ -116,13 +137,23 @@ pub fn mc_estimate(
                     }
                     sm.push(row);
                 }
-                samples.push(McSamples { test_index: i, joint_names: names, samples_mm: sm });
+                samples.push(McSamples {
+                    test_index: i,
+                    joint_names: names,
+                    samples_mm: sm,
+                });
             }
             progress.inc(1);
         }
         start = end;
     }
-    Ok(McResult { mean_mm, std_mm, extra_mean_mm: extra, samples, prefix_rows })
+    Ok(McResult {
+        mean_mm,
+        std_mm,
+        extra_mean_mm: extra,
+        samples,
+        prefix_rows,
+    })
 }
 
 #[cfg(test)]
@@ -133,13 +164,27 @@ mod tests {
     use rand::SeedableRng;
 
     fn input(n: usize) -> Array4<f32> {
-        Array4::from_shape_fn((n, 3, 128, 54), |(i, c, r, q)| ((i + 1) as f32 * 0.3 + c as f32 + (r as f32 * 0.1).sin() * (q as f32 * 0.2).cos()).abs() * 5.0)
+        Array4::from_shape_fn((n, 3, 128, 54), |(i, c, r, q)| {
+            ((i + 1) as f32 * 0.3 + c as f32 + (r as f32 * 0.1).sin() * (q as f32 * 0.2).cos())
+                .abs()
+                * 5.0
+        })
     }
 
     #[test]
     fn one_pass_without_dropout_is_the_deterministic_forward() {
-        let cfg = NetConfig { dropout: 0.0, mc_passes: 1, ..NetConfig::kinematic(&KinematicParams::default()) };
-        let w = Weights::init(3, 40, 128, 54, &mut rand_chacha::ChaCha8Rng::seed_from_u64(5));
+        let cfg = NetConfig {
+            dropout: 0.0,
+            mc_passes: 1,
+            ..NetConfig::kinematic(&KinematicParams::default())
+        };
+        let w = Weights::init(
+            3,
+            40,
+            128,
+            54,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(5),
+        );
         let x = input(3);
         let dev = Device::flex();
         let r = mc_estimate(&cfg, &w, &x, None, 1, 1, &[1], &dev, &NoProgress).unwrap();
@@ -151,7 +196,11 @@ mod tests {
             for jt in 0..10 {
                 for a in 0..3 {
                     let want = j[(i * 10 + jt) * 3 + a] * 1000.0;
-                    assert!((r.mean_mm[[i, jt, a]] - want).abs() < 1e-2, "{} vs {want}", r.mean_mm[[i, jt, a]]);
+                    assert!(
+                        (r.mean_mm[[i, jt, a]] - want).abs() < 1e-2,
+                        "{} vs {want}",
+                        r.mean_mm[[i, jt, a]]
+                    );
                 }
                 assert_eq!(r.std_mm[[i, jt]], 0.0);
             }
@@ -164,12 +213,24 @@ mod tests {
     #[test]
     fn prefix_runs_once_per_image_and_passes_differ() {
         let cfg = NetConfig::direct(&DirectParams::default());
-        let w = Weights::init(3, 30, 128, 54, &mut rand_chacha::ChaCha8Rng::seed_from_u64(6));
+        let w = Weights::init(
+            3,
+            30,
+            128,
+            54,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(6),
+        );
         let x = input(2);
         let dev = Device::flex();
         let r = mc_estimate(&cfg, &w, &x, None, 7, 3, &[0], &dev, &NoProgress).unwrap();
-        assert_eq!(r.prefix_rows, 2, "the prefix saw each image once, not V times");
-        assert!(r.std_mm.iter().all(|&s| s > 0.0), "dropout on: the passes differ");
+        assert_eq!(
+            r.prefix_rows, 2,
+            "the prefix saw each image once, not V times"
+        );
+        assert!(
+            r.std_mm.iter().all(|&s| s > 0.0),
+            "dropout on: the passes differ"
+        );
         assert_eq!(r.samples[0].samples_mm.len(), 7);
         // Same seed, same numbers.
         let r2 = mc_estimate(&cfg, &w, &x, None, 7, 3, &[0], &dev, &NoProgress).unwrap();

@@ -9,6 +9,10 @@
 //! - [`train`]: the training loop with augmentation (§3.2), checkpoints and resume.
 //! - [`mc`]: MC-dropout estimation with the deterministic prefix computed once per image.
 //!
+//! Determinism: initialisation, shuffling, augmentation, dropout and MC masks are drawn on the
+//! host from `crate::seed` streams; flex gave bit-identical predictions for 1 and 2 threads and
+//! after an interrupted-and-resumed training (tests in [`train`]).
+//!
 //! Units: inputs as `features::preprocess::network_input`; network outputs and losses in metres;
 //! everything returned to the runner in millimetres.
 
@@ -107,7 +111,12 @@ pub struct DirectParams {
 }
 impl Default for DirectParams {
     fn default() -> Self {
-        Self { loss: LossKind::Paper, dropout: 0.1, mc_passes: 25, channels: Channels::All }
+        Self {
+            loss: LossKind::Paper,
+            dropout: 0.1,
+            mc_passes: 25,
+            channels: Channels::All,
+        }
     }
 }
 impl DirectParams {
@@ -127,12 +136,21 @@ pub struct PretrainParams {
     pub weight_decay: f64,
     pub alpha: f64,
     pub beta: f64,
-    /// Keep every n-th design frame.
+    /// Keep every n-th design frame, on top of `[data] train_stride` (which the runner already
+    /// applies to the stage's frames).
     pub stride: usize,
 }
 impl Default for PretrainParams {
     fn default() -> Self {
-        Self { enabled: true, epochs: 10, lr: 2e-5, weight_decay: 5e-4, alpha: 0.5, beta: 0.5, stride: 1 }
+        Self {
+            enabled: true,
+            epochs: 10,
+            lr: 2e-5,
+            weight_decay: 5e-4,
+            alpha: 0.5,
+            beta: 0.5,
+            stride: 1,
+        }
     }
 }
 
@@ -253,9 +271,16 @@ impl PoseModel for KinematicNet {
             "batch": train_spec.batch,
             "backend": train_spec.backend,
         });
-        Some(StageSpec { name: "pretrain".into(), identity })
+        Some(StageSpec {
+            name: "pretrain".into(),
+            identity,
+        })
     }
-    fn run_stage(&self, frames: &crate::data::Frames, ctx: &ModelContext) -> Result<serde_json::Map<String, serde_json::Value>, ModelError> {
+    fn run_stage(
+        &self,
+        frames: &crate::data::Frames,
+        ctx: &ModelContext,
+    ) -> Result<serde_json::Map<String, serde_json::Value>, ModelError> {
         let cfg = train::NetConfig::pretrain(&self.params);
         train::run_pretrain(&cfg, &self.params.pretrain, frames, ctx)
     }
@@ -273,19 +298,48 @@ mod tests {
     fn params_validate_and_reject() {
         assert!(DirectParams::default().validate().is_ok());
         assert!(KinematicParams::default().validate().is_ok());
-        let e = DirectParams { dropout: 1.0, ..Default::default() }.validate().unwrap_err();
+        let e = DirectParams {
+            dropout: 1.0,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err();
         assert_eq!(e.key, "dropout");
-        let e = KinematicParams { beta: Some(2.0), ..Default::default() }.validate().unwrap_err();
+        let e = KinematicParams {
+            beta: Some(2.0),
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err();
         assert_eq!(e.key, "beta");
         let mut k = KinematicParams::default();
         k.pretrain.epochs = 0;
         assert_eq!(k.validate().unwrap_err().key, "pretrain.epochs");
-        assert_eq!(KinematicParams { mc_passes: 0, ..Default::default() }.validate().unwrap_err().key, "mc_passes");
+        assert_eq!(
+            KinematicParams {
+                mc_passes: 0,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err()
+            .key,
+            "mc_passes"
+        );
         assert_eq!(KinematicParams::default().beta(), 0.5);
-        assert_eq!(KinematicParams { lengths: Lengths::Constant, ..Default::default() }.beta(), 0.0);
+        assert_eq!(
+            KinematicParams {
+                lengths: Lengths::Constant,
+                ..Default::default()
+            }
+            .beta(),
+            0.0
+        );
         let t: Result<KinematicParams, _> = toml::from_str("lenghts = \"constant\"");
         assert!(t.is_err());
-        let t: KinematicParams = toml::from_str("lengths = \"constant\"\nright_wrist = \"original\"\n[pretrain]\nepochs = 2").unwrap();
+        let t: KinematicParams = toml::from_str(
+            "lengths = \"constant\"\nright_wrist = \"original\"\n[pretrain]\nepochs = 2",
+        )
+        .unwrap();
         assert_eq!(t.lengths, Lengths::Constant);
         assert_eq!(t.right_wrist, RightWrist::Original);
         assert_eq!(t.pretrain.epochs, 2);

@@ -60,13 +60,22 @@ impl Weights {
         let mut fan_in = 0usize;
         for (name, sh) in &shapes {
             if name.ends_with("weight") {
-                fan_in = if sh.len() == 4 { sh[1] * sh[2] * sh[3] } else { sh[0] };
+                fan_in = if sh.len() == 4 {
+                    sh[1] * sh[2] * sh[3]
+                } else {
+                    sh[0]
+                };
             }
             let k = 1.0 / (fan_in as f64).sqrt();
             let n: usize = sh.iter().product();
             tensors.push((0..n).map(|_| rng.gen_range(-k..k) as f32).collect());
         }
-        Self { in_ch, out, flat, tensors }
+        Self {
+            in_ch,
+            out,
+            flat,
+            tensors,
+        }
     }
     pub fn n_params(&self) -> usize {
         self.tensors.iter().map(|t| t.len()).sum()
@@ -79,7 +88,10 @@ impl Weights {
         let sh = self.shapes();
         let t4 = |i: usize| {
             let s = &sh[i].1;
-            let t = Tensor::<4>::from_data(TensorData::new(self.tensors[i].clone(), [s[0], s[1], s[2], s[3]]), dev);
+            let t = Tensor::<4>::from_data(
+                TensorData::new(self.tensors[i].clone(), [s[0], s[1], s[2], s[3]]),
+                dev,
+            );
             if grad {
                 t.require_grad()
             } else {
@@ -87,21 +99,37 @@ impl Weights {
             }
         };
         let t1 = |i: usize| {
-            let t = Tensor::<1>::from_data(TensorData::new(self.tensors[i].clone(), [sh[i].1[0]]), dev);
+            let t =
+                Tensor::<1>::from_data(TensorData::new(self.tensors[i].clone(), [sh[i].1[0]]), dev);
             if grad {
                 t.require_grad()
             } else {
                 t
             }
         };
-        let fcw = Tensor::<2>::from_data(TensorData::new(self.tensors[8].clone(), [self.flat, self.out]), dev);
+        let fcw = Tensor::<2>::from_data(
+            TensorData::new(self.tensors[8].clone(), [self.flat, self.out]),
+            dev,
+        );
         let fcw = if grad { fcw.require_grad() } else { fcw };
-        Params { convs: [(t4(0), t1(1)), (t4(2), t1(3)), (t4(4), t1(5)), (t4(6), t1(7))], fc: (fcw, t1(9)) }
+        Params {
+            convs: [
+                (t4(0), t1(1)),
+                (t4(2), t1(3)),
+                (t4(4), t1(5)),
+                (t4(6), t1(7)),
+            ],
+            fc: (fcw, t1(9)),
+        }
     }
     /// Write as `.npz` of named arrays (readable by numpy), atomically.
     pub fn save_npz(&self, path: &Path) -> Result<(), String> {
-        let arrays: Vec<(String, Vec<usize>, &[f32])> =
-            self.shapes().into_iter().zip(&self.tensors).map(|((n, s), t)| (n.to_string(), s, t.as_slice())).collect();
+        let arrays: Vec<(String, Vec<usize>, &[f32])> = self
+            .shapes()
+            .into_iter()
+            .zip(&self.tensors)
+            .map(|((n, s), t)| (n.to_string(), s, t.as_slice()))
+            .collect();
         save_arrays_npz(path, &arrays)
     }
     /// Read what `save_npz` wrote, checking names and shapes against (in_ch, out, flat).
@@ -112,11 +140,19 @@ impl Weights {
         let mut tensors = Vec::new();
         for ((name, sh), (got_sh, v)) in shapes.iter().zip(arrs) {
             if &got_sh != sh {
-                return Err(format!("{}: array `{name}` has shape {got_sh:?}, expected {sh:?}", path.display()));
+                return Err(format!(
+                    "{}: array `{name}` has shape {got_sh:?}, expected {sh:?}",
+                    path.display()
+                ));
             }
             tensors.push(v);
         }
-        Ok(Self { in_ch, out, flat, tensors })
+        Ok(Self {
+            in_ch,
+            out,
+            flat,
+            tensors,
+        })
     }
 }
 
@@ -127,22 +163,30 @@ pub fn save_arrays_npz(path: &Path, arrays: &[(String, Vec<usize>, &[f32])]) -> 
     {
         let mut w = NpzWriter::new(&mut buf);
         for (name, shape, data) in arrays {
-            let a = ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(shape), data.to_vec()).map_err(|e| format!("{name}: {e}"))?;
-            w.add_array(name.as_str(), &a).map_err(|e| format!("{}: {e}", path.display()))?;
+            let a = ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(shape), data.to_vec())
+                .map_err(|e| format!("{name}: {e}"))?;
+            w.add_array(name.as_str(), &a)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
         }
         w.finish().map_err(|e| format!("{}: {e}", path.display()))?;
     }
-    crate::runner::store::write_atomic(path, buf.get_ref()).map_err(|e| format!("{}: {e}", path.display()))
+    crate::runner::store::write_atomic(path, buf.get_ref())
+        .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// Read the named f32 arrays of an `.npz`: (shape, data) each.
-pub fn load_arrays_npz(path: &Path, names: &[String]) -> Result<Vec<(Vec<usize>, Vec<f32>)>, String> {
+pub fn load_arrays_npz(
+    path: &Path,
+    names: &[String],
+) -> Result<Vec<(Vec<usize>, Vec<f32>)>, String> {
     use ndarray_npy::NpzReader;
     let f = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut r = NpzReader::new(f).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut out = Vec::new();
     for n in names {
-        let a: ndarray::ArrayD<f32> = r.by_name(n).map_err(|e| format!("{}: array `{n}`: {e}", path.display()))?;
+        let a: ndarray::ArrayD<f32> = r
+            .by_name(n)
+            .map_err(|e| format!("{}: array `{n}`: {e}", path.display()))?;
         let sh = a.shape().to_vec();
         out.push((sh, a.iter().copied().collect()));
     }
@@ -190,12 +234,20 @@ impl Params {
             _ => return None,
         };
         let b = r1(&mut it)?;
-        Some(Self { convs: [c1, c2, c3, c4], fc: (w, b) })
+        Some(Self {
+            convs: [c1, c2, c3, c4],
+            fc: (w, b),
+        })
     }
     /// Download to host arrays.
     pub fn to_weights(&self, in_ch: usize, out: usize, flat: usize) -> Weights {
         let tensors = self.list().iter().map(|p| p.to_vec()).collect();
-        Weights { in_ch, out, flat, tensors }
+        Weights {
+            in_ch,
+            out,
+            flat,
+            tensors,
+        }
     }
 }
 
@@ -227,7 +279,15 @@ pub fn mask(shape: [usize; 4], p: f64, rng: &mut ChaCha8Rng, dev: &Device) -> Te
     let n: usize = shape.iter().product();
     let keep = 1.0 / (1.0 - p) as f32;
     let thr = (p * (u32::MAX as f64 + 1.0)) as u64;
-    let v: Vec<f32> = (0..n).map(|_| if (rng.gen::<u32>() as u64) < thr { 0.0 } else { keep }).collect();
+    let v: Vec<f32> = (0..n)
+        .map(|_| {
+            if (rng.gen::<u32>() as u64) < thr {
+                0.0
+            } else {
+                keep
+            }
+        })
+        .collect();
     Tensor::from_data(TensorData::new(v, shape), dev)
 }
 
@@ -237,7 +297,12 @@ fn conv_opts(stride: usize, pad: usize) -> ConvOptions<2> {
 
 /// The deterministic prefix, before the first dropout: conv1 + ReLU. [B, C, H, W] → [B, 64, H/2, W/2].
 pub fn prefix(p: &Params, x: Tensor<4>) -> Tensor<4> {
-    relu(conv2d(x, p.convs[0].0.clone(), Some(p.convs[0].1.clone()), conv_opts(2, 3)))
+    relu(conv2d(
+        x,
+        p.convs[0].0.clone(),
+        Some(p.convs[0].1.clone()),
+        conv_opts(2, 3),
+    ))
 }
 
 /// The rest of the net after the prefix. `drop`: (p, rng) draws a fresh mask after every conv;
@@ -256,9 +321,24 @@ pub fn suffix(p: &Params, h1: Tensor<4>, drop: Option<(f64, &mut ChaCha8Rng)>) -
     };
     let x = apply(h1);
     let x = max_pool2d(x, MaxPoolOptions::new([3, 3]).with_stride([2, 2]));
-    let x = apply(relu(conv2d(x, p.convs[1].0.clone(), Some(p.convs[1].1.clone()), conv_opts(1, 0))));
-    let x = apply(relu(conv2d(x, p.convs[2].0.clone(), Some(p.convs[2].1.clone()), conv_opts(1, 0))));
-    let x = apply(relu(conv2d(x, p.convs[3].0.clone(), Some(p.convs[3].1.clone()), conv_opts(1, 0))));
+    let x = apply(relu(conv2d(
+        x,
+        p.convs[1].0.clone(),
+        Some(p.convs[1].1.clone()),
+        conv_opts(1, 0),
+    )));
+    let x = apply(relu(conv2d(
+        x,
+        p.convs[2].0.clone(),
+        Some(p.convs[2].1.clone()),
+        conv_opts(1, 0),
+    )));
+    let x = apply(relu(conv2d(
+        x,
+        p.convs[3].0.clone(),
+        Some(p.convs[3].1.clone()),
+        conv_opts(1, 0),
+    )));
     let x: Tensor<2> = x.flatten(1, 3);
     linear(x, p.fc.0.clone(), Some(p.fc.1.clone()))
 }
@@ -307,7 +387,10 @@ mod tests {
     fn mask_rate_and_scale() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let dev = Device::flex();
-        let m = mask([1, 1, 100, 100], 0.1, &mut rng, &dev).to_data().try_to_vec::<f32>().unwrap();
+        let m = mask([1, 1, 100, 100], 0.1, &mut rng, &dev)
+            .to_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         let zeros = m.iter().filter(|&&v| v == 0.0).count();
         assert!((800..1200).contains(&zeros), "{zeros}");
         assert!(m.iter().all(|&v| v == 0.0 || (v - 1.0 / 0.9).abs() < 1e-6));

@@ -1,0 +1,454 @@
+//! End-to-end tests of `bedpose report` on fake fold results written through `runner::store`
+//! with known errors: the numbers in Table I, the t-tests against scipy (when importable), the
+//! ablation table, the figures, and the exit codes.
+
+use assert_cmd::Command;
+use bedpose::data::MARKER_NAMES;
+use bedpose::models::McSamples;
+use bedpose::runner::store::{PredictionTable, Provenance, Showcase, UnitRecord};
+use std::path::Path;
+
+/// Error of (method base, fold f, posture p, image i, joint j): a known, uneven pattern.
+fn err(base: f64, f: usize, p: usize, i: usize, j: usize) -> f64 {
+    base + ((i * 7 + j * 3 + f * 5 + p * 2) % 11) as f64 * 1.5 + (j as f64) * 0.25
+}
+
+const N_IMG: [usize; 2] = [4, 2]; // supine, seated images per fold
+const FOLDS: [&str; 3] = ["p09", "p10", "p11"];
+
+fn table(base: f64, f: usize, with_std: bool) -> PredictionTable {
+    let mut t = PredictionTable::default();
+    let push = |t: &mut PredictionTable, posture: &str, subset: &str, motion: &str, frame: u32, j: usize, e: f64, std: Option<f64>| {
+        t.participant.push(9 + f as u32);
+        t.frame.push(frame);
+        t.posture.push(posture.into());
+        t.subset.push(subset.into());
+        t.motion.push(motion.into());
+        t.joint.push(MARKER_NAMES[j].into());
+        t.joint_index.push(j as u32);
+        t.gt_mm.push([500.0, 1000.0, 100.0]);
+        t.pred_mm.push([500.0 + e, 1000.0, 100.0]);
+        t.std_mm.push(std);
+        t.error_mm.push(e);
+    };
+    for (p, posture) in ["supine", "seated"].iter().enumerate() {
+        for i in 0..N_IMG[p] {
+            for j in 0..10 {
+                let e = err(base, f, p, i, j);
+                push(
+                    &mut t,
+                    posture,
+                    "main",
+                    "main",
+                    (p * 100 + i) as u32,
+                    j,
+                    e,
+                    with_std.then_some(e * 0.3),
+                );
+            }
+        }
+    }
+    if with_std {
+        // Uncertainty subsets: air stds larger than mat stds on the moving leg.
+        for (subset, scale) in [("leg_air", 3.0), ("leg_mat", 1.0)] {
+            for i in 0..4usize {
+                let motion = if i < 2 { "leg_right" } else { "leg_left" };
+                for j in 0..10 {
+                    push(
+                        &mut t,
+                        "supine",
+                        subset,
+                        motion,
+                        (500 + i) as u32,
+                        j,
+                        50.0,
+                        Some(scale * (10.0 + ((i + j + f) % 3) as f64)),
+                    );
+                }
+            }
+        }
+    }
+    t
+}
+
+fn record(spec: &str, point: &str, fold: &str, model: serde_json::Value, profile: &str, with_showcase: bool) -> UnitRecord {
+    let kind = model["kind"].as_str().unwrap().to_string();
+    let showcase = if with_showcase {
+        ["supine", "seated"]
+            .iter()
+            .map(|p| Showcase {
+                participant: 9,
+                frame: 0,
+                posture: p.to_string(),
+                motion: "main".into(),
+                pressure: (0..64 * 27).map(|k| (k % 100) as f32).collect(),
+                rows: 64,
+                cols: 27,
+                gt_mm: (0..10)
+                    .map(|j| [600.0 + 20.0 * j as f32, 1200.0 + 50.0 * j as f32, 100.0])
+                    .collect(),
+                pred_mm: (0..10)
+                    .map(|j| [610.0 + 20.0 * j as f32, 1190.0 + 50.0 * j as f32, 100.0])
+                    .collect(),
+                extra_joint_names: vec![],
+                extra_pred_mm: vec![],
+                mc: Some(McSamples {
+                    test_index: 0,
+                    joint_names: MARKER_NAMES.iter().map(|s| s.to_string()).collect(),
+                    samples_mm: (0..5)
+                        .map(|v| {
+                            (0..10)
+                                .map(|j| [605.0 + 20.0 * j as f32 + v as f32 * 3.0, 1195.0 + 50.0 * j as f32, 100.0])
+                                .collect()
+                        })
+                        .collect(),
+                }),
+            })
+            .collect()
+    } else {
+        vec![]
+    };
+    UnitRecord {
+        hash: format!("{spec}-{point}-{fold}"),
+        spec_name: spec.into(),
+        point: point.into(),
+        fold_id: fold.into(),
+        model_kind: kind,
+        profile: profile.into(),
+        description: String::new(),
+        train_participants: vec![],
+        test_participants: vec![],
+        n_train_frames: 0,
+        n_test_frames: 0,
+        epochs: Some(2),
+        seed: 1,
+        dataset_hash: "d".into(),
+        dataset_kind: "simulated".into(),
+        dataset_source: "bedpose simulate --preset tiny".into(),
+        code_version: "0.1.0".into(),
+        spec: serde_json::json!({ "model": model }),
+        provenance: Provenance {
+            git_revision: "abc1234".into(),
+            ..Default::default()
+        },
+        loss_curve: vec![],
+        info: Default::default(),
+        showcase,
+    }
+}
+
+fn write_unit(root: &Path, spec: &str, point: &str, fold: &str, model: serde_json::Value, t: &PredictionTable, showcase: bool) {
+    let dir = root.join(spec).join(format!("h{}", point.replace(['=', '.', ','], "_")));
+    std::fs::create_dir_all(&dir).unwrap();
+    t.write_parquet(&dir.join(format!("fold-{fold}.parquet"))).unwrap();
+    record(spec, point, fold, model, "quick", showcase)
+        .write(&dir.join(format!("fold-{fold}.json")))
+        .unwrap();
+}
+
+/// (spec name, model json, error base, ConvNet?)
+fn methods() -> Vec<(&'static str, serde_json::Value, f64, bool)> {
+    vec![
+        ("knn", serde_json::json!({"kind": "knn"}), 90.0, false),
+        ("lrr", serde_json::json!({"kind": "ridge"}), 110.0, false),
+        ("krr", serde_json::json!({"kind": "kernel_ridge"}), 95.0, false),
+        ("direct", serde_json::json!({"kind": "direct"}), 70.0, true),
+        (
+            "kin_const",
+            serde_json::json!({"kind": "kinematic", "lengths": "constant"}),
+            98.0,
+            true,
+        ),
+        (
+            "kin_regr",
+            serde_json::json!({"kind": "kinematic", "lengths": "regressed"}),
+            72.0,
+            true,
+        ),
+    ]
+}
+
+fn bin() -> Command {
+    Command::cargo_bin("bedpose").unwrap()
+}
+
+/// CSV with quoted fields (no embedded newlines).
+fn csv(path: &Path) -> Vec<Vec<String>> {
+    let split = |l: &str| {
+        let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
+        let mut chars = l.chars().peekable();
+        while let Some(c) = chars.next() {
+            match c {
+                '"' if quoted && chars.peek() == Some(&'"') => {
+                    cur.push('"');
+                    chars.next();
+                }
+                '"' => quoted = !quoted,
+                ',' if !quoted => out.push(std::mem::take(&mut cur)),
+                c => cur.push(c),
+            }
+        }
+        out.push(cur);
+        out
+    };
+    std::fs::read_to_string(path).unwrap().lines().map(split).collect()
+}
+
+fn pooled_errors(base: f64, postures: &[usize]) -> Vec<f64> {
+    let mut v = Vec::new();
+    for f in 0..FOLDS.len() {
+        for &p in postures {
+            for i in 0..N_IMG[p] {
+                for j in 0..10 {
+                    v.push(err(base, f, p, i, j));
+                }
+            }
+        }
+    }
+    v
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn paper_report_numbers_figures_and_scipy() {
+    let tmp = tempfile::tempdir().unwrap();
+    let res = tmp.path().join("results");
+    for (name, model, base, conv) in methods() {
+        for (f, fold) in FOLDS.iter().enumerate() {
+            write_unit(&res, name, "", fold, model.clone(), &table(base, f, conv), conv && f == 0);
+        }
+    }
+    let out = tmp.path().join("fig");
+    bin()
+        .args(["report", res.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .assert()
+        .success();
+    // For looking at the figures: BEDPOSE_REPORT_TEST_OUT=<dir> keeps a copy.
+    if let Ok(keep) = std::env::var("BEDPOSE_REPORT_TEST_OUT") {
+        std::fs::create_dir_all(&keep).unwrap();
+        for e in std::fs::read_dir(&out).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), Path::new(&keep).join(e.file_name())).unwrap();
+        }
+    }
+
+    // Table I: pooled over (image, joint) pairs, and the fold spread.
+    let t = csv(&out.join("table1.csv"));
+    let head = &t[0];
+    let col = |name: &str| head.iter().position(|h| h == name).unwrap_or_else(|| panic!("{name} in {head:?}"));
+    for (k, (_, _, base, _)) in methods().iter().enumerate() {
+        let row = &t[k + 1];
+        let sup: f64 = row[col("Supine")].parse().unwrap();
+        let sea: f64 = row[col("Seated")].parse().unwrap();
+        let all: f64 = row[col("Overall")].parse().unwrap();
+        assert!((sup - mean(&pooled_errors(*base, &[0]))).abs() < 1e-9, "{row:?}");
+        assert!((sea - mean(&pooled_errors(*base, &[1]))).abs() < 1e-9);
+        assert!((all - mean(&pooled_errors(*base, &[0, 1]))).abs() < 1e-9);
+        // Fold mean ± sample std over the three folds.
+        let fm: Vec<f64> = (0..3)
+            .map(|f| {
+                let v: Vec<f64> = (0..N_IMG[0]).flat_map(|i| (0..10).map(move |j| err(*base, f, 0, i, j))).collect();
+                mean(&v)
+            })
+            .collect();
+        let m = mean(&fm);
+        let sd = (fm.iter().map(|x| (x - m).powi(2)).sum::<f64>() / 2.0).sqrt();
+        assert!((row[col("Supine folds")].parse::<f64>().unwrap() - m).abs() < 1e-9);
+        assert!((row[col("Supine folds std")].parse::<f64>().unwrap() - sd).abs() < 1e-9);
+        let paper: f64 = row[col("Supine paper")].parse().unwrap();
+        assert!((row[col("Supine Δ")].parse::<f64>().unwrap() - (sup - paper)).abs() < 1e-9);
+        assert_eq!(row[col("Folds run")], "3");
+    }
+    assert_eq!(t[1][col("Supine paper")], "102.01");
+
+    for f in [
+        "table1.md",
+        "table1.tex",
+        "per_joint_supine.png",
+        "per_joint_supine.svg",
+        "per_joint_seated.png",
+        "per_joint_seated.svg",
+        "significance.csv",
+        "uncertainty_test.csv",
+        "discard_curve.png",
+        "discard_complement.svg",
+        "error_threshold.png",
+        "error_threshold_above.svg",
+        "pressure_supine.png",
+        "pressure_seated.svg",
+        "README.md",
+    ] {
+        let m = std::fs::metadata(out.join(f)).unwrap_or_else(|_| panic!("{f} missing"));
+        assert!(m.len() > 200, "{f} is nearly empty");
+    }
+    let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
+    for needle in [
+        "simulated",
+        "quick",
+        "cut-down",
+        "abc1234",
+        "Epochs | 2",
+        "MC-dropout samples (orange)",
+        "![",
+        "per_joint_supine.png",
+        "pressure_supine.png",
+    ] {
+        assert!(readme.contains(needle), "README lacks `{needle}`:\n{readme}");
+    }
+    let tex = std::fs::read_to_string(out.join("table1.tex")).unwrap();
+    assert!(tex.contains("\\toprule") && tex.contains("\\bottomrule"));
+
+    // Uncertainty test: air stds are 3× the mat stds.
+    let u = csv(&out.join("uncertainty_test.csv"));
+    assert_eq!(u.len(), 7);
+    assert!(u[1..].iter().all(|r| r[8].parse::<f64>().unwrap() > 0.0), "{u:?}");
+
+    // Discard curve: starts with every joint kept at the largest threshold, ends at τ = 0.
+    let d = csv(&out.join("discard_curve.csv"));
+    assert_eq!(d.len(), 201);
+    assert_eq!(d[1][1], "1");
+    assert_eq!(d[200][0], "0");
+
+    // Significance tests against scipy on the same arrays.
+    let s = csv(&out.join("significance.csv"));
+    let find = |a: &str, b: &str, posture: &str, kind: &str| {
+        s.iter()
+            .find(|r| r[0] == a && r[1] == b && r[2] == posture && r[3] == kind)
+            .unwrap_or_else(|| panic!("{a} {b} {posture} {kind} in {s:?}"))
+            .clone()
+    };
+    let st = find("Kin. ConvNet regr. len.", "Kin. ConvNet const. len.", "both", "Student");
+    let we = find("Kin. ConvNet regr. len.", "Kin. ConvNet const. len.", "both", "Welch");
+    assert!(st[8].parse::<f64>().unwrap() < 0.0);
+    let ok = std::process::Command::new("python3")
+        .args(["-c", "import scipy"])
+        .env("OPENBLAS_CORETYPE", "Haswell")
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !ok {
+        println!("skipped: scipy comparison (scipy not importable)");
+        return;
+    }
+    let a = pooled_errors(72.0, &[0, 1]);
+    let b = pooled_errors(98.0, &[0, 1]);
+    let script = format!(
+        "import json, scipy.stats as st\na={a:?}\nb={b:?}\nr=st.ttest_ind(a,b,equal_var=True)\nw=st.ttest_ind(a,b,equal_var=False)\nprint(json.dumps([r.statistic,r.df,r.pvalue,w.statistic,w.df,w.pvalue]))"
+    );
+    let o = std::process::Command::new("python3")
+        .args(["-c", &script])
+        .env("OPENBLAS_CORETYPE", "Haswell")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: Vec<f64> = serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
+    let close = |x: &str, y: f64| {
+        let x: f64 = x.parse().unwrap();
+        assert!((x - y).abs() <= 1e-9 * y.abs().max(1e-300), "{x} vs scipy {y}");
+    };
+    close(&st[8], v[0]);
+    close(&st[9], v[1]);
+    close(&st[10], v[2]);
+    close(&we[8], v[3]);
+    close(&we[9], v[4]);
+    close(&we[10], v[5]);
+}
+
+#[test]
+fn ablation_report_rows_baseline_and_paired_test() {
+    let tmp = tempfile::tempdir().unwrap();
+    let res = tmp.path().join("results");
+    let points = [("model.k=1", 80.0), ("model.k=5", 75.0), ("model.k=9", 77.0)];
+    for (point, base) in points {
+        for (f, fold) in FOLDS.iter().enumerate() {
+            write_unit(
+                &res,
+                "ablations/knn_k",
+                point,
+                fold,
+                serde_json::json!({"kind": "knn"}),
+                &table(base + f as f64 * 0.5 * (base - 75.0), f, false),
+                false,
+            );
+        }
+    }
+    let out = tmp.path().join("abl");
+    bin()
+        .args([
+            "report",
+            res.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--baseline",
+            "model.k=5",
+        ])
+        .assert()
+        .success();
+    let t = csv(&out.join("ablation.csv"));
+    assert_eq!(t.len(), 4, "{t:?}");
+    let head = &t[0];
+    let col = |name: &str| head.iter().position(|h| h == name).unwrap();
+    let overall = |r: &Vec<String>| r[col("Overall")].parse::<f64>().unwrap();
+    let base_row = t.iter().find(|r| r[0] == "model.k=5").unwrap();
+    let k1 = t.iter().find(|r| r[0] == "model.k=1").unwrap();
+    let d: f64 = k1[col("Δ overall")].parse().unwrap();
+    assert!((d - (overall(k1) - overall(base_row))).abs() < 1e-9);
+    assert_eq!(k1[col("Shared folds")], "3");
+    assert_eq!(k1[col("df")], "2");
+    assert!(out.join("ablation_bars.png").is_file() && out.join("ablation_bars.svg").is_file());
+    let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(readme.contains("Ablation") && readme.contains("ablation_bars.png"));
+    // A baseline that is no row is bad input.
+    bin()
+        .args([
+            "report",
+            res.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--baseline",
+            "nope",
+        ])
+        .assert()
+        .code(2);
+}
+
+#[test]
+fn empty_folder_exits_2_with_a_clear_message() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("o");
+    bin()
+        .args(["report", tmp.path().to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .assert()
+        .code(2)
+        .stderr(predicates::str::contains("no stored fold results"));
+    bin()
+        .args(["report", "/no/such/folder", "--out", out.to_str().unwrap()])
+        .assert()
+        .code(2);
+}
+
+#[test]
+fn spec_without_results_exits_2_and_names_it_not_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let spec = tmp.path().join("a.toml");
+    std::fs::write(
+        &spec,
+        "seed = 3\n[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"mean_pose\"\n",
+    )
+    .unwrap();
+    bin()
+        .args([
+            "report",
+            spec.to_str().unwrap(),
+            "--results",
+            tmp.path().join("r").to_str().unwrap(),
+            "--out",
+            tmp.path().join("o").to_str().unwrap(),
+        ])
+        .assert()
+        .code(2)
+        .stderr(predicates::str::contains("not run"));
+}
