@@ -452,3 +452,58 @@ fn spec_without_results_exits_2_and_names_it_not_run() {
         .code(2)
         .stderr(predicates::str::contains("not run"));
 }
+
+/// The real pipeline on the `tiny` simulated preset: `bedpose run` two fast specs, then
+/// `bedpose report` the specs (plus one that was never run) and check Table I against the stored
+/// Parquet rows.
+#[test]
+fn report_of_real_runs_on_the_tiny_preset() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let spec = |name: &str, kind: &str| {
+        let p = dir.join(format!("{name}.toml"));
+        std::fs::write(&p, format!("seed = 3\nprofile = \"quick\"\n[data]\nsimulate = {{ preset = \"tiny\" }}\n[model]\nkind = \"{kind}\"\n")).unwrap();
+        p
+    };
+    let (mp, knn, lrr) = (spec("mp", "mean_pose"), spec("knn", "knn"), spec("lrr", "ridge"));
+    let run = |args: &[&str]| bin().current_dir(dir).env("BEDPOSE_DATA_DIR", dir.join("data")).args(args).assert();
+    run(&["run", "-q", "mp.toml", "knn.toml", "--results", "res"]).success();
+    run(&["report", "mp.toml", "knn.toml", "lrr.toml", "--results", "res", "--out", "figs"]).success().stderr(predicates::str::contains("not run: lrr"));
+    let _ = (mp, knn, lrr);
+    // Overall MPJPE of KNN = mean error over all main-set rows of its folds.
+    let mut errs = Vec::new();
+    let mut n_folds = 0;
+    for e in walk(&dir.join("res/knn")) {
+        if e.extension().is_some_and(|x| x == "parquet") {
+            let t = PredictionTable::read_parquet(&e).unwrap();
+            errs.extend((0..t.len()).filter(|&i| t.subset[i] == "main").map(|i| t.error_mm[i]));
+            n_folds += 1;
+        }
+    }
+    assert!(n_folds >= 2 && !errs.is_empty());
+    let t = csv(&dir.join("figs/table1.csv"));
+    let col = t[0].iter().position(|h| h == "Overall").unwrap();
+    let knn_row = t.iter().find(|r| r[0] == "K-Nearest Neighbors").unwrap();
+    let got: f64 = knn_row[col].parse().unwrap();
+    assert!((got - mean(&errs)).abs() < 1e-9 * got, "{got} vs {}", mean(&errs));
+    assert!(t.iter().any(|r| r[0] == "Mean pose (no learning)" && !r[col].is_empty()));
+    assert!(t.iter().any(|r| r[0] == "Linear Ridge Regression (not run)"));
+    let readme = std::fs::read_to_string(dir.join("figs/README.md")).unwrap();
+    assert!(readme.contains("## Missing units") && readme.contains("not run: lrr"), "{readme}");
+    assert!(dir.join("figs/per_joint_supine.png").is_file());
+}
+
+fn walk(d: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    if let Ok(rd) = std::fs::read_dir(d) {
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                out.extend(walk(&p));
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out
+}

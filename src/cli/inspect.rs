@@ -46,10 +46,17 @@ pub fn run(args: Args) -> Result<(), CliError> {
     match frame {
         Some((pid, n)) => frame_view(&ds, pid, n, args.png.as_deref()),
         None => {
-            print!("{}", summary(&ds));
+            emit(&summary(&ds));
             Ok(())
         }
     }
+}
+
+/// Write to stdout; a closed pipe (`| head`) is not an error.
+fn emit(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes()).and_then(|_| out.flush());
 }
 
 /// Sensor units per mmHg recorded by the simulator (1 when unknown).
@@ -195,8 +202,11 @@ fn frame_view(ds: &Dataset, pid: u32, n: usize, png: Option<&std::path::Path>) -
     let motion = m.motion_name(p.motion[n]);
     let weight = m.participant(pid).map(|i| i.weight_kg).unwrap_or(f64::NAN);
     let force = image_force_n(img, m.mat.pitch_m, units_per_mmhg(ds));
-    println!("participant {pid} frame {n}: {post}, bed {:.1}°, {motion}, subset {sub}", p.bed_angle_deg[n]);
-    println!(
+    use std::fmt::Write;
+    let mut text = String::new();
+    let _ = writeln!(text, "participant {pid} frame {n}: {post}, bed {:.1}°, {motion}, subset {sub}", p.bed_angle_deg[n]);
+    let _ = writeln!(
+        text,
         "  pressure sum {:.1}, max {:.1}, {} taxels > 0; force {force:.1} N = {:.3} × body weight",
         img.sum(),
         img.iter().cloned().fold(0.0f32, f32::max),
@@ -204,14 +214,15 @@ fn frame_view(ds: &Dataset, pid: u32, n: usize, png: Option<&std::path::Path>) -
         force / (weight * 9.81)
     );
     for (k, name) in MARKER_LABELS.iter().enumerate() {
-        println!("  {name:<12} x {:>7.4}  y {:>7.4}  z {:>7.4}", p.markers[[n, k, 0]], p.markers[[n, k, 1]], p.markers[[n, k, 2]]);
+        let _ = writeln!(text, "  {name:<12} x {:>7.4}  y {:>7.4}  z {:>7.4}", p.markers[[n, k, 0]], p.markers[[n, k, 1]], p.markers[[n, k, 2]]);
     }
     if let Some(out) = png {
         let pts: Vec<[f32; 3]> = (0..crate::data::N_MARKERS).map(|k| [p.markers[[n, k, 0]], p.markers[[n, k, 1]], p.markers[[n, k, 2]]]).collect();
         let overlays = [Overlay { points_m: pts, color: plotters::style::RGBColor(0, 200, 0), kind: OverlayKind::Markers, label: Some("markers".into()) }];
         let title = format!("p{pid} frame {n}: {post}, {motion}");
         draw_pressure_map(out, img, &m.mat, &overlays, &title).map_err(CliError::Failed)?;
-        println!("wrote {}", out.display());
+        let _ = writeln!(text, "wrote {}", out.display());
     }
+    emit(&text);
     Ok(())
 }

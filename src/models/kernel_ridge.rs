@@ -57,15 +57,16 @@ fn rbf(a: &Array2<f64>, b: &Array2<f64>, gamma: f64, same: bool, par: Par) -> Ma
     let na = row_sq_norms(a);
     let nb = if same { na.clone() } else { row_sq_norms(b) };
     let mut k = a_bt(as_faer(a), as_faer(b), par);
-    let (r, c) = (k.nrows(), k.ncols());
-    for j in 0..c {
-        let col = k.col_mut(j);
-        for (i, v) in col.iter_mut().enumerate() {
-            let d2 = if same && i == j { 0.0 } else { (na[i] - 2.0 * *v + nb[j]).max(0.0) };
-            *v = (-gamma * d2).exp();
-        }
+    {
+        use rayon::prelude::*;
+        let cols: Vec<_> = k.col_iter_mut().collect();
+        cols.into_par_iter().enumerate().for_each(|(j, col)| {
+            for (i, v) in col.iter_mut().enumerate() {
+                let d2 = if same && i == j { 0.0 } else { (na[i] - 2.0 * *v + nb[j]).max(0.0) };
+                *v = (-gamma * d2).exp();
+            }
+        });
     }
-    debug_assert_eq!((r, c), (a.nrows(), b.nrows()));
     k
 }
 

@@ -104,7 +104,7 @@ pub fn provenance(c: &Collected) -> Provenance {
         note.push_str(" (cut-down)");
     }
     if !epochs.is_empty() {
-        let _ = write!(note, ", {} epochs", epochs.join("/"));
+        let _ = write!(note, ", epochs {}", epochs.join("/"));
     }
     note.push(']');
     Provenance {

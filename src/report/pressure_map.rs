@@ -75,36 +75,17 @@ pub fn project(mat: &MatGeometry, p: [f32; 3]) -> (f64, f64) {
 }
 
 /// Draw `pressure` (rows×cols of `mat`) with `overlays` and `title` to `out` (.png or .svg).
-pub fn draw_pressure_map(
-    out: &Path,
-    pressure: ArrayView2<f32>,
-    mat: &MatGeometry,
-    overlays: &[Overlay],
-    title: &str,
-) -> Result<(), String> {
+pub fn draw_pressure_map(out: &Path, pressure: ArrayView2<f32>, mat: &MatGeometry, overlays: &[Overlay], title: &str) -> Result<(), String> {
     if pressure.shape() != [mat.rows, mat.cols] {
-        return Err(format!(
-            "pressure image is {:?}, the mat is {}×{}",
-            pressure.shape(),
-            mat.rows,
-            mat.cols
-        ));
+        return Err(format!("pressure image is {:?}, the mat is {}×{}", pressure.shape(), mat.rows, mat.cols));
     }
     register_font();
     let pr = mat.padded_rows() as u32;
     let pc = mat.padded_cols() as u32;
-    let legend_h = if overlays.iter().any(|o| o.label.is_some()) {
-        22 * overlays.iter().filter(|o| o.label.is_some()).count() as u32
-    } else {
-        0
-    };
+    let legend_h = if overlays.iter().any(|o| o.label.is_some()) { 22 * overlays.iter().filter(|o| o.label.is_some()).count() as u32 } else { 0 };
     let w = (pc + 4) * CELL_PX + 70;
     let h = (pr + 4) * CELL_PX + 40 + legend_h;
-    let ext = out
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
+    let ext = out.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).unwrap_or_default();
     if ext != "png" && ext != "svg" {
         return Err(format!("{}: the output must end in .png or .svg", out.display()));
     }
@@ -156,11 +137,7 @@ fn draw<DB: DrawingBackend>(
     chart
         .draw_series(cells.map(|(r, c)| {
             let (ur, uc) = (r as isize - mat.pad as isize, c as isize - mat.pad as isize);
-            let v = if ur >= 0 && uc >= 0 && (ur as usize) < mat.rows && (uc as usize) < mat.cols {
-                pressure[[ur as usize, uc as usize]] as f64
-            } else {
-                0.0
-            };
+            let v = if ur >= 0 && uc >= 0 && (ur as usize) < mat.rows && (uc as usize) < mat.cols { pressure[[ur as usize, uc as usize]] as f64 } else { 0.0 };
             let col = bwr(v / sat);
             let (x, y) = (c as f64, r as f64);
             Rectangle::new([(x - 0.5, -(y - 0.5)), (x + 0.5, -(y + 0.5))], col.filled())
@@ -170,50 +147,31 @@ fn draw<DB: DrawingBackend>(
     let (x0, x1) = (pad - 0.5, pad + mat.cols as f64 - 0.5);
     let (y0, y1) = (pad - 0.5, pad + mat.rows as f64 - 0.5);
     chart
-        .draw_series(std::iter::once(PathElement::new(
-            vec![(x0, -y0), (x1, -y0), (x1, -y1), (x0, -y1), (x0, -y0)],
-            BLACK.mix(0.4).stroke_width(1),
-        )))
+        .draw_series(std::iter::once(PathElement::new(vec![(x0, -y0), (x1, -y0), (x1, -y1), (x0, -y1), (x0, -y0)], BLACK.mix(0.4).stroke_width(1))))
         .map_err(e)?;
     for o in overlays {
-        let pts: Vec<(f64, f64)> = o
-            .points_m
-            .iter()
-            .filter(|p| p.iter().all(|v| v.is_finite()))
-            .map(|p| {
-                let (c, r) = project(mat, *p);
-                (c, -r)
-            })
-            .collect();
+        let pts: Vec<(f64, f64)> = o.points_m.iter().filter(|p| p.iter().all(|v| v.is_finite())).map(|p| {
+            let (c, r) = project(mat, *p);
+            (c, -r)
+        }).collect();
         match o.kind {
             OverlayKind::Cloud => {
-                chart
-                    .draw_series(pts.iter().map(|&p| Circle::new(p, 2, o.color.mix(0.35).filled())))
-                    .map_err(e)?;
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, o.color.mix(0.35).filled()))).map_err(e)?;
             }
             OverlayKind::Skeleton => {
                 if o.points_m.len() == crate::data::N_MARKERS {
                     for &(a, b) in &SKELETON_EDGES {
                         let (pa, pb) = (project(mat, o.points_m[a]), project(mat, o.points_m[b]));
                         chart
-                            .draw_series(std::iter::once(PathElement::new(
-                                vec![(pa.0, -pa.1), (pb.0, -pb.1)],
-                                o.color.stroke_width(2),
-                            )))
+                            .draw_series(std::iter::once(PathElement::new(vec![(pa.0, -pa.1), (pb.0, -pb.1)], o.color.stroke_width(2))))
                             .map_err(e)?;
                     }
                 }
-                chart
-                    .draw_series(pts.iter().map(|&p| Circle::new(p, 3, o.color.filled())))
-                    .map_err(e)?;
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, o.color.filled()))).map_err(e)?;
             }
             OverlayKind::Markers => {
-                chart
-                    .draw_series(pts.iter().map(|&p| Circle::new(p, 5, o.color.filled())))
-                    .map_err(e)?;
-                chart
-                    .draw_series(pts.iter().map(|&p| Circle::new(p, 5, BLACK.stroke_width(1))))
-                    .map_err(e)?;
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, o.color.filled()))).map_err(e)?;
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, BLACK.stroke_width(1)))).map_err(e)?;
             }
         }
     }
@@ -225,11 +183,9 @@ fn draw<DB: DrawingBackend>(
         let t = 1.0 - k as f64 / steps as f64;
         let ya = top + (bottom - top) * k / steps;
         let yb = top + (bottom - top) * (k + 1) / steps;
-        bar.draw(&Rectangle::new([(8, ya), (24, yb.max(ya + 1))], bwr(t).filled()))
-            .map_err(e)?;
+        bar.draw(&Rectangle::new([(8, ya), (24, yb.max(ya + 1))], bwr(t).filled())).map_err(e)?;
     }
-    bar.draw(&Rectangle::new([(8, top), (24, bottom)], BLACK.stroke_width(1)))
-        .map_err(e)?;
+    bar.draw(&Rectangle::new([(8, top), (24, bottom)], BLACK.stroke_width(1))).map_err(e)?;
     let style = TextStyle::from((FONT, 11).into_font()).color(&BLACK);
     bar.draw(&Text::new(format!("{sat:.0}"), (27, top - 5), style.clone())).map_err(e)?;
     bar.draw(&Text::new("0".to_string(), (27, bottom - 5), style.clone())).map_err(e)?;
@@ -237,9 +193,7 @@ fn draw<DB: DrawingBackend>(
     let mut y = 4;
     for o in overlays.iter().filter(|o| o.label.is_some()) {
         legend.draw(&Circle::new((20, y + 8), 5, o.color.filled())).map_err(e)?;
-        legend
-            .draw(&Text::new(o.label.clone().unwrap_or_default(), (32, y + 1), style.clone()))
-            .map_err(e)?;
+        legend.draw(&Text::new(o.label.clone().unwrap_or_default(), (32, y + 1), style.clone())).map_err(e)?;
         y += 22;
     }
     Ok(())
@@ -272,28 +226,11 @@ mod tests {
         let mut img = ndarray::Array2::<f32>::zeros((g.rows, g.cols));
         img[[30, 13]] = 100.0;
         img[[31, 13]] = 50.0;
-        let pts: Vec<[f32; 3]> = (0..10)
-            .map(|i| [g.col_to_x(13.0) as f32, g.row_to_y(5.0 + 5.0 * i as f64) as f32, 0.0])
-            .collect();
+        let pts: Vec<[f32; 3]> = (0..10).map(|i| [g.col_to_x(13.0) as f32, g.row_to_y(5.0 + 5.0 * i as f64) as f32, 0.0]).collect();
         let ov = [
-            Overlay {
-                points_m: pts.clone(),
-                color: RGBColor(0, 200, 0),
-                kind: OverlayKind::Markers,
-                label: Some("truth".into()),
-            },
-            Overlay {
-                points_m: pts.clone(),
-                color: RGBColor(255, 255, 0),
-                kind: OverlayKind::Skeleton,
-                label: None,
-            },
-            Overlay {
-                points_m: pts,
-                color: RGBColor(0, 0, 0),
-                kind: OverlayKind::Cloud,
-                label: None,
-            },
+            Overlay { points_m: pts.clone(), color: RGBColor(0, 200, 0), kind: OverlayKind::Markers, label: Some("truth".into()) },
+            Overlay { points_m: pts.clone(), color: RGBColor(255, 255, 0), kind: OverlayKind::Skeleton, label: None },
+            Overlay { points_m: pts, color: RGBColor(0, 0, 0), kind: OverlayKind::Cloud, label: None },
         ];
         let dir = tempfile::tempdir().unwrap();
         let png = dir.path().join("a.png");

@@ -389,7 +389,7 @@ pub fn significance_table(tests: &[TestLine], suffix: &str) -> Table {
 pub fn uncertainty_table(rows: &[UncertaintyRow], method: Method, suffix: &str) -> Table {
     let mut t = Table::new(
         format!(
-            "Uncertainty test (original-method.md §7.5): MC-dropout std (mm) of the moving leg's knee and ankle, leg in the air vs leg on the mat, Welch's t, model {}. {suffix}",
+            "Uncertainty test (original-method.md §7.5): MC-dropout std (mm) of the moving leg's knee and ankle, leg in the air vs leg on the mat, Welch's t (model: {}) {suffix}",
             method.label()
         ),
         &["Joint", "Side", "n air", "air mean", "air std", "n mat", "mat mean", "mat std", "t", "df", "p"],

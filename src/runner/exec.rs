@@ -8,7 +8,9 @@
 //! A second SIGINT exits at once (130).
 //!
 //! Stages (`PoseModel::stage`, the kinematic pre-training) run once on the design participants
-//! before the folds that need them, cached in `results/_stages/<name>-<hash>/` the same way.
+//! before the folds that need them, cached in `results/_stages/<name>-<hash>/` the same way. A
+//! stage gets every main-set frame of the design participants (`data.train_stride` applies to
+//! the folds only; the stage's own parameters, e.g. `pretrain.stride`, subsample).
 //! Simulated datasets are materialised once into `data/sim-<hash>/` (or `$BEDPOSE_DATA_DIR`).
 
 use super::lock::{lock_wait, Holder};
@@ -312,7 +314,9 @@ fn run_stage(st: &PlannedStage, u: &PlannedUnit, ds: &Dataset, threads: usize, r
     }
     let partial = sibling(&st.dir, ".partial");
     std::fs::create_dir_all(&partial).map_err(|e| format!("{}: {e}", partial.display()))?;
-    let frames = Frames::gather(ds, &st.participants, FrameFilter { stride: u.spec.data.train_stride, main: true, uncertainty_sets: false })?;
+    // Every main-set frame of the design participants: the model's own stage parameters (e.g.
+    // `pretrain.stride`) subsample them; `data.train_stride` applies to the folds only.
+    let frames = Frames::gather(ds, &st.participants, FrameFilter { stride: 1, main: true, uncertainty_sets: false })?;
     let model = u.spec.model.build();
     let progress = UnitProgress { bar: rep.bar(&label), label: label.clone(), rep };
     let ctx = ModelContext {

@@ -238,7 +238,6 @@ pub fn plan_stage(spec: &ExperimentSpec, data: &DataRef, results_root: &Path, sp
         "name": stage.name,
         "stage": stage.identity,
         "participants": data.design,
-        "train_stride": spec.data.train_stride,
         "seed": spec.seed,
     });
     let hash = short_hash(&id);

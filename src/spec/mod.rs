@@ -638,8 +638,42 @@ fn resolve_point(table: &toml::Table, file: &Path, default_name: &str, file_of: 
     Ok(ExperimentSpec { name, description, profile, seed, data, model, augment, folds, train })
 }
 
-/// Flatten `[sweep]` into (dotted key, values) axes, sorted by key.
-fn sweep_axes(sweep: &toml::Value, file_of: &dyn Fn(&str) -> PathBuf) -> Result<Vec<(String, Vec<toml::Value>)>, SpecError> {
+/// One `[sweep]` axis: the dotted key, its values and, from `[sweep.labels]`, optional short
+/// labels for the values (used in point labels instead of the rendered value).
+type Axis = (String, Vec<toml::Value>, Option<Vec<String>>);
+
+/// Flatten `[sweep]` into axes sorted by key. `[sweep.labels]` maps an axis key to one short
+/// label per value (e.g. `"data.simulate" = ["64x27", "128x54"]` for a table-valued axis).
+fn sweep_axes(sweep: &toml::Value, file_of: &dyn Fn(&str) -> PathBuf) -> Result<Vec<Axis>, SpecError> {
+    let mut sweep = sweep.clone();
+    let labels = match sweep.as_table_mut().and_then(|t| t.remove("labels")) {
+        None => toml::Table::new(),
+        Some(toml::Value::Table(t)) => t,
+        Some(other) => return Err(SpecError::key(&file_of("sweep"), "sweep.labels", format!("expected a table of `\"dotted.key\" = [\"label\", …]`, got {}", other.type_str()))),
+    };
+    let axes = sweep_values(&sweep, file_of)?;
+    for k in labels.keys() {
+        if !axes.iter().any(|a| &a.0 == k) {
+            return Err(SpecError::key(&file_of("sweep"), format!("sweep.labels.\"{k}\""), "labels a key that is not swept"));
+        }
+    }
+    axes.into_iter()
+        .map(|(k, values)| {
+            let lab = match labels.get(&k) {
+                None => None,
+                Some(toml::Value::Array(a)) if a.len() == values.len() && a.iter().all(|x| x.is_str()) => {
+                    Some(a.iter().filter_map(|x| x.as_str().map(str::to_string)).collect())
+                }
+                Some(_) => {
+                    return Err(SpecError::key(&file_of("sweep"), format!("sweep.labels.\"{k}\""), format!("expected a list of {} strings, one per value", values.len())))
+                }
+            };
+            Ok((k, values, lab))
+        })
+        .collect()
+}
+
+fn sweep_values(sweep: &toml::Value, file_of: &dyn Fn(&str) -> PathBuf) -> Result<Vec<(String, Vec<toml::Value>)>, SpecError> {
     fn walk(prefix: &str, v: &toml::Value, out: &mut Vec<(String, toml::Value)>) {
         match v {
             toml::Value::Table(t) => {
@@ -717,9 +751,10 @@ pub fn load(path: &Path) -> Result<SpecFile, SpecError> {
         }
         let mut t = table.clone();
         let mut label = Vec::new();
-        for (a, (key, values)) in axes.iter().enumerate() {
+        for (a, (key, values, labels)) in axes.iter().enumerate() {
             let v = values[choice[a]].clone();
-            label.push(format!("{key}={}", render(&v)));
+            let shown = labels.as_ref().map(|l| l[choice[a]].clone()).unwrap_or_else(|| render(&v));
+            label.push(format!("{key}={shown}"));
             set_dotted(&mut t, key, v).map_err(|r| SpecError::key(&file_of("sweep"), format!("sweep.\"{key}\""), r))?;
         }
         let label = label.join(",");
@@ -911,5 +946,18 @@ mod tests {
         let id = s.points[0].spec.identity_json();
         assert!(id.get("description").is_none() && id.get("name").is_none() && id.get("seed").is_some());
         assert!(id["data"].get("simulate").is_none() && id["data"].get("train_stride").is_some());
+    }
+
+    #[test]
+    fn sweep_labels_name_table_valued_points() {
+        let d = tempfile::tempdir().unwrap();
+        let text = format!("{BASE}[sweep]\n\"train.epochs\" = [1, 2]\n\"data.simulate\" = [{{ preset = \"tiny\" }}, {{ preset = \"tiny\", seed = 5 }}]\n[sweep.labels]\n\"data.simulate\" = [\"a\", \"b\"]\n");
+        let p = write(d.path(), "l.toml", &text);
+        let s = load(&p).unwrap();
+        assert_eq!(s.points.iter().map(|p| p.label.as_str()).collect::<Vec<_>>(), ["data.simulate=a,train.epochs=1", "data.simulate=a,train.epochs=2", "data.simulate=b,train.epochs=1", "data.simulate=b,train.epochs=2"]);
+        let p = write(d.path(), "m.toml", &text.replace("[\"a\", \"b\"]", "[\"a\"]"));
+        assert!(load(&p).unwrap_err().to_string().contains("sweep.labels"));
+        let p = write(d.path(), "n.toml", &format!("{text}\"model.k\" = [\"x\"]\n"));
+        assert!(load(&p).unwrap_err().to_string().contains("not swept"));
     }
 }

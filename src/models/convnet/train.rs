@@ -218,7 +218,7 @@ pub fn device_for(b: crate::spec::Backend) -> Result<Device, ModelError> {
         #[cfg(feature = "cuda")]
         crate::spec::Backend::Cuda => Ok(Device::cuda(0)),
         #[cfg(feature = "wgpu")]
-        crate::spec::Backend::Wgpu => Ok(Device::default()),
+        crate::spec::Backend::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
         #[allow(unreachable_patterns)]
         other => Err(ModelError::Other(format!(
             "backend {other:?} is not compiled in (build with `--features {}`)",
