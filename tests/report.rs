@@ -487,7 +487,7 @@ fn report_of_real_runs_on_the_tiny_preset() {
     let got: f64 = knn_row[col].parse().unwrap();
     assert!((got - mean(&errs)).abs() < 1e-9 * got, "{got} vs {}", mean(&errs));
     assert!(t.iter().any(|r| r[0] == "Mean pose (no learning)" && !r[col].is_empty()));
-    assert!(t.iter().any(|r| r[0] == "Linear Ridge Regression (not run)"));
+    assert!(t.iter().any(|r| r[0] == "Linear Ridge Regression" && r[col].is_empty() && r.last().unwrap() == "not run"));
     let readme = std::fs::read_to_string(dir.join("figs/README.md")).unwrap();
     assert!(readme.contains("## Missing units") && readme.contains("not run: lrr"), "{readme}");
     assert!(dir.join("figs/per_joint_supine.png").is_file());

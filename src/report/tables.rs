@@ -271,6 +271,7 @@ pub fn table1(lines: &[Table1Line<'_>], suffix: &str) -> Table {
     );
     let mut stds: [Vec<String>; 3] = Default::default();
     let mut spec: Vec<String> = Vec::new();
+    let mut status: Vec<String> = Vec::new();
     for l in lines {
         let paper = paper_table1(l.method);
         let s = l.scores.as_ref();
@@ -293,6 +294,7 @@ pub fn table1(lines: &[Table1Line<'_>], suffix: &str) -> Table {
             );
         }
         spec.push(l.row.map(|r| r.spec_name.clone()).unwrap_or_default());
+        status.push(if s.is_some() { "run" } else { "not run" }.to_string());
         t.rows.push(r);
     }
     let [a, b, c] = stds;
@@ -573,7 +575,8 @@ mod tests {
         assert!(tex.contains("\\toprule") && tex.contains("$\\pm$") && tex.contains("$\\Delta$"));
         let csv = t.to_csv();
         assert_eq!(csv.lines().count(), 7);
-        assert!(csv.lines().next().unwrap().ends_with("Overall folds std,Spec"));
+        assert!(csv.lines().next().unwrap().ends_with("Overall folds std,Spec,Status"));
+        assert!(csv.lines().nth(2).unwrap().starts_with("Linear Ridge Regression,") && csv.lines().nth(2).unwrap().ends_with(",not run"));
     }
 
     #[test]
