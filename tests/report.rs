@@ -462,13 +462,19 @@ fn report_of_real_runs_on_the_tiny_preset() {
     let dir = tmp.path();
     let spec = |name: &str, kind: &str| {
         let p = dir.join(format!("{name}.toml"));
-        std::fs::write(&p, format!("seed = 3\nprofile = \"quick\"\n[data]\nsimulate = {{ preset = \"tiny\" }}\n[model]\nkind = \"{kind}\"\n")).unwrap();
+        std::fs::write(
+            &p,
+            format!("seed = 3\nprofile = \"quick\"\n[data]\nsimulate = {{ preset = \"tiny\" }}\n[model]\nkind = \"{kind}\"\n"),
+        )
+        .unwrap();
         p
     };
     let (mp, knn, lrr) = (spec("mp", "mean_pose"), spec("knn", "knn"), spec("lrr", "ridge"));
     let run = |args: &[&str]| bin().current_dir(dir).env("BEDPOSE_DATA_DIR", dir.join("data")).args(args).assert();
     run(&["run", "-q", "mp.toml", "knn.toml", "--results", "res"]).success();
-    run(&["report", "mp.toml", "knn.toml", "lrr.toml", "--results", "res", "--out", "figs"]).success().stderr(predicates::str::contains("not run: lrr"));
+    run(&["report", "mp.toml", "knn.toml", "lrr.toml", "--results", "res", "--out", "figs"])
+        .success()
+        .stderr(predicates::str::contains("not run: lrr"));
     let _ = (mp, knn, lrr);
     // Overall MPJPE of KNN = mean error over all main-set rows of its folds.
     let mut errs = Vec::new();
@@ -487,7 +493,9 @@ fn report_of_real_runs_on_the_tiny_preset() {
     let got: f64 = knn_row[col].parse().unwrap();
     assert!((got - mean(&errs)).abs() < 1e-9 * got, "{got} vs {}", mean(&errs));
     assert!(t.iter().any(|r| r[0] == "Mean pose (no learning)" && !r[col].is_empty()));
-    assert!(t.iter().any(|r| r[0] == "Linear Ridge Regression" && r[col].is_empty() && r.last().unwrap() == "not run"));
+    assert!(t
+        .iter()
+        .any(|r| r[0] == "Linear Ridge Regression" && r[col].is_empty() && r.last().unwrap() == "not run"));
     let readme = std::fs::read_to_string(dir.join("figs/README.md")).unwrap();
     assert!(readme.contains("## Missing units") && readme.contains("not run: lrr"), "{readme}");
     assert!(dir.join("figs/per_joint_supine.png").is_file());
@@ -506,4 +514,40 @@ fn walk(d: &Path) -> Vec<std::path::PathBuf> {
         }
     }
     out
+}
+
+/// An ablation spec with a [sweep]: one row per point, the chosen baseline, a paired t over the
+/// shared folds (df = folds − 1).
+#[test]
+fn ablation_of_a_real_sweep_spec() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    std::fs::write(
+        dir.join("knn_k.toml"),
+        "seed = 3\nprofile = \"quick\"\n[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"knn\"\n[sweep]\n\"model.k\" = [1, 5]\n",
+    )
+    .unwrap();
+    let run = |args: &[&str]| bin().current_dir(dir).env("BEDPOSE_DATA_DIR", dir.join("data")).args(args).assert();
+    run(&["run", "-q", "knn_k.toml", "--results", "res"]).success();
+    run(&[
+        "report",
+        "knn_k.toml",
+        "--results",
+        "res",
+        "--out",
+        "abl",
+        "--baseline",
+        "model.k=5",
+    ])
+    .success();
+    let t = csv(&dir.join("abl/ablation.csv"));
+    assert_eq!(t.len(), 3, "{t:?}");
+    let col = |name: &str| t[0].iter().position(|h| h == name).unwrap();
+    let k1 = t.iter().find(|r| r[0] == "model.k=1").unwrap_or_else(|| panic!("{t:?}"));
+    let k5 = t.iter().find(|r| r[0] == "model.k=5").unwrap();
+    assert_eq!(k5[col("Δ overall")], "0");
+    let folds: usize = k1[col("Shared folds")].parse().unwrap();
+    assert!(folds >= 2);
+    assert_eq!(k1[col("df")], (folds - 1).to_string());
+    assert!(dir.join("abl/ablation_bars.svg").is_file());
 }

@@ -115,3 +115,20 @@ fn bad_arguments_exit_2_with_a_message() {
     std::fs::write(out.join("p3.npz"), b"not a zip").unwrap();
     bedpose().arg("inspect").arg(&out).assert().code(2).stderr(predicate::str::contains("p3.npz"));
 }
+
+#[test]
+fn config_file_and_set_override_the_preset() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("s.toml");
+    std::fs::write(&cfg, "[simulate]\npreset = \"tiny\"\nseed = 4\n[simulate.participants]\nn_cv = 1\nn_female = 0\n").unwrap();
+    let out = dir.path().join("d");
+    bedpose().args(["simulate", "--quiet", "--set", "sensor.noise_sd=0", "--set", "motion.arm_sweep_frames=1", "--config"]).arg(&cfg).arg("--out").arg(&out).assert().success();
+    let ds = bedpose::data::Dataset::load(&out).unwrap();
+    assert_eq!(ds.participants.len(), 3);
+    assert_eq!(ds.manifest.seed, Some(4));
+    assert_eq!(ds.manifest.params["sensor"]["noise_sd"].as_float(), Some(0.0));
+    assert!(ds.manifest.participants.iter().all(|p| p.sex == "M"));
+    let svg = dir.path().join("f.svg");
+    bedpose().arg("inspect").arg(&out).args(["--frame", "2:0", "--png"]).arg(&svg).assert().success();
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+}

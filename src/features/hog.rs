@@ -238,9 +238,18 @@ mod tests {
         let inp = dir.path().join("imgs.npy");
         ndarray_npy::write_npy(&inp, &imgs).expect("write npy");
         let outp = dir.path().join("hog.npy");
-        let script = "import sys, numpy as np\nfrom skimage.feature import hog\nx=np.load(sys.argv[1])\nnp.save(sys.argv[2], np.stack([hog(im, orientations=8, pixels_per_cell=(4, 4), cells_per_block=(1, 1), block_norm='L1') for im in x]))\n";
+        // And the whole baseline path on integer-valued, zero-rich 64×27 maps (like real
+        // pressure): scipy zoom(·, 2, order=1), then HOG; ties at bin boundaries are common here.
+        let raw = ndarray::Array3::from_shape_fn((n, 64, 27), |(i, r, c)| {
+            let d2 = (r as f64 - 20.0 - 4.0 * i as f64).powi(2) + (c as f64 - 13.0).powi(2);
+            (60.0 * (-d2 / 40.0).exp()).floor()
+        });
+        let rawp = dir.path().join("raw.npy");
+        ndarray_npy::write_npy(&rawp, &raw).expect("write npy");
+        let outr = dir.path().join("hog_raw.npy");
+        let script = "import sys, numpy as np\nfrom skimage.feature import hog\nfrom scipy.ndimage import zoom\nx=np.load(sys.argv[1])\nf=lambda im: hog(im, orientations=8, pixels_per_cell=(4, 4), cells_per_block=(1, 1), block_norm='L1')\nnp.save(sys.argv[2], np.stack([f(im) for im in x]))\nnp.save(sys.argv[4], np.stack([f(zoom(im, 2, order=1)) for im in np.load(sys.argv[3])]))\n";
         let out = std::process::Command::new("python3")
-            .args(["-c", script, inp.to_str().expect("utf8"), outp.to_str().expect("utf8")])
+            .args(["-c", script, inp.to_str().expect("utf8"), outp.to_str().expect("utf8"), rawp.to_str().expect("utf8"), outr.to_str().expect("utf8")])
             .env("OPENBLAS_CORETYPE", "Haswell")
             .output();
         match out {
@@ -260,7 +269,17 @@ mod tests {
                 worst = worst.max((a - b).abs());
             }
         }
-        eprintln!("hog vs skimage: max |diff| = {worst:e} over {n} images × 3328 features");
+        let want_raw: Array2<f64> = ndarray_npy::read_npy(&outr).expect("read npy");
+        let mut worst_raw = 0.0f64;
+        for i in 0..n {
+            let up = crate::features::preprocess::upsample2x_f64(raw.index_axis(ndarray::Axis(0), i));
+            let got = hog(up.view(), &p);
+            for (a, b) in got.iter().zip(want_raw.row(i).iter()) {
+                worst_raw = worst_raw.max((a - b).abs());
+            }
+        }
+        eprintln!("hog vs skimage: max |diff| = {worst:e} over {n} images × 3328 features; upsample+hog on integer maps: {worst_raw:e}");
         assert!(worst <= 1e-5, "max |diff| {worst}");
+        assert!(worst_raw <= 1e-5, "upsample + hog: max |diff| {worst_raw}");
     }
 }

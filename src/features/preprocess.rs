@@ -82,37 +82,41 @@ pub fn upsample2x(img: ArrayView2<f32>) -> Array2<f32> {
     upsample2x_f64(img.mapv(|v| v as f64).view()).mapv(|v| v as f32)
 }
 
-/// `upsample2x` in f64 (what the baselines' HOG sees: the original works in float64).
-/// scipy's order-1 zoom is separable: along rows first, then columns (the same value in exact
-/// arithmetic; the order matters only in the last bits).
+/// `upsample2x` in f64 (what the baselines' HOG sees: the original works in float64), with
+/// scipy's arithmetic to the last bit (`NI_ZoomShift`, order 1): zoom = (n − 1)/(n′ − 1),
+/// coordinate i·zoom, weights w₀ = 1 − frac, w₁ = 1 − w₀, and the taps summed in C order as
+/// ((v·w_row)·w_col). Bit-exactness matters: HOG's hard binning turns a last-bit difference at a
+/// bin boundary (common on integer-valued, zero-rich pressure maps) into a different feature.
 pub fn upsample2x_f64(img: ArrayView2<f64>) -> Array2<f64> {
     let (h, w) = img.dim();
     let (oh, ow) = (2 * h, 2 * w);
-    let taps = |n: usize, on: usize| -> Vec<(usize, usize, f64)> {
+    let taps = |n: usize, on: usize| -> Vec<(usize, usize, f64, f64)> {
+        let zoom = if on > 1 { (n as f64 - 1.0) / (on as f64 - 1.0) } else { 1.0 };
         (0..on)
             .map(|i| {
-                if n == 1 || on == 1 {
-                    return (0, 0, 0.0);
+                if n == 1 {
+                    return (0, 0, 1.0, 0.0);
                 }
-                let x = i as f64 * (n - 1) as f64 / (on - 1) as f64;
-                let i0 = (x.floor() as usize).min(n - 1);
-                let i1 = (i0 + 1).min(n - 1);
-                (i0, i1, x - i0 as f64)
+                let cc = (i as f64 * zoom).min((n - 1) as f64);
+                let f = cc.floor();
+                let w0 = 1.0 - (cc - f);
+                let w1 = 1.0 - w0;
+                let i0 = (f as usize).min(n - 1);
+                (i0, (i0 + 1).min(n - 1), w0, w1)
             })
             .collect()
     };
     let tr = taps(h, oh);
     let tc = taps(w, ow);
     let mut out = Array2::zeros((oh, ow));
-    for (i, &(r0, r1, fr)) in tr.iter().enumerate() {
-        for (j, &(c0, c1, fc)) in tc.iter().enumerate() {
-            let v00 = img[[r0, c0]];
-            let v01 = img[[r0, c1]];
-            let v10 = img[[r1, c0]];
-            let v11 = img[[r1, c1]];
-            let top = v00 * (1.0 - fc) + v01 * fc;
-            let bot = v10 * (1.0 - fc) + v11 * fc;
-            out[[i, j]] = top * (1.0 - fr) + bot * fr;
+    for (i, &(r0, r1, wr0, wr1)) in tr.iter().enumerate() {
+        for (j, &(c0, c1, wc0, wc1)) in tc.iter().enumerate() {
+            let mut t = 0.0;
+            t += img[[r0, c0]] * wr0 * wc0;
+            t += img[[r0, c1]] * wr0 * wc1;
+            t += img[[r1, c0]] * wr1 * wc0;
+            t += img[[r1, c1]] * wr1 * wc1;
+            out[[i, j]] = t;
         }
     }
     out
@@ -233,6 +237,6 @@ mod tests {
         let du = ours_up.iter().zip(up.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         eprintln!("sobel vs scipy: max rel diff {ds:e}; zoom(order=1) vs scipy: max |diff| {du:e}");
         assert!(ds < 1e-6, "sobel {ds}");
-        assert!(du < 1e-9, "upsample {du}");
+        assert!(du == 0.0, "upsample differs from scipy by {du} (must be bit-exact for HOG)");
     }
 }

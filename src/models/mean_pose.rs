@@ -74,3 +74,38 @@ impl PoseModel for MeanPose {
         Ok(FoldOutput { pred_mm: pred, info, ..FoldOutput::default() })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::{Frames, MatGeometry};
+    use crate::features::augment::AugmentSpec;
+    use crate::models::NoProgress;
+    use crate::spec::TrainSpec;
+    use ndarray::Array1;
+
+    fn frames(postures: &[u8], value: impl Fn(usize) -> f32) -> Frames {
+        let n = postures.len();
+        Frames {
+            pressure: Array3::zeros((n, 2, 2)),
+            markers_m: Array3::from_shape_fn((n, N_MARKERS, 3), |(i, _, _)| value(i)),
+            posture: Array1::from(postures.to_vec()),
+            ..Frames::default()
+        }
+    }
+
+    #[test]
+    fn predicts_the_mean_of_the_test_frames_posture() {
+        let train = frames(&[0, 0, 1], |i| [0.1, 0.3, 1.0][i]);
+        let test = frames(&[1, 0], |_| 0.0);
+        let (mat, aug, tr) = (MatGeometry::paper(), AugmentSpec::none(), TrainSpec::default());
+        let dir = std::env::temp_dir();
+        let ctx = ModelContext { seed: 1, mat: &mat, augment: &aug, train: &tr, work_dir: &dir, threads: 1, progress: &NoProgress, stage_dir: None, showcase: &[] };
+        let out = MeanPose::new(MeanPoseParams::default()).run_fold(&FoldInput { train: &train, test: &test }, &ctx).expect("fold");
+        assert_eq!(out.pred_mm.dim(), (2, N_MARKERS, 3));
+        assert!((out.pred_mm[[0, 3, 1]] - 1000.0).abs() < 1e-3);
+        assert!((out.pred_mm[[1, 3, 1]] - 200.0).abs() < 1e-3);
+        let pooled = MeanPose::new(MeanPoseParams { pooled: true }).run_fold(&FoldInput { train: &train, test: &test }, &ctx).expect("fold");
+        assert!((pooled.pred_mm[[0, 0, 0]] - 466.6667).abs() < 1e-2);
+    }
+}

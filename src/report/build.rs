@@ -154,7 +154,7 @@ pub fn build(opts: &ReportOptions) -> Result<ReportSummary, ReportError> {
         for m in c.missing.iter().take(10) {
             let _ = write!(msg, "\n  {m}");
         }
-        let path = opts.inputs.first().cloned().unwrap_or_else(|| opts.results_root.clone());
+        let path = PathBuf::from(opts.inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" "));
         return Err(ReportError::Input { path, msg });
     }
     std::fs::create_dir_all(&opts.out).map_err(|e| ReportError::Write {
@@ -336,6 +336,7 @@ fn paper_report(c: &Collected, prov: &Provenance, out: &mut Out) -> Result<Strin
             &groups,
             &series,
             true,
+            false,
         )?);
         figure_section(
             &mut s,
@@ -602,6 +603,7 @@ fn ablation_report(c: &Collected, prov: &Provenance, opts: &ReportOptions, out: 
         &groups,
         &series,
         false,
+        true,
     )?);
     figure_section(
         &mut s,

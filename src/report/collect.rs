@@ -155,19 +155,31 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Rep
                 Ok(units) => {
                     for point in &spec.points {
                         let mut folds: Vec<FoldResult> = Vec::new();
-                        for u in units.iter().filter(|u| u.point_label == point.label) {
-                            let what = if point.label.is_empty() {
-                                spec.name.clone()
-                            } else {
-                                format!("{} [{}]", spec.name, point.label)
-                            };
+                        let of_point: Vec<&crate::runner::PlannedUnit> = units.iter().filter(|u| u.point_label == point.label).collect();
+                        let what = if point.label.is_empty() {
+                            spec.name.clone()
+                        } else {
+                            format!("{} [{}]", spec.name, point.label)
+                        };
+                        if !of_point.is_empty() && of_point.iter().all(|u| !u.cached) {
+                            // Nothing of this point ran: one line, not one per fold.
+                            c.missing.push(format!(
+                                "not run: {what} (0 of {} folds; run `bedpose run {}`)",
+                                of_point.len(),
+                                input.display()
+                            ));
+                        }
+                        let partly = of_point.iter().any(|u| u.cached);
+                        for u in of_point {
                             if !u.cached {
-                                c.missing.push(format!(
-                                    "not run: {what} fold {} (unit {}; run `bedpose run {}`)",
-                                    u.fold_id,
-                                    u.hash,
-                                    input.display()
-                                ));
+                                if partly {
+                                    c.missing.push(format!(
+                                        "not run: {what} fold {} (unit {}; run `bedpose run {}`)",
+                                        u.fold_id,
+                                        u.hash,
+                                        input.display()
+                                    ));
+                                }
                                 continue;
                             }
                             match load_fold(&u.record_path()) {

@@ -102,7 +102,8 @@ fn text_style(size: f64) -> TextStyle<'static> {
     ("sans-serif", size).into_font().color(&BLACK)
 }
 
-/// Grouped bars in the layout of §8.2: bar k of group g spans [g + k·w, g + (k+1)·w],
+/// Grouped bars in the layout of §8.2 (y up to 1.2 × the largest mean, as the original, or also
+/// up to the highest error bar with `fit_error_bars`): bar k of group g spans [g + k·w, g + (k+1)·w],
 /// w = 0.78 / (number of series) (0.13 for six), ticks at the group centres.
 pub fn draw_grouped_bars<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
@@ -111,18 +112,28 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(
     groups: &[String],
     series: &[BarSeries],
     legend: bool,
+    fit_error_bars: bool,
 ) -> DrawResult {
     root.fill(&WHITE).map_err(e2s)?;
     let n = series.len().max(1);
     let w = 0.78 / n as f64;
     let g = groups.len().max(1) as f64;
-    let x_max = (g - 1.0 + n as f64 * w + 0.1).max(g - 1.0 + 4.0 * w + 0.4);
+    // The paper's xlim (−w, 9 + 4w + 0.4) for six series is 9 + 6w + 0.14.
+    let x_max = g - 1.0 + n as f64 * w + 0.14;
     let max_mean = series
         .iter()
         .flat_map(|s| s.mean.iter().copied())
         .filter(|v| v.is_finite())
         .fold(0.0f64, f64::max);
-    let y_max = if max_mean > 0.0 { 1.2 * max_mean } else { 1.0 };
+    let mut y_max = if max_mean > 0.0 { 1.2 * max_mean } else { 1.0 };
+    if fit_error_bars {
+        let top = series
+            .iter()
+            .flat_map(|s| s.mean.iter().zip(&s.std).map(|(m, d)| m + if d.is_finite() { *d } else { 0.0 }))
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, f64::max);
+        y_max = y_max.max(1.05 * top);
+    }
     let (w_px, _) = root.dim_in_pixel();
     let top = if legend { 70 } else { 40 };
     let mut chart = ChartBuilder::on(root)
@@ -132,12 +143,13 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(
         .margin_right(15)
         .x_label_area_size(45)
         .y_label_area_size(70)
-        .build_cartesian_2d(-w..x_max, 0.0..y_max)
+        .build_cartesian_2d(-w.min(0.2)..x_max, 0.0..y_max)
         .map_err(e2s)?;
     chart
         .configure_mesh()
         .disable_x_mesh()
         .x_labels(0)
+        .y_label_formatter(&|v| format!("{v:.0}"))
         .y_desc(y_desc)
         .label_style(text_style(13.0))
         .axis_desc_style(text_style(13.0))
@@ -209,8 +221,17 @@ pub fn grouped_bars(
     groups: &[String],
     series: &[BarSeries],
     legend: bool,
+    fit_error_bars: bool,
 ) -> Result<Vec<PathBuf>, ReportError> {
-    render_both!(stem, size, |root| draw_grouped_bars(&root, title, y_desc, groups, series, legend))
+    render_both!(stem, size, |root| draw_grouped_bars(
+        &root,
+        title,
+        y_desc,
+        groups,
+        series,
+        legend,
+        fit_error_bars
+    ))
 }
 
 /// One line of a line plot.
@@ -397,7 +418,17 @@ mod tests {
             mean: vec![10.0, f64::NAN],
             std: vec![2.0, 1.0],
         }];
-        let files = grouped_bars(&tmp.path().join("bars"), (500, 300), "t", "mm", &["a".into(), "b".into()], &s, true).unwrap();
+        let files = grouped_bars(
+            &tmp.path().join("bars"),
+            (500, 300),
+            "t",
+            "mm",
+            &["a".into(), "b".into()],
+            &s,
+            true,
+            false,
+        )
+        .unwrap();
         for f in &files {
             assert!(std::fs::metadata(f).unwrap().len() > 500, "{f:?}");
         }

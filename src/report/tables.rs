@@ -303,6 +303,7 @@ pub fn table1(lines: &[Table1Line<'_>], suffix: &str) -> Table {
         ("Seated folds std".into(), b),
         ("Overall folds std".into(), c),
         ("Spec".into(), spec),
+        ("Status".into(), status),
     ];
     t
 }

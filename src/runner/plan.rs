@@ -239,6 +239,8 @@ pub fn plan_stage(spec: &ExperimentSpec, data: &DataRef, results_root: &Path, sp
         "stage": stage.identity,
         "participants": data.design,
         "seed": spec.seed,
+        // The stage trains with the spec's augmentations (e.g. the seated rule), so they decide it too.
+        "augment": spec.augment,
     });
     let hash = short_hash(&id);
     let safe: String = stage.name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();

@@ -10,6 +10,12 @@
 //! - [`motion`]: the six patterns per side at 7 Hz and the uncertainty-test subsets.
 //! - [`study`]: participants (11 M / 6 F, 1.57–1.83 m, 45–94 kg) and the parallel generation.
 //!
+//! Presets: `paper` has ids 2–8 (design, 1670 frames each) and 9–18 (cross-validation, 1720
+//! main-set frames each plus the 50 leg-in-air and 50 leg-on-mat frames of the uncertainty test,
+//! subsets 1 and 2): 28,890 main-set frames, 29,890 in all. `tiny` (tests) has ids 2–3 (design,
+//! 38 frames) and 4–6 (cross-validation, 46 frames), with every motion, both postures and both
+//! uncertainty subsets.
+//!
 //! Units: metres, kilograms, newtons, pascals inside; the images are in sensor units
 //! (mmHg × `units_per_mmhg`, 0–saturation). Coordinates: the original dataset's padded mat frame
 //! (x toward the participant's left, y toward the head, z up; see [`bed`]).
