@@ -614,7 +614,87 @@ fn ablation_report(c: &Collected, prov: &Provenance, opts: &ReportOptions, out: 
             groups.get(baseline).cloned().unwrap_or_default()
         ),
     );
+    ablation_timing(c, &groups, note, out, &mut s)?;
+    ablation_discard(c, &groups, note, out, &mut s)?;
     Ok(s)
+}
+
+/// Per row: training and prediction time as the units recorded them (`info.fit_seconds` /
+/// `info.train_seconds`, `info.predict_seconds`), per test frame, mean over folds. Answers "what
+/// does V (or a bigger mat) cost", next to what it buys.
+fn ablation_timing(c: &Collected, groups: &[String], note: &str, out: &mut Out, s: &mut String) -> Result<(), ReportError> {
+    let secs = |r: &Row, keys: &[&str], per_frame: bool| -> Option<f64> {
+        let v: Vec<f64> = r
+            .folds
+            .iter()
+            .filter_map(|f| {
+                let x = keys.iter().find_map(|k| f.record.info.get(*k).and_then(|v| v.as_f64()))?;
+                Some(if per_frame { x / (f.record.n_test_frames.max(1) as f64) } else { x })
+            })
+            .collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let fmt = |x: Option<f64>, scale: f64, digits: usize| x.map(|x| format!("{:.*}", digits, x * scale)).unwrap_or_else(|| "–".into());
+    let wall = |r: &Row| -> Option<f64> {
+        let v: Vec<f64> = r.folds.iter().map(|f| f.record.provenance.wall_seconds).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let mut md = String::from("| row | folds | unit wall (s per fold) | train / fit (s per fold) | predict (s per fold) | predict (ms per test frame) |\n|---|---|---|---|---|---|\n");
+    let mut csv = String::from("row,folds,wall_seconds,train_seconds,predict_seconds,predict_ms_per_frame\n");
+    for (r, g) in c.rows.iter().zip(groups) {
+        let train = secs(r, &["train_seconds", "fit_seconds"], false);
+        let pred = secs(r, &["predict_seconds"], false);
+        let per = secs(r, &["predict_seconds"], true);
+        let _ = writeln!(md, "| {g} | {} | {} | {} | {} | {} |", r.folds.len(), fmt(wall(r), 1.0, 1), fmt(train, 1.0, 1), fmt(pred, 1.0, 1), fmt(per, 1000.0, 2));
+        let _ = writeln!(csv, "\"{g}\",{},{},{},{},{}", r.folds.len(), fmt(wall(r), 1.0, 3), fmt(train, 1.0, 3), fmt(pred, 1.0, 3), fmt(per, 1000.0, 4));
+    }
+    out.write("ablation_timing.md", &md)?;
+    out.write("ablation_timing.csv", &csv)?;
+    let _ = writeln!(s, "## Time per row\n\nWall time recorded by each unit, mean over its folds (2-core CPU unless the provenance says otherwise). {note}\n\n{md}");
+    Ok(())
+}
+
+/// The uncertainty-discard curve (§7.6) of every row that has MC-dropout stds, overlaid.
+fn ablation_discard(c: &Collected, groups: &[String], note: &str, out: &mut Out, s: &mut String) -> Result<(), ReportError> {
+    const COLORS: [RGBColor; 8] = [
+        RGBColor(0, 0, 255), RGBColor(255, 0, 0), RGBColor(0, 128, 0), RGBColor(255, 140, 0),
+        RGBColor(128, 0, 128), RGBColor(0, 160, 160), RGBColor(120, 120, 120), RGBColor(0, 0, 0),
+    ];
+    let mut lines = Vec::new();
+    let mut csv = String::from("row,threshold_mm,kept_fraction,kept_mpjpe_mm\n");
+    let mut y2max: f64 = 100.0;
+    for (i, (r, g)) in c.rows.iter().zip(groups).enumerate() {
+        let tabs = tables_of(r);
+        let (e, sd) = errors_and_stds(&tabs, Selection::main(None));
+        if e.is_empty() {
+            continue;
+        }
+        let dc = discard_curve(&e, &sd, N_DISCARD_THRESHOLDS);
+        for k in 0..dc.threshold_mm.len() {
+            let _ = writeln!(csv, "\"{g}\",{},{},{}", dc.threshold_mm[k], dc.kept_fraction[k], dc.kept_mpjpe_mm[k]);
+        }
+        y2max = y2max.max(1.1 * dc.kept_mpjpe_mm.iter().copied().filter(|x| x.is_finite()).fold(0.0f64, f64::max));
+        let color = COLORS[i % COLORS.len()];
+        let pts = |v: &Vec<f64>| dc.threshold_mm.iter().copied().zip(v.iter().copied()).filter(|p| p.1.is_finite()).collect::<Vec<_>>();
+        lines.push(Line { label: format!("{g}: fraction kept"), color, dashed: true, width: 2, points: pts(&dc.kept_fraction), secondary: false });
+        lines.push(Line { label: format!("{g}: MPJPE kept"), color, dashed: false, width: 2, points: pts(&dc.kept_mpjpe_mm), secondary: true });
+    }
+    if lines.is_empty() {
+        return Ok(());
+    }
+    out.write("ablation_discard.csv", &csv)?;
+    let x_max = lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)).fold(0.0f64, f64::max).max(1.0);
+    let axes = Axes {
+        title: format!("Joints kept vs MC-dropout std threshold, per row {note}"),
+        x_desc: "Std. dev. threshold (mm) for discarding joints".into(),
+        x: (0.0, x_max),
+        y_desc: "Fraction of joints kept (dashed)".into(),
+        y: (0.0, 1.0),
+        y2: Some(("MPJPE of kept joints, mm (solid)".into(), (0.0, y2max))),
+    };
+    out.figure(figures::lines(&out.stem("ablation_discard"), (900, 500), &axes, &lines)?);
+    figure_section(s, "Uncertainty-discard curves per row (§7.6)", "ablation_discard", &format!("Fraction (dashed) and MPJPE (solid) of the joints kept against the std threshold, one colour per row (data: [ablation_discard.csv](ablation_discard.csv)). {note}"));
+    Ok(())
 }
 
 #[cfg(test)]
