@@ -83,3 +83,49 @@ fn direct_and_kinematic_train_predict_and_serve_a_frame() {
         .assert()
         .code(2);
 }
+
+/// `bench convnet --profile` prints every piece of the step split (tiny batch, no PyTorch: a
+/// smoke test of the command, not a timing); bad counts are input errors (exit 2).
+#[test]
+fn bench_convnet_profile_prints_every_piece() {
+    let out = bin()
+        .args([
+            "bench",
+            "convnet",
+            "--profile",
+            "--no-torch",
+            "--batch",
+            "2",
+            "--steps",
+            "1",
+            "--mc-reps",
+            "1",
+            "--passes",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = String::from_utf8_lossy(&out.stdout);
+    for piece in [
+        "step: forward + loss",
+        "step: backward",
+        "step: adam update",
+        "dropout masks",
+        "conv1 7x7/2 3->64 fwd",
+        "conv4 3x3 128->128 bwd",
+        "maxpool 3x3/2 bwd",
+        "relu+dropout (conv1 out) fwd",
+        "linear 22400->30 bwd",
+    ] {
+        assert!(s.contains(piece), "missing {piece:?} in:\n{s}");
+    }
+    bin()
+        .args(["bench", "convnet", "--steps", "0", "--no-torch"])
+        .assert()
+        .code(2);
+}

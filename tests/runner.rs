@@ -1,20 +1,37 @@
 //! End-to-end tests of `bedpose plan` and `bedpose run` (issue 4) on the `tiny` simulated preset
-//! (1 design + 3 cross-validation participants: 3 LOSO folds), with the `mean_pose` model.
+//! (1 design + 3 cross-validation participants: 3 LOSO folds), with the `mean_pose` and `knn` models.
 //! All tests share one simulated data folder (`BEDPOSE_DATA_DIR`), which also exercises the
-//! dataset lock when tests run in parallel.
+//! dataset lock when tests run in parallel; it is removed when the test process exits.
+//! Covers the issue's checks: resume after SIGKILL/SIGINT and `--jobs 1` vs `--jobs 2` give the
+//! same parquet bytes and records (less provenance and timings) as an uninterrupted run into
+//! another results folder; reformatting a spec keeps every hash, changing one value moves it;
+//! each kind of bad spec exits 2 with one line naming the file, the key and the reason.
 
 use assert_cmd::Command;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+static DATA_DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+
+/// Runs when the test process exits (libtest returns from `main` or calls `process::exit`):
+/// the shared data folder goes with it, so no `/tmp/bedpose-runner-tests-<pid>` is left behind.
+extern "C" fn remove_data_dir() {
+    if let Some(d) = DATA_DIR.get() {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
 fn data_dir() -> PathBuf {
-    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    DIR.get_or_init(|| {
-        let d = std::env::temp_dir().join(format!("bedpose-runner-tests-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    })
-    .clone()
+    DATA_DIR
+        .get_or_init(|| {
+            let d = std::env::temp_dir().join(format!("bedpose-runner-tests-{}", std::process::id()));
+            std::fs::create_dir_all(&d).unwrap();
+            // SAFETY: registers a plain `extern "C"` function with no arguments.
+            assert_eq!(unsafe { libc::atexit(remove_data_dir) }, 0);
+            d
+        })
+        .clone()
 }
 
 fn exe() -> PathBuf {
@@ -78,6 +95,45 @@ fn files_under(dir: &Path) -> Vec<String> {
     walk(dir, dir, &mut out);
     out.sort();
     out
+}
+
+/// Every unit's result under `results`, by path: the prediction table's parquet bytes, and the
+/// record's JSON without what may differ between equal runs (`provenance`: host, start time,
+/// wall time, threads, memory; `info` entries ending in `_s`: timings in seconds).
+fn results_of(results: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    for f in files_under(results) {
+        let p = results.join(&f);
+        if f.ends_with(".parquet") {
+            out.insert(f, std::fs::read(&p).unwrap());
+        } else if f.ends_with(".json") && f.contains("fold-") {
+            let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+            let o = v.as_object_mut().unwrap();
+            o.remove("provenance");
+            if let Some(info) = o.get_mut("info").and_then(|i| i.as_object_mut()) {
+                info.retain(|k, _| !k.ends_with("_s"));
+            }
+            out.insert(f, serde_json::to_vec(&v).unwrap());
+        }
+    }
+    out
+}
+
+/// Assert two result sets hold the same units with identical contents.
+fn assert_same_results(a: &BTreeMap<String, Vec<u8>>, b: &BTreeMap<String, Vec<u8>>, what: &str) {
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>(), "{what}: different units");
+    for (k, va) in a {
+        assert!(va == &b[k], "{what}: {k} differs ({} vs {} bytes)", va.len(), b[k].len());
+    }
+}
+
+/// An uninterrupted `run --jobs 1` of `specs` into its own results folder `ref_dir` under `cwd`.
+fn reference_results(cwd: &Path, ref_dir: &str, specs: &[&str]) -> BTreeMap<String, Vec<u8>> {
+    let out = bedpose(cwd).args(["run", "--quiet", "--jobs", "1", "--results", ref_dir]).args(specs).output().unwrap();
+    assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
+    let r = results_of(&cwd.join(ref_dir));
+    assert!(!r.is_empty());
+    r
 }
 
 #[test]
@@ -259,12 +315,14 @@ fn a_killed_run_resumes_without_redoing_finished_units() {
     assert_eq!(std::fs::metadata(first.join(format!("fold-{}.json", units[0].2))).unwrap().modified().unwrap(), stamp, "finished unit was redone");
     let leftovers: Vec<String> = files_under(&t.path().join("results")).into_iter().filter(|f| f.ends_with(".lock") || f.contains(".partial") || f.contains(".tmp")).collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
+    let reference = reference_results(t.path(), "reference", &["k.toml"]);
+    assert_same_results(&results_of(&t.path().join("results")), &reference, "SIGKILL + resume vs an uninterrupted run");
 }
 
 #[test]
 fn sigint_stops_writes_nothing_half_and_resumes() {
     let t = tempfile::tempdir().unwrap();
-    write_spec(t.path(), "i.toml", SPEC);
+    write_spec(t.path(), "i.toml", &SPEC.replace("mean_pose", "knn"));
     let units = plan_json(t.path(), "i.toml");
     let first = t.path().join("results/i").join(&units[0].0);
     let second_partial = t.path().join("results/i").join(format!("{}.partial", units[1].0));
@@ -280,6 +338,8 @@ fn sigint_stops_writes_nothing_half_and_resumes() {
     let out = bedpose(t.path()).args(["run", "i.toml"]).output().unwrap();
     assert!(out.status.success());
     assert!(stdout(&out).contains("2 run, 1 cached"), "{}", stdout(&out));
+    let reference = reference_results(t.path(), "reference", &["i.toml"]);
+    assert_same_results(&results_of(&t.path().join("results")), &reference, "SIGINT + resume vs an uninterrupted run");
 }
 
 
@@ -362,4 +422,110 @@ fn a_stage_runs_once_before_the_folds_that_need_it() {
     assert_eq!(stages.len(), 1, "{stages:?}");
     let out = bedpose(t.path()).args(["plan", "kin.toml"]).output().unwrap();
     assert!(stdout(&out).contains(": cached") && stdout(&out).contains("2 cached, 0 pending"), "{}", stdout(&out));
+}
+
+#[test]
+fn jobs_1_and_jobs_2_give_identical_results() {
+    let t = tempfile::tempdir().unwrap();
+    write_spec(t.path(), "mp.toml", SPEC);
+    write_spec(t.path(), "knn.toml", &SPEC.replace("mean_pose", "knn"));
+    let one = reference_results(t.path(), "r1", &["mp.toml", "knn.toml"]);
+    let out = bedpose(t.path()).args(["run", "--quiet", "--jobs", "2", "--results", "r2", "mp.toml", "knn.toml"]).output().unwrap();
+    assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
+    assert!(stdout(&out).contains("6 units: 6 run"), "{}", stdout(&out));
+    let two = results_of(&t.path().join("r2"));
+    assert_eq!(one.keys().filter(|k| k.ends_with(".parquet")).count(), 6, "{:?}", one.keys());
+    assert_same_results(&one, &two, "--jobs 1 vs --jobs 2");
+}
+
+/// The unit hashes (in plan order) of a spec text.
+fn hashes_of(cwd: &Path, name: &str, text: &str) -> Vec<String> {
+    write_spec(cwd, name, text);
+    plan_json(cwd, name).into_iter().map(|u| u.0).collect()
+}
+
+#[test]
+fn reformatting_keeps_the_hash_and_changing_a_value_moves_it() {
+    let t = tempfile::tempdir().unwrap();
+    let base = "description = \"base\"\nseed = 7\n[data]\nsimulate = { preset = \"tiny\" }\ntrain_stride = 2\ntest_stride = 3\n[model]\nkind = \"knn\"\nk = 3\n[train]\nepochs = 4\n";
+    let h0 = hashes_of(t.path(), "base.toml", base);
+    assert_eq!(h0.len(), 3);
+    let same = [
+        // Keys and tables reordered, comments, blank lines, odd whitespace, another description.
+        "# a comment\n  seed   =   7   # the seed\ndescription = 'other words'\n\n[train]\nepochs=4\n\n[model]\nk = 3\n\tkind = \"knn\"\n[data]\ntest_stride = 3\ntrain_stride = 2\nsimulate = {preset=\"tiny\"}\n",
+        // Dotted keys at the top level.
+        "model.k = 3\nmodel.kind = \"knn\"\nseed = 7\ndata.test_stride = 3\ndata.simulate.preset = \"tiny\"\ndata.train_stride = 2\ntrain.epochs = 4\n",
+        // Inline tables.
+        "seed = 7\ndata = { train_stride = 2, test_stride = 3, simulate = { preset = \"tiny\" } }\nmodel = { k = 3, kind = \"knn\" }\ntrain = { epochs = 4 }\n",
+        // Sub-tables and dotted keys inside tables; other integer spellings of the same values.
+        "seed = 0x7\n[model]\nkind = \"knn\"\nk = +3\n[data.simulate]\npreset = \"tiny\"\n[data]\ntrain_stride = 2\ntest_stride = 3\n[train]\nepochs = 4\n",
+        // A default spelled out changes nothing (knn's default weights are distance weights).
+        &base.replace("k = 3\n", "k = 3\nweights = \"distance\"\n"),
+    ];
+    for (i, text) in same.iter().enumerate() {
+        assert_eq!(hashes_of(t.path(), &format!("same{i}.toml"), text), h0, "variant {i}:\n{text}");
+    }
+    let changed = [
+        base.replace("seed = 7", "seed = 8"),
+        base.replace("train_stride = 2", "train_stride = 1"),
+        base.replace("test_stride = 3", "test_stride = 2"),
+        base.replace("k = 3", "k = 4"),
+        base.replace("epochs = 4", "epochs = 5"),
+        base.replace("kind = \"knn\"\nk = 3", "kind = \"mean_pose\""),
+        base.replace("preset = \"tiny\"", "preset = \"tiny\", seed = 3"),
+        base.replace("k = 3\n", "k = 3\nweights = \"uniform\"\n"),
+    ];
+    let mut seen: Vec<String> = h0.clone();
+    for (i, text) in changed.iter().enumerate() {
+        let h = hashes_of(t.path(), &format!("changed{i}.toml"), text);
+        assert_eq!(h.len(), 3);
+        for x in &h {
+            assert!(!seen.contains(x), "change {i} gives a hash seen before:\n{text}");
+        }
+        seen.extend(h);
+    }
+}
+
+#[test]
+fn each_bad_spec_exits_2_with_one_clear_line() {
+    let t = tempfile::tempdir().unwrap();
+    let knn = SPEC.replace("mean_pose", "knn");
+    // (file, text, fragments the one line must hold besides `error: <file>: `)
+    let cases: Vec<(&str, String, Vec<&str>)> = vec![
+        ("unknown_top.toml", SPEC.replace("seed = 7", "sed = 7"), vec!["key `sed`", "unknown key", "did you mean `seed`"]),
+        ("unknown_section.toml", format!("{SPEC}[trian]\nepochs = 2\n"), vec!["key `trian`", "did you mean `train`"]),
+        ("unknown_nested.toml", format!("{knn}kk = 3\n"), vec!["key `model.kk`", "did you mean `k`"]),
+        ("wrong_type.toml", SPEC.replace("seed = 7", "seed = \"seven\""), vec!["key `seed`", "expected an integer, got string"]),
+        ("wrong_type_nested.toml", format!("{SPEC}[train]\nepochs = \"ten\"\n"), vec!["key `train.epochs`", "expected a non-negative integer, got string \"ten\""]),
+        ("wrong_type_float.toml", SPEC.replace("[model]", "train_stride = 1.5\n[model]"), vec!["key `data.train_stride`", "expected a non-negative integer, got the number `1.5`"]),
+        ("wrong_type_table.toml", format!("{SPEC}[train]\nlr = [1]\n"), vec!["key `train.lr`", "expected a number, got a list"]),
+        ("out_of_range.toml", format!("{SPEC}[train]\nepochs = 0\n"), vec!["key `train.epochs`", "must be ≥ 1"]),
+        ("out_of_range_model.toml", format!("{knn}k = 0\n"), vec!["key `model.k`", "≥ 1"]),
+        ("negative_seed.toml", SPEC.replace("seed = 7", "seed = -1"), vec!["key `seed`", "≥ 0"]),
+        ("unknown_kind.toml", SPEC.replace("mean_pose", "mean_pos"), vec!["key `model.kind`", "unknown model kind `mean_pos`", "did you mean `mean_pose`"]),
+        ("no_model.toml", "seed = 7\n[data]\nsimulate = { preset = \"tiny\" }\n".to_string(), vec!["key `model`", "kind"]),
+        ("unknown_preset.toml", SPEC.replace("\"tiny\"", "\"tiy\""), vec!["key `data.simulate.preset`", "did you mean `tiny`"]),
+        ("no_such_participant.toml", format!("{SPEC}[folds]\nholdout = [99]\n"), vec!["key `folds.holdout`", "participant 99", "[4, 5, 6]"]),
+        ("no_dataset.toml", "[data]\ndataset = \"nowhere\"\n[model]\nkind = \"mean_pose\"\n".to_string(), vec!["key `data.dataset`", "nowhere", "not a dataset folder"]),
+        ("bad_toml.toml", SPEC.replace("seed = 7", "seed = 7 7"), vec!["line 2", "invalid TOML"]),
+    ];
+    for (file, text, fragments) in &cases {
+        write_spec(t.path(), file, text);
+        for verb in ["plan", "run"] {
+            let out = bedpose(t.path()).args([verb, file]).output().unwrap();
+            let e = stderr(&out);
+            assert_eq!(out.status.code(), Some(2), "{verb} {file}: {e}");
+            assert_eq!(e.trim_end().lines().count(), 1, "{verb} {file}: one line, got:\n{e}");
+            assert!(e.starts_with(&format!("error: {file}: ")), "{verb} {file}: {e}");
+            for f in fragments {
+                assert!(e.contains(f), "{verb} {file}: `{f}` missing from: {e}");
+            }
+            assert!(stdout(&out).is_empty(), "{verb} {file}: {}", stdout(&out));
+        }
+    }
+    assert!(!t.path().join("results").exists(), "a bad spec writes nothing");
+    let out = bedpose(t.path()).args(["run", "missing.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let e = stderr(&out);
+    assert!(e.trim_end().lines().count() == 1 && e.contains("missing.toml"), "{e}");
 }

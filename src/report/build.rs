@@ -283,6 +283,7 @@ fn paper_report(c: &Collected, prov: &Provenance, out: &mut Out) -> Result<Strin
     // Table I.
     let t1 = tables::table1(&lines, note);
     out.table("table1", &t1)?;
+    s.push_str(&findings(&lines, note));
     table_section(&mut s, "Table I: MPJPE", "table1", &t1);
 
     // Per-joint error figures and their numbers.
@@ -555,6 +556,53 @@ fn paper_report(c: &Collected, prov: &Provenance, out: &mut Out) -> Result<Strin
     });
     out.write("summary.json", &serde_json::to_string_pretty(&json).unwrap_or_default())?;
     Ok(s)
+}
+
+/// The paper's qualitative findings, checked against these results (computed, never asserted):
+/// the ConvNets ahead of the baselines, regressed link lengths ahead of constant ones, and
+/// higher MC-dropout uncertainty for a leg in the air than on the mat (§7.5).
+fn findings(lines: &[Table1Line], note: &str) -> String {
+    let overall = |m: Method| -> Option<f64> {
+        lines.iter().find(|l| l.method == m).and_then(|l| l.scores.as_ref()).and_then(|s| s.overall.pooled).map(|p| p.mean)
+    };
+    let best = |ms: &[Method]| -> Option<(Method, f64)> {
+        ms.iter().filter_map(|&m| overall(m).map(|v| (m, v))).min_by(|a, b| a.1.total_cmp(&b.1))
+    };
+    let verdict = |ok: bool| if ok { "**reproduced**" } else { "**not reproduced**" };
+    let mut s = format!("## Findings of the paper, checked on these results\n\nComputed from the tables below. {note}\n\n");
+    let convnets = [Method::Direct, Method::KinConst, Method::KinRegr];
+    let baselines = [Method::Knn, Method::Lrr, Method::Krr];
+    match (best(&convnets), best(&baselines)) {
+        (Some((mc, vc)), Some((mb, vb))) => {
+            let _ = writeln!(s, "- The ConvNets are more accurate than the baselines: {} (best ConvNet, {}: {vc:.1} mm overall; best baseline, {}: {vb:.1} mm).", verdict(vc < vb), mc.label(), mb.label());
+        }
+        _ => s.push_str("- The ConvNets against the baselines: not checked (one side was not run).\n"),
+    }
+    match (overall(Method::KinRegr), overall(Method::KinConst)) {
+        (Some(r), Some(c)) => {
+            let _ = writeln!(s, "- Regressed link lengths beat constant ones: {} (regressed {r:.1} mm, constant {c:.1} mm overall).", verdict(r < c));
+        }
+        _ => s.push_str("- Regressed against constant link lengths: not checked (one was not run).\n"),
+    }
+    match uncertainty_row(lines) {
+        Some((m, row)) => {
+            let urows = uncertainty_test(&tables_of(row));
+            let pooled: Vec<&crate::eval::uncertainty::UncertaintyRow> = urows.iter().filter(|r| r.side == "both").collect();
+            let tested: Vec<String> = pooled
+                .iter()
+                .filter_map(|r| r.welch.as_ref().map(|w| format!("{} t = {:.2}, p = {:.3}", r.joint, w.t, w.p)))
+                .collect();
+            if tested.is_empty() {
+                s.push_str("- Higher uncertainty for a leg in the air: not checked (no leg-in-the-air / leg-on-the-mat test frames).\n");
+            } else {
+                let ok = pooled.iter().filter_map(|r| r.welch.as_ref()).all(|w| w.t > 0.0 && w.p < 0.05);
+                let _ = writeln!(s, "- A leg in the air has a higher MC-dropout std than a leg on the mat (Welch, both sides pooled, p < 0.05 for knee and ankle): {} ({}; model: {}).", verdict(ok), tested.join("; "), m.label());
+            }
+        }
+        None => s.push_str("- Higher uncertainty for a leg in the air: not checked (no ConvNet with MC dropout was run).\n"),
+    }
+    s.push_str("\nA finding that does not reproduce is reported as such; the simulator is not tuned to the paper's numbers.\n\n");
+    s
 }
 
 fn ablation_report(c: &Collected, prov: &Provenance, opts: &ReportOptions, out: &mut Out) -> Result<String, ReportError> {

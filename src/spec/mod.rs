@@ -519,6 +519,30 @@ fn reword(msg: &str) -> String {
             };
         }
     }
+    // "invalid type: string \"2\", expected usize" → "expected a non-negative integer, got string \"2\"".
+    for prefix in ["invalid type: ", "invalid value: "] {
+        if let Some((got, expected)) = msg.strip_prefix(prefix).and_then(|rest| rest.rsplit_once(", expected ")) {
+            let expected = match expected {
+                "usize" | "u8" | "u16" | "u32" | "u64" | "u128" => "a non-negative integer",
+                "isize" | "i8" | "i16" | "i32" | "i64" | "i128" => "an integer",
+                "f32" | "f64" => "a number",
+                "a boolean" | "bool" => "a boolean (true or false)",
+                "string only" | "a string" => "a string",
+                "a sequence" => "a list",
+                other => other,
+            };
+            let got = match got {
+                "sequence" => "a list".to_string(),
+                "map" => "a table".to_string(),
+                "unit variant" => return format!("expected {expected}"),
+                g => match g.strip_prefix("floating point ") {
+                    Some(f) => format!("the number {f}"),
+                    None => g.to_string(),
+                },
+            };
+            return format!("expected {expected}, got {got}");
+        }
+    }
     msg
 }
 
@@ -818,11 +842,23 @@ mod tests {
     }
 
     #[test]
+    fn serde_type_messages_are_reworded() {
+        assert_eq!(reword("invalid type: string \"2\", expected usize"), "expected a non-negative integer, got string \"2\"");
+        assert_eq!(reword("invalid value: integer `-1`, expected usize"), "expected a non-negative integer, got integer `-1`");
+        assert_eq!(reword("invalid type: floating point `1.5`, expected u32"), "expected a non-negative integer, got the number `1.5`");
+        assert_eq!(reword("invalid type: string \"x\", expected f64"), "expected a number, got string \"x\"");
+        assert_eq!(reword("invalid type: sequence, expected a boolean"), "expected a boolean (true or false), got a list");
+        assert_eq!(reword("invalid type: map, expected i64"), "expected an integer, got a table");
+        assert_eq!(reword("invalid type: unit variant, expected string only"), "expected a string");
+        assert_eq!(reword("missing field `kind`"), "missing field `kind`");
+    }
+
+    #[test]
     fn wrong_types_and_ranges_name_the_key() {
         let d = tempfile::tempdir().unwrap();
         let p = write(d.path(), "x.toml", &format!("{BASE}[train]\nepochs = \"ten\"\n"));
         let e = load(&p).unwrap_err().to_string();
-        assert!(e.contains("key `train.epochs`") && e.contains("invalid type"), "{e}");
+        assert!(e.contains("key `train.epochs`: expected a non-negative integer, got string \"ten\""), "{e}");
         let p = write(d.path(), "y.toml", &format!("{BASE}[train]\nepochs = 0\n"));
         let e = load(&p).unwrap_err().to_string();
         assert!(e.contains("key `train.epochs`") && e.contains("≥ 1"), "{e}");
@@ -899,7 +935,7 @@ mod tests {
         assert!(e.contains("key `model.kk`") && e.contains("did you mean `k`"), "{e}");
         let p = write(d.path(), "k4.toml", &format!("{knn}k = \"five\"\n"));
         let e = load(&p).unwrap_err().to_string();
-        assert!(e.contains("key `model.k`") && e.contains("invalid type"), "{e}");
+        assert!(e.contains("key `model.k`: expected a non-negative integer, got string \"five\""), "{e}");
     }
 
     #[test]

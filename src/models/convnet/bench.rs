@@ -1,14 +1,21 @@
 //! `bedpose bench convnet`: times one training step of the paper's net at batch 128 (forward,
 //! loss, backward, Adam with weight decay) and one frame's 25-pass MC dropout on flex, and in the
-//! same run the same two things in PyTorch (`tools/bench_torch.py`) when `torch` imports; prints
+//! same run the same two things in PyTorch (`benches/bench_torch.py`) when `torch` imports; prints
 //! the ratio. Net as original-method.md §4.1 (direct head, 30 outputs). Units: milliseconds.
+//!
+//! `--profile` also splits a training step into its pieces, each synchronised by reading a value
+//! back (`into_data`) before the clock stops: the split of the real step (parameter upload,
+//! dropout masks, forward + loss, backward, gradient download, Adam), and forward / backward of
+//! each layer alone at the step's shapes (conv1–conv4, max-pool, ReLU + dropout, linear). A
+//! layer's backward is timed on `sum(y ⊙ g)` for a fixed random g, so it includes that small
+//! elementwise product's backward.
 
 use super::net::{self, Weights};
 use super::train::{apply_head, batch_loss, t3, t4, Adam, NetConfig};
 use super::DirectParams;
 use crate::cli::CliError;
 use crate::models::NoProgress;
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor};
 use ndarray::{Array3, Array4};
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
@@ -33,6 +40,9 @@ pub struct BenchArgs {
     /// Python interpreter for the comparison.
     #[arg(long, default_value = "python3")]
     pub python: String,
+    /// Also time the pieces of a training step separately (see the module docs).
+    #[arg(long)]
+    pub profile: bool,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -107,8 +117,8 @@ pub fn time_burn(a: &BenchArgs) -> (f64, f64) {
     (median(times), median(mc))
 }
 
-/// Run `tools/bench_torch.py`: Ok((train ms, mc ms)) or Err(why not).
-fn time_torch(a: &BenchArgs) -> Result<(f64, f64), String> {
+/// Run `benches/bench_torch.py`: Ok((train ms, mc ms, profile pieces)) or Err(why not).
+fn time_torch(a: &BenchArgs) -> Result<(f64, f64, Vec<(String, f64)>), String> {
     let ok = std::process::Command::new(&a.python)
         .args(["-c", "import torch"])
         .env("OPENBLAS_CORETYPE", "Haswell")
@@ -117,7 +127,7 @@ fn time_torch(a: &BenchArgs) -> Result<(f64, f64), String> {
     if !ok.status.success() {
         return Err("torch is missing (`python3 -c \"import torch\"` failed)".into());
     }
-    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bench_torch.py");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/bench_torch.py");
     let out = std::process::Command::new(&a.python)
         .arg(&script)
         .args([
@@ -130,6 +140,11 @@ fn time_torch(a: &BenchArgs) -> Result<(f64, f64), String> {
             "--mc-reps",
             &a.mc_reps.to_string(),
         ])
+        .args(if a.profile {
+            &["--profile"][..]
+        } else {
+            &[][..]
+        })
         .env("OPENBLAS_CORETYPE", "Haswell")
         .output()
         .map_err(|e| format!("{}: {e}", script.display()))?;
@@ -142,8 +157,16 @@ fn time_torch(a: &BenchArgs) -> Result<(f64, f64), String> {
     }
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)
         .map_err(|e| format!("bad output of {}: {e}", script.display()))?;
+    let prof = v["profile"]
+        .as_array()
+        .map(|rows| {
+            rows.iter()
+                .filter_map(|r| Some((r[0].as_str()?.to_string(), r[1].as_f64()?)))
+                .collect()
+        })
+        .unwrap_or_default();
     match (v["train_step_ms"].as_f64(), v["mc_ms"].as_f64()) {
-        (Some(t), Some(m)) => Ok((t, m)),
+        (Some(t), Some(m)) => Ok((t, m, prof)),
         _ => Err(format!("bad output of {}", script.display())),
     }
 }
@@ -161,12 +184,18 @@ pub fn run(a: BenchArgs) -> Result<(), CliError> {
         "burn flex : train step {bt:9.1} ms   MC {} passes {bm:8.1} ms",
         a.passes
     );
+    let prof = if a.profile {
+        profile_burn(&a)
+    } else {
+        Vec::new()
+    };
     if a.no_torch {
         println!("pytorch   : skipped (--no-torch)");
+        print_profile(&prof, &[]);
         return Ok(());
     }
     match time_torch(&a) {
-        Ok((tt, tm)) => {
+        Ok((tt, tm, tprof)) => {
             println!(
                 "pytorch   : train step {tt:9.1} ms   MC {} passes {tm:8.1} ms",
                 a.passes
@@ -176,8 +205,293 @@ pub fn run(a: BenchArgs) -> Result<(), CliError> {
                 bt / tt,
                 bm / tm
             );
+            print_profile(&prof, &tprof);
         }
-        Err(why) => println!("pytorch   : not compared: {why}"),
+        Err(why) => {
+            println!("pytorch   : not compared: {why}");
+            print_profile(&prof, &[]);
+        }
     }
     Ok(())
+}
+
+/// The profile table: burn ms, PyTorch ms where the same piece was timed there, and the ratio.
+fn print_profile(burn: &[(String, f64)], torch: &[(String, f64)]) {
+    if burn.is_empty() {
+        return;
+    }
+    println!("profile of one training step (median ms; layers alone at the step's shapes):");
+    println!(
+        "  {:<34} {:>10} {:>10} {:>8}",
+        "piece", "burn", "pytorch", "ratio"
+    );
+    for (name, b) in burn {
+        match torch.iter().find(|(n, _)| n == name) {
+            Some((_, t)) => println!("  {name:<34} {b:>10.1} {t:>10.1} {:>7.2}×", b / t),
+            None => println!("  {name:<34} {b:>10.1} {:>10} {:>8}", "-", "-"),
+        }
+    }
+}
+
+/// Read one element back: forces the computation of `t` without copying all of it.
+fn sync<const D: usize>(t: &Tensor<D>) {
+    let n: usize = t.dims().iter().product();
+    let _ = t.clone().reshape([n]).narrow(0, 0, 1).into_data();
+}
+
+fn ms(t0: Instant) -> f64 {
+    t0.elapsed().as_secs_f64() * 1000.0
+}
+
+/// Medians of forward and backward of one layer. `fwd` builds fresh leaves and returns the
+/// output and a function that reads back one of the gradients.
+fn fwd_bwd<const D: usize>(
+    reps: usize,
+    g: &Tensor<D>,
+    fwd: impl Fn() -> (Tensor<D>, SyncGrad),
+) -> (f64, f64) {
+    let (mut tf, mut tb) = (Vec::new(), Vec::new());
+    for r in 0..reps + 1 {
+        let t0 = Instant::now();
+        let (y, sg) = fwd();
+        sync(&y);
+        let f = ms(t0);
+        let loss = (y * g.clone()).sum();
+        sync(&loss);
+        let t1 = Instant::now();
+        let grads = loss.backward();
+        sg(&grads);
+        let b = ms(t1);
+        if r > 0 {
+            tf.push(f);
+            tb.push(b);
+        }
+    }
+    (median(tf), median(tb))
+}
+
+type SyncGrad = Box<dyn Fn(&burn::tensor::Gradients)>;
+
+fn grad_sync<const D: usize>(t: &Tensor<D>) -> SyncGrad {
+    let t = t.clone();
+    Box::new(move |g| {
+        if let Some(gr) = t.grad(g) {
+            sync(&gr);
+        }
+    })
+}
+
+/// The `--profile` pieces on flex, in print order (names shared with `bench_torch.py`).
+pub fn profile_burn(a: &BenchArgs) -> Vec<(String, f64)> {
+    use burn::tensor::activation::relu;
+    use burn::tensor::module::{conv2d, linear, max_pool2d};
+    use burn::tensor::ops::{ConvOptions, MaxPoolOptions};
+    use burn::tensor::TensorData;
+    let reps = a.steps;
+    let b = a.batch;
+    let cfg = NetConfig::direct(&DirectParams::default());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut w = Weights::init(3, 30, 128, 54, &mut rng);
+    let x = Array4::from_shape_fn((b, 3, 128, 54), |_| rng.gen_range(0.0f32..50.0));
+    let y = Array3::from_shape_fn((b, 10, 3), |_| rng.gen_range(0.0f32..1.5));
+    let sizes: Vec<usize> = w.tensors.iter().map(|t| t.len()).collect();
+    let mut adam = Adam::new(2e-5, 5e-4, &sizes);
+    let dev = Device::flex().autodiff();
+    let mut out: Vec<(String, f64)> = Vec::new();
+
+    // 1. The real step, split.
+    let names = [
+        "step: params upload",
+        "step: forward + loss (with masks)",
+        "step: backward",
+        "step: grads download",
+        "step: adam update (host)",
+    ];
+    let mut t: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    for s in 0..reps + 1 {
+        let t0 = Instant::now();
+        let p = w.to_params(&dev, true);
+        sync(&p.fc.0);
+        let t_up = ms(t0);
+        let t1 = Instant::now();
+        let mut drng = rand_chacha::ChaCha8Rng::seed_from_u64(s as u64);
+        let o = net::forward(&p, t4(&x, &dev), Some((0.1, &mut drng)));
+        let loss = batch_loss(&cfg, apply_head(&cfg, o, None), t3(&y, &dev), None);
+        sync(&loss);
+        let t_f = ms(t1);
+        let t2 = Instant::now();
+        let grads = loss.backward();
+        sync(
+            &p.convs[0]
+                .1
+                .grad(&grads)
+                .unwrap_or_else(|| p.convs[0].1.clone()),
+        );
+        let t_b = ms(t2);
+        let t3_ = Instant::now();
+        let g: Vec<Vec<f32>> = p
+            .list()
+            .iter()
+            .map(|r| {
+                match r {
+                    net::ParamRef::R1(t) => t.grad(&grads).map(|g| g.into_data()),
+                    net::ParamRef::R2(t) => t.grad(&grads).map(|g| g.into_data()),
+                    net::ParamRef::R4(t) => t.grad(&grads).map(|g| g.into_data()),
+                }
+                .and_then(|d| d.try_into_vec_as::<f32>().ok())
+                .unwrap_or_default()
+            })
+            .collect();
+        let t_d = ms(t3_);
+        let t4_ = Instant::now();
+        adam.step(&mut w.tensors, &g);
+        let t_a = ms(t4_);
+        if s > 0 {
+            for (k, v) in [t_up, t_f, t_b, t_d, t_a].into_iter().enumerate() {
+                t[k].push(v);
+            }
+        }
+    }
+    for (k, n) in names.iter().enumerate() {
+        out.push((n.to_string(), median(t[k].clone())));
+    }
+
+    // 2. Dropout masks alone (host ChaCha8 draws + upload), the four masks of one step.
+    let shapes = [
+        [b, 64, 64, 27],
+        [b, 64, 29, 11],
+        [b, 128, 27, 9],
+        [b, 128, 25, 7],
+    ];
+    let mut tm = Vec::new();
+    for r in 0..reps + 1 {
+        let mut drng = rand_chacha::ChaCha8Rng::seed_from_u64(r as u64);
+        let t0 = Instant::now();
+        for sh in shapes {
+            sync(&net::mask(sh, 0.1, &mut drng, &dev));
+        }
+        if r > 0 {
+            tm.push(ms(t0));
+        }
+    }
+    out.push(("dropout masks (host RNG, 4)".into(), median(tm)));
+
+    // 3. Each layer alone, on the real activations of this input.
+    let pdev = Device::flex();
+    let p = w.to_params(&pdev, false);
+    let x0 = t4(&x, &pdev);
+    let a1 = relu(conv2d(
+        x0.clone(),
+        p.convs[0].0.clone(),
+        Some(p.convs[0].1.clone()),
+        ConvOptions::new([2, 2], [3, 3], [1, 1], 1),
+    ));
+    let a1p = max_pool2d(a1.clone(), MaxPoolOptions::new([3, 3]).with_stride([2, 2]));
+    let c = |x: Tensor<4>, i: usize| {
+        relu(conv2d(
+            x,
+            p.convs[i].0.clone(),
+            Some(p.convs[i].1.clone()),
+            ConvOptions::new([1, 1], [0, 0], [1, 1], 1),
+        ))
+    };
+    let a2 = c(a1p.clone(), 1);
+    let a3 = c(a2.clone(), 2);
+    let a4 = c(a3.clone(), 3);
+    let flat: Tensor<2> = a4.clone().flatten(1, 3);
+    let data4 = |t: &Tensor<4>| (t.to_data(), t.dims());
+    let leaf4 = |d: &(TensorData, [usize; 4]), grad: bool| {
+        let t = Tensor::<4>::from_data(d.0.clone(), &dev);
+        if grad {
+            t.require_grad()
+        } else {
+            t
+        }
+    };
+    let wdata: Vec<TensorData> = p
+        .list()
+        .iter()
+        .map(|r| match r {
+            net::ParamRef::R1(t) => t.to_data(),
+            net::ParamRef::R2(t) => t.to_data(),
+            net::ParamRef::R4(t) => t.to_data(),
+        })
+        .collect();
+    let wleaf4 = |i: usize| Tensor::<4>::from_data(wdata[i].clone(), &dev).require_grad();
+    let wleaf1 = |i: usize| Tensor::<1>::from_data(wdata[i].clone(), &dev).require_grad();
+    let upstream4 = |dims: [usize; 4], rng: &mut rand_chacha::ChaCha8Rng| {
+        let n: usize = dims.iter().product();
+        let v: Vec<f32> = (0..n).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+        Tensor::<4>::from_data(TensorData::new(v, dims), &dev)
+    };
+    let convs: [(
+        &str,
+        usize,
+        (TensorData, [usize; 4]),
+        [usize; 4],
+        usize,
+        usize,
+        bool,
+    ); 4] = [
+        ("conv1 7x7/2 3->64", 0, data4(&x0), a1.dims(), 2, 3, false),
+        ("conv2 3x3 64->64", 2, data4(&a1p), a2.dims(), 1, 0, true),
+        ("conv3 3x3 64->128", 4, data4(&a2), a3.dims(), 1, 0, true),
+        ("conv4 3x3 128->128", 6, data4(&a3), a4.dims(), 1, 0, true),
+    ];
+    for (name, wi, xin, odims, stride, pad, xgrad) in convs {
+        let g = upstream4(odims, &mut rng);
+        let (f, bw) = fwd_bwd(reps, &g, || {
+            let xi = leaf4(&xin, xgrad);
+            let wt = wleaf4(wi);
+            let bt = wleaf1(wi + 1);
+            let sg = grad_sync(&wt);
+            let y = conv2d(
+                xi,
+                wt,
+                Some(bt),
+                ConvOptions::new([stride, stride], [pad, pad], [1, 1], 1),
+            );
+            (y, sg)
+        });
+        out.push((format!("{name} fwd"), f));
+        out.push((format!("{name} bwd"), bw));
+    }
+    // Max-pool 3×3/2 on conv1's activation.
+    let a1d = data4(&a1);
+    let g = upstream4(a1p.dims(), &mut rng);
+    let (f, bw) = fwd_bwd(reps, &g, || {
+        let xi = leaf4(&a1d, true);
+        let sg = grad_sync(&xi);
+        (
+            max_pool2d(xi, MaxPoolOptions::new([3, 3]).with_stride([2, 2])),
+            sg,
+        )
+    });
+    out.push(("maxpool 3x3/2 fwd".into(), f));
+    out.push(("maxpool 3x3/2 bwd".into(), bw));
+    // ReLU + dropout product on conv1's output (the largest activation).
+    let mut mrng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let m = net::mask(a1.dims(), 0.1, &mut mrng, &dev);
+    let g = upstream4(a1.dims(), &mut rng);
+    let (f, bw) = fwd_bwd(reps, &g, || {
+        let xi = leaf4(&a1d, true);
+        let sg = grad_sync(&xi);
+        (relu(xi) * m.clone(), sg)
+    });
+    out.push(("relu+dropout (conv1 out) fwd".into(), f));
+    out.push(("relu+dropout (conv1 out) bwd".into(), bw));
+    // Linear 22,400 → 30.
+    let fd = flat.to_data();
+    let gv: Vec<f32> = (0..b * 30).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+    let g = Tensor::<2>::from_data(TensorData::new(gv, [b, 30]), &dev);
+    let (f, bw) = fwd_bwd(reps, &g, || {
+        let xi = Tensor::<2>::from_data(fd.clone(), &dev).require_grad();
+        let wt = Tensor::<2>::from_data(wdata[8].clone(), &dev).require_grad();
+        let bt = wleaf1(9);
+        let sg = grad_sync(&wt);
+        (linear(xi, wt, Some(bt)), sg)
+    });
+    out.push(("linear 22400->30 fwd".into(), f));
+    out.push(("linear 22400->30 bwd".into(), bw));
+    out
 }

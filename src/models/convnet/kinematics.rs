@@ -671,4 +671,337 @@ mod tests {
         assert!((l[[0, 6]] - 0.25).abs() < 1e-5);
         assert!((l[[0, 9]] - 0.14).abs() < 1e-6);
     }
+    // ---- Independent closed forms of §5.4 in plain f64 (3×3 matrices, not the code's chains). ----
+
+    type M3 = [[f64; 3]; 3];
+    fn rx(a: f64) -> M3 {
+        let (s, c) = a.sin_cos();
+        [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
+    }
+    fn ry(a: f64) -> M3 {
+        let (s, c) = a.sin_cos();
+        [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
+    }
+    fn rz(a: f64) -> M3 {
+        let (s, c) = a.sin_cos();
+        [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    }
+    fn mm(a: M3, b: M3) -> M3 {
+        let mut r = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                r[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
+            }
+        }
+        r
+    }
+    fn mv(a: M3, v: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|i| a[i][0] * v[0] + a[i][1] * v[1] + a[i][2] * v[2])
+    }
+    fn add3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+    }
+
+    /// §5.4 for one pose: (10 labelled joints in marker order, 8 extra points in
+    /// `EXTRA_JOINT_NAMES` order). `th` radians, `l` metres, `t` the root.
+    fn fk_reference(
+        th: &[f64; N_ANGLES],
+        l: &[f64; N_LINKS],
+        t: [f64; 3],
+        wrist: RightWrist,
+    ) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+        let (pu, pl) = (th[18], th[19]);
+        let n = add3(t, [0.0, l[1] * pu.cos(), l[1] * pu.sin() - l[0]]);
+        let p = add3(t, [0.0, -l[10] * pl.cos(), l[10] * pl.sin() - l[9]]);
+        let s_r = add3(n, [-l[2], 0.0, 0.0]);
+        let s_l = add3(n, [l[3], 0.0, 0.0]);
+        let g_r = add3(p, [-l[11], 0.0, 0.0]);
+        let g_l = add3(p, [l[12], 0.0, 0.0]);
+        let head = add3(
+            n,
+            mv(
+                rx(pu),
+                [
+                    l[8] * th[8].sin() * th[9].sin(),
+                    l[8] * th[8].cos() * th[9].sin(),
+                    l[8] * th[9].cos(),
+                ],
+            ),
+        );
+        // Right arm.
+        let q_r = mm(mm(rx(pu), ry(th[4])), rz(-th[2]));
+        let e_r = add3(s_r, mv(q_r, [-l[4], 0.0, 0.0]));
+        // The explicit form of E_r (§5.4) agrees with the matrix product.
+        let e_r_explicit = add3(
+            s_r,
+            mv(
+                rx(pu),
+                [
+                    -l[4] * th[2].cos() * th[4].cos(),
+                    l[4] * th[2].sin(),
+                    l[4] * th[2].cos() * th[4].sin(),
+                ],
+            ),
+        );
+        for k in 0..3 {
+            assert!((e_r[k] - e_r_explicit[k]).abs() < 1e-12);
+        }
+        let ua = match wrist {
+            RightWrist::Intended => l[4],
+            RightWrist::Original => l[5],
+        };
+        let w_r = add3(
+            s_r,
+            mv(
+                mm(q_r, rx(-(th[0] + th[4]))),
+                [-ua + l[6] * th[6].cos(), 0.0, l[6] * th[6].sin()],
+            ),
+        );
+        // Left arm.
+        let q_l = mm(mm(rx(pu), ry(-th[5])), rz(th[3]));
+        let e_l = add3(s_l, mv(q_l, [l[5], 0.0, 0.0]));
+        let w_l = add3(
+            s_l,
+            mv(
+                mm(q_l, rx(-(th[1] + th[5]))),
+                [l[5] - l[7] * th[7].cos(), 0.0, l[7] * th[7].sin()],
+            ),
+        );
+        // Right leg.
+        let u_r = mm(mm(rx(pl), ry(-th[14])), rz(-th[12]));
+        let k_r = add3(g_r, mv(u_r, [-l[13], 0.0, 0.0]));
+        let k_r_explicit = add3(
+            g_r,
+            mv(
+                rx(pl),
+                [
+                    -l[13] * th[12].cos() * th[14].cos(),
+                    l[13] * th[12].sin(),
+                    -l[13] * th[12].cos() * th[14].sin(),
+                ],
+            ),
+        );
+        for k in 0..3 {
+            assert!((k_r[k] - k_r_explicit[k]).abs() < 1e-12);
+        }
+        let a_r = add3(
+            g_r,
+            mv(
+                mm(u_r, rx(-(th[10] + th[14]))),
+                [-l[13] + l[15] * th[16].cos(), 0.0, l[15] * th[16].sin()],
+            ),
+        );
+        // Left leg.
+        let u_l = mm(mm(rx(pl), ry(th[15])), rz(th[13]));
+        let k_l = add3(g_l, mv(u_l, [l[14], 0.0, 0.0]));
+        let a_l = add3(
+            g_l,
+            mv(
+                mm(u_l, rx(-(th[11] + th[15]))),
+                [l[14] - l[16] * th[17].cos(), 0.0, l[16] * th[17].sin()],
+            ),
+        );
+        let upper = add3(t, [0.0, 0.0, -l[0]]);
+        let lower = add3(t, [0.0, 0.0, -l[9]]);
+        (
+            vec![head, t, e_r, e_l, w_r, w_l, k_r, k_l, a_r, a_l],
+            vec![n, s_r, s_l, upper, lower, p, g_r, g_l],
+        )
+    }
+
+    /// Seeded random poses: decoded angles (radians) drawn over each DOF's clamp range (±π for
+    /// the unclamped neck angles), lengths = offsets ± 5 cm, root anywhere over the mat.
+    fn random_poses(
+        b: usize,
+        seed: u64,
+    ) -> (Vec<[f64; N_ANGLES]>, Vec<[f64; N_LINKS]>, Vec<[f64; 3]>) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let (mut a, mut l, mut r) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..b {
+            let mut th = [0.0; N_ANGLES];
+            for i in 0..N_ANGLES {
+                let (lo, hi) = ANGLE_CLAMP[i].unwrap_or((-1.8, 1.8));
+                let u = rng.gen_range(lo..hi);
+                th[i] = if i < 18 { u * D_RAD } else { u };
+            }
+            a.push(th);
+            l.push(std::array::from_fn(|k| {
+                LINK_OFFSET_M[k] + rng.gen_range(-0.05..0.05)
+            }));
+            r.push([
+                rng.gen_range(0.3..1.0),
+                rng.gen_range(0.8..1.8),
+                rng.gen_range(0.0..0.3),
+            ]);
+        }
+        (a, l, r)
+    }
+
+    /// Run the code under test on a batch; (joints, extra) as f64 triples per pose.
+    fn fk_burn(
+        a: &[[f64; N_ANGLES]],
+        l: &[[f64; N_LINKS]],
+        r: &[[f64; 3]],
+        wrist: RightWrist,
+    ) -> (Vec<Vec<[f64; 3]>>, Vec<Vec<[f64; 3]>>) {
+        let dev = Device::flex();
+        let b = a.len();
+        let flat = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
+        let fk = forward_kinematics(
+            t2(
+                flat(a.iter().flatten().copied().collect()),
+                b,
+                N_ANGLES,
+                &dev,
+            ),
+            t2(
+                flat(l.iter().flatten().copied().collect()),
+                b,
+                N_LINKS,
+                &dev,
+            ),
+            t2(flat(r.iter().flatten().copied().collect()), b, 3, &dev),
+            wrist,
+        );
+        let split = |v: Vec<f32>, n: usize| -> Vec<Vec<[f64; 3]>> {
+            (0..b)
+                .map(|i| {
+                    (0..n)
+                        .map(|j| {
+                            let o = (i * n + j) * 3;
+                            [v[o] as f64, v[o + 1] as f64, v[o + 2] as f64]
+                        })
+                        .collect()
+                })
+                .collect()
+        };
+        (
+            split(vec3(&fk.joints_m), 10),
+            split(vec3(&fk.extra_m), EXTRA_JOINT_NAMES.len()),
+        )
+    }
+
+    #[test]
+    fn fk_equals_the_closed_forms_of_section_5_4() {
+        let (a, l, r) = random_poses(64, 20181001);
+        for wrist in [RightWrist::Intended, RightWrist::Original] {
+            let (j, e) = fk_burn(&a, &l, &r, wrist);
+            let mut worst = 0f64;
+            for i in 0..a.len() {
+                let (rj, re) = fk_reference(&a[i], &l[i], r[i], wrist);
+                for (got, want) in j[i]
+                    .iter()
+                    .chain(e[i].iter())
+                    .zip(rj.iter().chain(re.iter()))
+                {
+                    for k in 0..3 {
+                        worst = worst.max((got[k] - want[k]).abs());
+                    }
+                }
+            }
+            println!("{wrist:?}: max |burn FK − closed form| = {worst:.2e} m");
+            assert!(worst < 1e-5, "{wrist:?}: {worst} m");
+        }
+        // The check can fail: the two wrist variants differ from each other's closed form.
+        let (j, _) = fk_burn(&a, &l, &r, RightWrist::Original);
+        let (rj, _) = fk_reference(&a[0], &l[0], r[0], RightWrist::Intended);
+        let d = (0..3)
+            .map(|k| (j[0][4][k] - rj[4][k]).abs())
+            .fold(0.0, f64::max);
+        assert!(d > 1e-4, "right wrist should depend on the variant ({d})");
+    }
+
+    /// Mirror a pose about x = `mirror`: root x → mirror − x, L/R angle and link pairs swapped
+    /// (the pairs §3.4 swaps), and the neck azimuth θ8 negated — the head direction
+    /// (sin θ8·sin θ9, cos θ8·sin θ9, cos θ9) of §5.4 has x ∝ sin θ8, the only x-odd angle term.
+    fn mirror_pose(
+        a: &[f64; N_ANGLES],
+        l: &[f64; N_LINKS],
+        r: [f64; 3],
+        mirror: f64,
+    ) -> ([f64; N_ANGLES], [f64; N_LINKS], [f64; 3]) {
+        let mut a2 = *a;
+        for (p, q) in [
+            (0, 1),
+            (2, 3),
+            (4, 5),
+            (6, 7),
+            (10, 11),
+            (12, 13),
+            (14, 15),
+            (16, 17),
+        ] {
+            a2.swap(p, q);
+        }
+        a2[8] = -a2[8];
+        let mut l2 = *l;
+        for (p, q) in LINK_FLIP_PAIRS {
+            l2.swap(p, q);
+        }
+        (a2, l2, [mirror - r[0], r[1], r[2]])
+    }
+
+    #[test]
+    fn mirrored_angles_give_mirrored_joints() {
+        let mat = crate::data::MatGeometry::paper();
+        let mirror = mat.flip_mirror_x_m();
+        let (a, l, r) = random_poses(64, 7);
+        let mut ma = Vec::new();
+        let mut ml = Vec::new();
+        let mut mr = Vec::new();
+        for i in 0..a.len() {
+            let (x, y, z) = mirror_pose(&a[i], &l[i], r[i], mirror);
+            ma.push(x);
+            ml.push(y);
+            mr.push(z);
+        }
+        let worst_for = |wrist: RightWrist| {
+            let (j, e) = fk_burn(&a, &l, &r, wrist);
+            let (mj, me) = fk_burn(&ma, &ml, &mr, wrist);
+            let mut worst = 0f64;
+            for i in 0..a.len() {
+                // The labelled joints flipped exactly as the flip augmentation flips labels.
+                let mut lab = Array2::<f32>::zeros((10, 3));
+                for jj in 0..10 {
+                    for k in 0..3 {
+                        lab[[jj, k]] = j[i][jj][k] as f32;
+                    }
+                }
+                crate::features::augment::flip_markers(&mut lab, &mat);
+                for jj in 0..10 {
+                    for k in 0..3 {
+                        worst = worst.max((mj[i][jj][k] - lab[[jj, k]] as f64).abs());
+                    }
+                }
+                // Unlabelled points: shoulders and hips swap, the rest stay.
+                let swap = [0usize, 2, 1, 3, 4, 5, 7, 6];
+                for (q, &src) in swap.iter().enumerate() {
+                    let want = [mirror - e[i][src][0], e[i][src][1], e[i][src][2]];
+                    for k in 0..3 {
+                        worst = worst.max((me[i][q][k] - want[k]).abs());
+                    }
+                }
+            }
+            worst
+        };
+        let w = worst_for(RightWrist::Intended);
+        println!("max mirror mismatch (intended wrist): {w:.2e} m");
+        assert!(w < 1e-5, "{w} m");
+        // The original's ℓ5 in the right wrist breaks the symmetry whenever ℓ4 ≠ ℓ5.
+        let wo = worst_for(RightWrist::Original);
+        println!("max mirror mismatch (original wrist): {wo:.2e} m");
+        assert!(wo > 1e-3, "{wo} m");
+        // Without negating θ8 the head is not mirrored: the sign change is needed.
+        let mut bad = ma.clone();
+        for p in bad.iter_mut() {
+            p[8] = -p[8];
+        }
+        let (j, _) = fk_burn(&a, &l, &r, RightWrist::Intended);
+        let (bj, _) = fk_burn(&bad, &ml, &mr, RightWrist::Intended);
+        let hx = (0..a.len())
+            .map(|i| (bj[i][0][0] - (mirror - j[i][0][0])).abs())
+            .fold(0.0, f64::max);
+        assert!(hx > 1e-2, "{hx}");
+    }
 }

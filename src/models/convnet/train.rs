@@ -1159,4 +1159,63 @@ mod tests {
             .collect();
         assert!((got[4] - l[4] as f64).abs() < 1e-6 && (l[4] - 0.28).abs() > 1e-4);
     }
+
+    /// Issue 6: a few epochs on the `tiny` simulated study lower the training loss, for the
+    /// direct net (§4.2) and the kinematic one with regressed lengths (§4.3), with the usual
+    /// augmentation on. Calls `train` directly (no MC prediction) to stay fast.
+    #[test]
+    fn training_on_tiny_lowers_the_loss() {
+        let e = env();
+        let set = TrainSet::new(&e.train, &e.ds.manifest.mat);
+        let (h, w) = (2 * e.ds.manifest.mat.rows, 2 * e.ds.manifest.mat.cols);
+        let kp = KinematicParams {
+            lengths: Lengths::Regressed,
+            ..Default::default()
+        };
+        for (name, cfg, epochs) in [
+            ("direct", NetConfig::direct(&Default::default()), 3),
+            ("kinematic", NetConfig::kinematic(&kp), 3),
+        ] {
+            let d = tempfile::tempdir().unwrap();
+            let c = ctx(&e, d.path(), &NoProgress, None);
+            let w0 = Weights::init(
+                cfg.in_ch(),
+                cfg.n_out(),
+                h,
+                w,
+                &mut crate::seed::rng(3, "init"),
+            );
+            let run = TrainRun {
+                epochs,
+                lr: 1e-3,
+                wd: 5e-4,
+                batch: 16,
+                adam_reset_epoch: None,
+                checkpoint_every: epochs,
+                const_lengths: None,
+                dir: d.path(),
+                identity: format!("lowers-{name}"),
+            };
+            let t0 = Instant::now();
+            let (_, curve) = train(&cfg, &set, w0, &run, &c).unwrap();
+            let l: Vec<f64> = curve.iter().map(|p| p.train_loss).collect();
+            println!(
+                "{name}: {} frames, loss per epoch {l:?} ({:.1} s)",
+                set.len(),
+                t0.elapsed().as_secs_f64()
+            );
+            assert_eq!(l.len(), epochs);
+            assert!(l.iter().all(|v| v.is_finite()));
+            assert!(
+                l[epochs - 1] < l[epochs - 2],
+                "{name}: still falling after the first epoch: {l:?}"
+            );
+            assert!(
+                l[epochs - 1] < 0.5 * l[0],
+                "{name}: last epoch {} not clearly below the first {}",
+                l[epochs - 1],
+                l[0]
+            );
+        }
+    }
 }
