@@ -590,7 +590,7 @@ fn findings(lines: &[Table1Line], note: &str) -> String {
             let pooled: Vec<&crate::eval::uncertainty::UncertaintyRow> = urows.iter().filter(|r| r.side == "both").collect();
             let tested: Vec<String> = pooled
                 .iter()
-                .filter_map(|r| r.welch.as_ref().map(|w| format!("{} t = {:.2}, p = {:.3}", r.joint, w.t, w.p)))
+                .filter_map(|r| r.welch.as_ref().map(|w| format!("{} t = {:.2}, p = {}", r.joint, w.t, if w.p < 1e-3 { format!("{:.1e}", w.p) } else { format!("{:.3}", w.p) })))
                 .collect();
             if tested.is_empty() {
                 s.push_str("- Higher uncertainty for a leg in the air: not checked (no leg-in-the-air / leg-on-the-mat test frames).\n");
