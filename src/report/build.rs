@@ -642,7 +642,9 @@ fn ablation_report(c: &Collected, prov: &Provenance, opts: &ReportOptions, out: 
             .map(|l| l.scores.as_ref().map(|s| s.overall.fold_std).unwrap_or(f64::NAN))
             .collect(),
     }];
-    let width = (200 + 120 * groups.len() as u32).clamp(600, 2400);
+    // Wide enough that the longest point label fits under its bar (~7 px a character).
+    let longest = groups.iter().map(|g| g.chars().count()).max().unwrap_or(0) as u32;
+    let width = (200 + (7 * longest).max(120) * groups.len() as u32).clamp(600, 4000);
     out.figure(figures::grouped_bars(
         &out.stem("ablation_bars"),
         (width, 420),
