@@ -669,8 +669,8 @@ fn ablation_report(c: &Collected, prov: &Provenance, opts: &ReportOptions, out: 
     Ok(s)
 }
 
-/// Per row: training and prediction time as the units recorded them (`info.fit_seconds` /
-/// `info.train_seconds`, `info.predict_seconds`), per test frame, mean over folds. Answers "what
+/// Per row: training and prediction time as the units recorded them (ConvNets:
+/// `info.train_seconds`, `info.predict_seconds`; baselines: `info.fit_s`, `info.predict_s`), per test frame, mean over folds. Answers "what
 /// does V (or a bigger mat) cost", next to what it buys.
 fn ablation_timing(c: &Collected, groups: &[String], note: &str, out: &mut Out, s: &mut String) -> Result<(), ReportError> {
     let secs = |r: &Row, keys: &[&str], per_frame: bool| -> Option<f64> {
@@ -692,9 +692,9 @@ fn ablation_timing(c: &Collected, groups: &[String], note: &str, out: &mut Out, 
     let mut md = String::from("| row | folds | unit wall (s per fold) | train / fit (s per fold) | predict (s per fold) | predict (ms per test frame) |\n|---|---|---|---|---|---|\n");
     let mut csv = String::from("row,folds,wall_seconds,train_seconds,predict_seconds,predict_ms_per_frame\n");
     for (r, g) in c.rows.iter().zip(groups) {
-        let train = secs(r, &["train_seconds", "fit_seconds"], false);
-        let pred = secs(r, &["predict_seconds"], false);
-        let per = secs(r, &["predict_seconds"], true);
+        let train = secs(r, &["train_seconds", "fit_s"], false);
+        let pred = secs(r, &["predict_seconds", "predict_s"], false);
+        let per = secs(r, &["predict_seconds", "predict_s"], true);
         let _ = writeln!(md, "| {g} | {} | {} | {} | {} | {} |", r.folds.len(), fmt(wall(r), 1.0, 1), fmt(train, 1.0, 1), fmt(pred, 1.0, 1), fmt(per, 1000.0, 2));
         let _ = writeln!(csv, "\"{g}\",{},{},{},{},{}", r.folds.len(), fmt(wall(r), 1.0, 3), fmt(train, 1.0, 3), fmt(pred, 1.0, 3), fmt(per, 1000.0, 4));
     }

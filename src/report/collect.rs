@@ -101,20 +101,6 @@ pub fn scan(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     Ok(out)
 }
 
-/// The resolved spec without the keys that do not decide a result (as `identity_json`).
-fn identity(spec: &serde_json::Value) -> serde_json::Value {
-    let mut v = spec.clone();
-    if let Some(o) = v.as_object_mut() {
-        o.remove("name");
-        o.remove("description");
-        o.remove("profile");
-        if let Some(d) = o.get_mut("data").and_then(|d| d.as_object_mut()) {
-            d.remove("simulate");
-            d.remove("dataset");
-        }
-    }
-    v
-}
 
 fn method_of(f: &FoldResult) -> Option<Method> {
     Method::from_spec(&f.record.spec, &f.record.model_kind)
@@ -242,13 +228,13 @@ fn scan_spec(c: &mut Collected, input: &Path, spec: &crate::spec::SpecFile, resu
         }
     }
     for point in &spec.points {
-        let want = identity(&point.spec.to_json());
+        let want = point.spec.identity_json();
         let mut folds: Vec<FoldResult> = Vec::new();
         for f in found
             .iter()
             .filter(|f| f.record.spec_name == spec.name && f.record.point == point.label)
         {
-            if identity(&f.record.spec) != want {
+            if crate::spec::identity_of(f.record.spec.clone()) != want {
                 c.missing.push(format!(
                     "stale: {} fold {} (unit {}) was run with another version of the spec; rerun `bedpose run {}`",
                     spec.name,

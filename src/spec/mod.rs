@@ -243,18 +243,22 @@ impl ExperimentSpec {
     /// (`name`, `description`, `profile`) and without the data's location (`data.simulate`,
     /// `data.dataset`), which enters the hash through the dataset's content hash instead.
     pub fn identity_json(&self) -> serde_json::Value {
-        let mut v = self.to_json();
-        if let Some(o) = v.as_object_mut() {
-            o.remove("name");
-            o.remove("description");
-            o.remove("profile");
-            if let Some(d) = o.get_mut("data").and_then(|d| d.as_object_mut()) {
-                d.remove("simulate");
-                d.remove("dataset");
-            }
-        }
-        v
+        identity_of(self.to_json())
     }
+}
+
+/// [`ExperimentSpec::identity_json`] of a resolved spec already in JSON form (a unit record's).
+pub fn identity_of(mut v: serde_json::Value) -> serde_json::Value {
+    if let Some(o) = v.as_object_mut() {
+        o.remove("name");
+        o.remove("description");
+        o.remove("profile");
+        if let Some(d) = o.get_mut("data").and_then(|d| d.as_object_mut()) {
+            d.remove("simulate");
+            d.remove("dataset");
+        }
+    }
+    v
 }
 
 /// One point of a spec file's sweep (the only point, with an empty label, without a sweep).
