@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
-"""PyTorch side of `bedpose bench convnet`: the paper's net (original-method.md §4.1, direct head),
+"""PyTorch side of `bedpose bench convnet`: the paper's net (docs/original-code.md §4.1, direct head),
 one training step at batch B (forward, loss, backward, Adam lr 2e-5 wd 5e-4) and one frame's
 V-pass MC dropout (the frame replicated V times, dropout on, §4.5). Prints JSON, milliseconds.
 
 --profile adds "profile": [[piece, ms], ...] with the same pieces and names as
-`bedpose bench convnet --profile` (src/models/convnet/bench.rs): the real step split
+`bedpose bench convnet --profile` (src/bench/convnet.rs): the real step split
 (upload/download/masks have no PyTorch counterpart and are left out) and forward/backward of
 each layer alone at the step's shapes, the backward on sum(y * g) for a fixed random g."""
 import argparse, json, time

@@ -1,26 +1,8 @@
 //! End-to-end: the Direct and Kinematic ConvNets through the real binary on the `tiny` preset
 //! (1 epoch, few MC passes), then `bedpose predict` on one frame of the trained unit.
 
-use assert_cmd::Command;
+use crate::util::{bedpose, find, simulate_tiny};
 use std::path::{Path, PathBuf};
-
-fn bin() -> Command {
-    Command::cargo_bin("bedpose").expect("binary")
-}
-
-fn find(dir: &Path, pred: &dyn Fn(&Path) -> bool, out: &mut Vec<PathBuf>) {
-    if let Ok(rd) = std::fs::read_dir(dir) {
-        let mut v: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
-        v.sort();
-        for p in v {
-            if p.is_dir() {
-                find(&p, pred, out);
-            } else if pred(&p) {
-                out.push(p);
-            }
-        }
-    }
-}
 
 fn run_spec(tmp: &Path, data: &Path, name: &str, model: &str) -> PathBuf {
     let spec = tmp.join(format!("{name}.toml"));
@@ -30,7 +12,7 @@ fn run_spec(tmp: &Path, data: &Path, name: &str, model: &str) -> PathBuf {
     );
     std::fs::write(&spec, text).unwrap();
     let results = tmp.join("results");
-    bin()
+    bedpose()
         .current_dir(tmp)
         .args(["run", "-q", "--jobs", "1", "--results"])
         .arg(&results)
@@ -44,25 +26,19 @@ fn run_spec(tmp: &Path, data: &Path, name: &str, model: &str) -> PathBuf {
 fn direct_and_kinematic_train_predict_and_serve_a_frame() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
-    bin()
-        .args(["simulate", "--preset", "tiny", "--out"])
-        .arg(&data)
-        .assert()
-        .success();
+    simulate_tiny(&data, &[]);
 
     for (name, model) in [
         ("e2e_direct", "kind = \"direct\"\nmc_passes = 3"),
         ("e2e_kin", "kind = \"kinematic\"\nlengths = \"constant\"\nmc_passes = 3\n[model.pretrain]\nepochs = 1"),
     ] {
         let dir = run_spec(tmp.path(), &data, name, model);
-        let mut pq = Vec::new();
-        find(&dir, &|p| p.extension().is_some_and(|e| e == "parquet"), &mut pq);
+        let pq = find(&dir, |p| p.extension().is_some_and(|e| e == "parquet"));
         assert!(!pq.is_empty(), "{name}: no predictions under {}", dir.display());
-        let mut w = Vec::new();
-        find(&dir, &|p| p.file_name().is_some_and(|n| n == "weights.npz"), &mut w);
+        let w = find(&dir, |p| p.file_name().is_some_and(|n| n == "weights.npz"));
         assert_eq!(w.len(), 1, "{name}: trained weights stored once");
         let unit = w[0].parent().unwrap().to_path_buf();
-        let out = bin().args(["predict", "--unit"]).arg(&unit).args(["--dataset"]).arg(&data).args(["--participant", "4", "--frame", "0", "--passes", "4"]).output().unwrap();
+        let out = bedpose().args(["predict", "--unit"]).arg(&unit).args(["--dataset"]).arg(&data).args(["--participant", "4", "--frame", "0", "--passes", "4"]).output().unwrap();
         assert!(out.status.success(), "{name}: predict failed: {}", String::from_utf8_lossy(&out.stderr));
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
         let pred = v["pred_mm"].as_array().expect("pred_mm");
@@ -75,7 +51,7 @@ fn direct_and_kinematic_train_predict_and_serve_a_frame() {
     // A bad option fails fast with exit code 2.
     let spec = tmp.path().join("bad.toml");
     std::fs::write(&spec, format!("name = \"bad\"\n[data]\ndataset = \"{}\"\n[model]\nkind = \"kinematic\"\nlengths = \"sometimes\"\n", data.display())).unwrap();
-    bin()
+    bedpose()
         .current_dir(tmp.path())
         .args(["run", "-q", "--results"])
         .arg(tmp.path().join("results"))
@@ -88,7 +64,7 @@ fn direct_and_kinematic_train_predict_and_serve_a_frame() {
 /// smoke test of the command, not a timing); bad counts are input errors (exit 2).
 #[test]
 fn bench_convnet_profile_prints_every_piece() {
-    let out = bin()
+    let out = bedpose()
         .args([
             "bench",
             "convnet",
@@ -124,7 +100,7 @@ fn bench_convnet_profile_prints_every_piece() {
     ] {
         assert!(s.contains(piece), "missing {piece:?} in:\n{s}");
     }
-    bin()
+    bedpose()
         .args(["bench", "convnet", "--steps", "0", "--no-torch"])
         .assert()
         .code(2);

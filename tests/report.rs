@@ -1,11 +1,10 @@
-//! End-to-end tests of `bedpose report` on fake fold results written through `runner::store`
+//! End-to-end tests of `bedpose report` on fake fold results written through `bedpose::results`
 //! with known errors: the numbers in Table I, the t-tests against scipy (when importable), the
 //! ablation table, the figures, and the exit codes.
 
-use assert_cmd::Command;
-use bedpose::data::MARKER_NAMES;
-use bedpose::models::McSamples;
-use bedpose::runner::store::{PredictionTable, Provenance, Showcase, UnitRecord};
+use crate::util::{bedpose, find, python3, python_has};
+use bedpose::data::{Posture, Subset, MARKER_NAMES};
+use bedpose::results::{McSamples, PredictionTable, Provenance, Showcase, UnitRecord};
 use std::path::Path;
 
 /// Error of (method base, fold f, posture p, image i, joint j): a known, uneven pattern.
@@ -18,11 +17,19 @@ const FOLDS: [&str; 3] = ["p09", "p10", "p11"];
 
 fn table(base: f64, f: usize, with_std: bool) -> PredictionTable {
     let mut t = PredictionTable::default();
-    let push = |t: &mut PredictionTable, posture: &str, subset: &str, motion: &str, frame: u32, j: usize, e: f64, std: Option<f64>| {
+    let push = |t: &mut PredictionTable,
+                posture: &str,
+                subset: &str,
+                motion: &str,
+                frame: u32,
+                j: usize,
+                e: f64,
+                std: Option<f64>| {
         t.participant.push(9 + f as u32);
         t.frame.push(frame);
-        t.posture.push(posture.into());
-        t.subset.push(subset.into());
+        t.posture
+            .push(Posture::from_name(posture).expect("posture"));
+        t.subset.push(Subset::from_name(subset).expect("subset"));
         t.motion.push(motion.into());
         t.joint.push(MARKER_NAMES[j].into());
         t.joint_index.push(j as u32);
@@ -71,7 +78,14 @@ fn table(base: f64, f: usize, with_std: bool) -> PredictionTable {
     t
 }
 
-fn record(spec: &str, point: &str, fold: &str, model: serde_json::Value, profile: &str, with_showcase: bool) -> UnitRecord {
+fn record(
+    spec: &str,
+    point: &str,
+    fold: &str,
+    model: serde_json::Value,
+    profile: &str,
+    with_showcase: bool,
+) -> UnitRecord {
     let kind = model["kind"].as_str().unwrap().to_string();
     let showcase = if with_showcase {
         ["supine", "seated"]
@@ -98,7 +112,13 @@ fn record(spec: &str, point: &str, fold: &str, model: serde_json::Value, profile
                     samples_mm: (0..5)
                         .map(|v| {
                             (0..10)
-                                .map(|j| [605.0 + 20.0 * j as f32 + v as f32 * 3.0, 1195.0 + 50.0 * j as f32, 100.0])
+                                .map(|j| {
+                                    [
+                                        605.0 + 20.0 * j as f32 + v as f32 * 3.0,
+                                        1195.0 + 50.0 * j as f32,
+                                        100.0,
+                                    ]
+                                })
                                 .collect()
                         })
                         .collect(),
@@ -132,15 +152,27 @@ fn record(spec: &str, point: &str, fold: &str, model: serde_json::Value, profile
             ..Default::default()
         },
         loss_curve: vec![],
+        timings: Default::default(),
         info: Default::default(),
         showcase,
     }
 }
 
-fn write_unit(root: &Path, spec: &str, point: &str, fold: &str, model: serde_json::Value, t: &PredictionTable, showcase: bool) {
-    let dir = root.join(spec).join(format!("h{}", point.replace(['=', '.', ','], "_")));
+fn write_unit(
+    root: &Path,
+    spec: &str,
+    point: &str,
+    fold: &str,
+    model: serde_json::Value,
+    t: &PredictionTable,
+    showcase: bool,
+) {
+    let dir = root
+        .join(spec)
+        .join(format!("h{}", point.replace(['=', '.', ','], "_")));
     std::fs::create_dir_all(&dir).unwrap();
-    t.write_parquet(&dir.join(format!("fold-{fold}.parquet"))).unwrap();
+    t.write_parquet(&dir.join(format!("fold-{fold}.parquet")))
+        .unwrap();
     record(spec, point, fold, model, "quick", showcase)
         .write(&dir.join(format!("fold-{fold}.json")))
         .unwrap();
@@ -151,7 +183,12 @@ fn methods() -> Vec<(&'static str, serde_json::Value, f64, bool)> {
     vec![
         ("knn", serde_json::json!({"kind": "knn"}), 90.0, false),
         ("lrr", serde_json::json!({"kind": "ridge"}), 110.0, false),
-        ("krr", serde_json::json!({"kind": "kernel_ridge"}), 95.0, false),
+        (
+            "krr",
+            serde_json::json!({"kind": "kernel_ridge"}),
+            95.0,
+            false,
+        ),
         ("direct", serde_json::json!({"kind": "direct"}), 70.0, true),
         (
             "kin_const",
@@ -166,10 +203,6 @@ fn methods() -> Vec<(&'static str, serde_json::Value, f64, bool)> {
             true,
         ),
     ]
-}
-
-fn bin() -> Command {
-    Command::cargo_bin("bedpose").unwrap()
 }
 
 /// CSV with quoted fields (no embedded newlines).
@@ -191,7 +224,11 @@ fn csv(path: &Path) -> Vec<Vec<String>> {
         out.push(cur);
         out
     };
-    std::fs::read_to_string(path).unwrap().lines().map(split).collect()
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(split)
+        .collect()
 }
 
 fn pooled_errors(base: f64, postures: &[usize]) -> Vec<f64> {
@@ -218,12 +255,25 @@ fn paper_report_numbers_figures_and_scipy() {
     let res = tmp.path().join("results");
     for (name, model, base, conv) in methods() {
         for (f, fold) in FOLDS.iter().enumerate() {
-            write_unit(&res, name, "", fold, model.clone(), &table(base, f, conv), conv && f == 0);
+            write_unit(
+                &res,
+                name,
+                "",
+                fold,
+                model.clone(),
+                &table(base, f, conv),
+                conv && f == 0,
+            );
         }
     }
     let out = tmp.path().join("fig");
-    bin()
-        .args(["report", res.to_str().unwrap(), "--out", out.to_str().unwrap()])
+    bedpose()
+        .args([
+            "report",
+            res.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .assert()
         .success();
     // For looking at the figures: BEDPOSE_REPORT_TEST_OUT=<dir> keeps a copy.
@@ -238,19 +288,28 @@ fn paper_report_numbers_figures_and_scipy() {
     // Table I: pooled over (image, joint) pairs, and the fold spread.
     let t = csv(&out.join("table1.csv"));
     let head = &t[0];
-    let col = |name: &str| head.iter().position(|h| h == name).unwrap_or_else(|| panic!("{name} in {head:?}"));
+    let col = |name: &str| {
+        head.iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("{name} in {head:?}"))
+    };
     for (k, (_, _, base, _)) in methods().iter().enumerate() {
         let row = &t[k + 1];
         let sup: f64 = row[col("Supine")].parse().unwrap();
         let sea: f64 = row[col("Seated")].parse().unwrap();
         let all: f64 = row[col("Overall")].parse().unwrap();
-        assert!((sup - mean(&pooled_errors(*base, &[0]))).abs() < 1e-9, "{row:?}");
+        assert!(
+            (sup - mean(&pooled_errors(*base, &[0]))).abs() < 1e-9,
+            "{row:?}"
+        );
         assert!((sea - mean(&pooled_errors(*base, &[1]))).abs() < 1e-9);
         assert!((all - mean(&pooled_errors(*base, &[0, 1]))).abs() < 1e-9);
         // Fold mean ± sample std over the three folds.
         let fm: Vec<f64> = (0..3)
             .map(|f| {
-                let v: Vec<f64> = (0..N_IMG[0]).flat_map(|i| (0..10).map(move |j| err(*base, f, 0, i, j))).collect();
+                let v: Vec<f64> = (0..N_IMG[0])
+                    .flat_map(|i| (0..10).map(move |j| err(*base, f, 0, i, j)))
+                    .collect();
                 mean(&v)
             })
             .collect();
@@ -296,7 +355,10 @@ fn paper_report_numbers_figures_and_scipy() {
         "per_joint_supine.png",
         "pressure_supine.png",
     ] {
-        assert!(readme.contains(needle), "README lacks `{needle}`:\n{readme}");
+        assert!(
+            readme.contains(needle),
+            "README lacks `{needle}`:\n{readme}"
+        );
     }
     let tex = std::fs::read_to_string(out.join("table1.tex")).unwrap();
     assert!(tex.contains("\\toprule") && tex.contains("\\bottomrule"));
@@ -304,7 +366,10 @@ fn paper_report_numbers_figures_and_scipy() {
     // Uncertainty test: air stds are 3× the mat stds.
     let u = csv(&out.join("uncertainty_test.csv"));
     assert_eq!(u.len(), 7);
-    assert!(u[1..].iter().all(|r| r[8].parse::<f64>().unwrap() > 0.0), "{u:?}");
+    assert!(
+        u[1..].iter().all(|r| r[8].parse::<f64>().unwrap() > 0.0),
+        "{u:?}"
+    );
 
     // Discard curve: starts with every joint kept at the largest threshold, ends at τ = 0.
     let d = csv(&out.join("discard_curve.csv"));
@@ -320,16 +385,20 @@ fn paper_report_numbers_figures_and_scipy() {
             .unwrap_or_else(|| panic!("{a} {b} {posture} {kind} in {s:?}"))
             .clone()
     };
-    let st = find("Kin. ConvNet regr. len.", "Kin. ConvNet const. len.", "both", "Student");
-    let we = find("Kin. ConvNet regr. len.", "Kin. ConvNet const. len.", "both", "Welch");
+    let st = find(
+        "Kin. ConvNet regr. len.",
+        "Kin. ConvNet const. len.",
+        "both",
+        "Student",
+    );
+    let we = find(
+        "Kin. ConvNet regr. len.",
+        "Kin. ConvNet const. len.",
+        "both",
+        "Welch",
+    );
     assert!(st[8].parse::<f64>().unwrap() < 0.0);
-    let ok = std::process::Command::new("python3")
-        .args(["-c", "import scipy"])
-        .env("OPENBLAS_CORETYPE", "Haswell")
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !ok {
+    if !python_has("scipy") {
         println!("skipped: scipy comparison (scipy not importable)");
         return;
     }
@@ -338,16 +407,15 @@ fn paper_report_numbers_figures_and_scipy() {
     let script = format!(
         "import json, scipy.stats as st\na={a:?}\nb={b:?}\nr=st.ttest_ind(a,b,equal_var=True)\nw=st.ttest_ind(a,b,equal_var=False)\nprint(json.dumps([r.statistic,r.df,r.pvalue,w.statistic,w.df,w.pvalue]))"
     );
-    let o = std::process::Command::new("python3")
-        .args(["-c", &script])
-        .env("OPENBLAS_CORETYPE", "Haswell")
-        .output()
-        .unwrap();
+    let o = python3().args(["-c", &script]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: Vec<f64> = serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
     let close = |x: &str, y: f64| {
         let x: f64 = x.parse().unwrap();
-        assert!((x - y).abs() <= 1e-9 * y.abs().max(1e-300), "{x} vs scipy {y}");
+        assert!(
+            (x - y).abs() <= 1e-9 * y.abs().max(1e-300),
+            "{x} vs scipy {y}"
+        );
     };
     close(&st[8], v[0]);
     close(&st[9], v[1]);
@@ -361,7 +429,11 @@ fn paper_report_numbers_figures_and_scipy() {
 fn ablation_report_rows_baseline_and_paired_test() {
     let tmp = tempfile::tempdir().unwrap();
     let res = tmp.path().join("results");
-    let points = [("model.k=1", 80.0), ("model.k=5", 75.0), ("model.k=9", 77.0)];
+    let points = [
+        ("model.k=1", 80.0),
+        ("model.k=5", 75.0),
+        ("model.k=9", 77.0),
+    ];
     for (point, base) in points {
         for (f, fold) in FOLDS.iter().enumerate() {
             write_unit(
@@ -376,7 +448,7 @@ fn ablation_report_rows_baseline_and_paired_test() {
         }
     }
     let out = tmp.path().join("abl");
-    bin()
+    bedpose()
         .args([
             "report",
             res.to_str().unwrap(),
@@ -402,7 +474,7 @@ fn ablation_report_rows_baseline_and_paired_test() {
     let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
     assert!(readme.contains("Ablation") && readme.contains("ablation_bars.png"));
     // A baseline that is no row is bad input.
-    bin()
+    bedpose()
         .args([
             "report",
             res.to_str().unwrap(),
@@ -419,12 +491,17 @@ fn ablation_report_rows_baseline_and_paired_test() {
 fn empty_folder_exits_2_with_a_clear_message() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("o");
-    bin()
-        .args(["report", tmp.path().to_str().unwrap(), "--out", out.to_str().unwrap()])
+    bedpose()
+        .args([
+            "report",
+            tmp.path().to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .assert()
         .code(2)
         .stderr(predicates::str::contains("no stored fold results"));
-    bin()
+    bedpose()
         .args(["report", "/no/such/folder", "--out", out.to_str().unwrap()])
         .assert()
         .code(2);
@@ -439,7 +516,7 @@ fn spec_without_results_exits_2_and_names_it_not_run() {
         "seed = 3\n[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"mean_pose\"\n",
     )
     .unwrap();
-    bin()
+    bedpose()
         .args([
             "report",
             spec.to_str().unwrap(),
@@ -469,51 +546,68 @@ fn report_of_real_runs_on_the_tiny_preset() {
         .unwrap();
         p
     };
-    let (mp, knn, lrr) = (spec("mp", "mean_pose"), spec("knn", "knn"), spec("lrr", "ridge"));
-    let run = |args: &[&str]| bin().current_dir(dir).env("BEDPOSE_DATA_DIR", dir.join("data")).args(args).assert();
+    let (mp, knn, lrr) = (
+        spec("mp", "mean_pose"),
+        spec("knn", "knn"),
+        spec("lrr", "ridge"),
+    );
+    let run = |args: &[&str]| {
+        bedpose()
+            .current_dir(dir)
+            .env("BEDPOSE_DATA_DIR", dir.join("data"))
+            .args(args)
+            .assert()
+    };
     run(&["run", "-q", "mp.toml", "knn.toml", "--results", "res"]).success();
-    run(&["report", "mp.toml", "knn.toml", "lrr.toml", "--results", "res", "--out", "figs"])
-        .success()
-        .stderr(predicates::str::contains("not run: lrr"));
+    run(&[
+        "report",
+        "mp.toml",
+        "knn.toml",
+        "lrr.toml",
+        "--results",
+        "res",
+        "--out",
+        "figs",
+    ])
+    .success()
+    .stderr(predicates::str::contains("not run: lrr"));
     let _ = (mp, knn, lrr);
     // Overall MPJPE of KNN = mean error over all main-set rows of its folds.
     let mut errs = Vec::new();
     let mut n_folds = 0;
-    for e in walk(&dir.join("res/knn")) {
-        if e.extension().is_some_and(|x| x == "parquet") {
-            let t = PredictionTable::read_parquet(&e).unwrap();
-            errs.extend((0..t.len()).filter(|&i| t.subset[i] == "main").map(|i| t.error_mm[i]));
-            n_folds += 1;
-        }
+    for e in find(&dir.join("res/knn"), |p| {
+        p.extension().is_some_and(|x| x == "parquet")
+    }) {
+        let t = PredictionTable::read_parquet(&e).unwrap();
+        errs.extend(
+            (0..t.len())
+                .filter(|&i| t.subset[i].name() == "main")
+                .map(|i| t.error_mm[i]),
+        );
+        n_folds += 1;
     }
     assert!(n_folds >= 2 && !errs.is_empty());
     let t = csv(&dir.join("figs/table1.csv"));
     let col = t[0].iter().position(|h| h == "Overall").unwrap();
     let knn_row = t.iter().find(|r| r[0] == "K-Nearest Neighbors").unwrap();
     let got: f64 = knn_row[col].parse().unwrap();
-    assert!((got - mean(&errs)).abs() < 1e-9 * got, "{got} vs {}", mean(&errs));
-    assert!(t.iter().any(|r| r[0] == "Mean pose (no learning)" && !r[col].is_empty()));
+    assert!(
+        (got - mean(&errs)).abs() < 1e-9 * got,
+        "{got} vs {}",
+        mean(&errs)
+    );
     assert!(t
         .iter()
-        .any(|r| r[0] == "Linear Ridge Regression" && r[col].is_empty() && r.last().unwrap() == "not run"));
+        .any(|r| r[0] == "Mean pose (no learning)" && !r[col].is_empty()));
+    assert!(t.iter().any(|r| r[0] == "Linear Ridge Regression"
+        && r[col].is_empty()
+        && r.last().unwrap() == "not run"));
     let readme = std::fs::read_to_string(dir.join("figs/README.md")).unwrap();
-    assert!(readme.contains("## Missing units") && readme.contains("not run: lrr"), "{readme}");
+    assert!(
+        readme.contains("## Missing units") && readme.contains("not run: lrr"),
+        "{readme}"
+    );
     assert!(dir.join("figs/per_joint_supine.png").is_file());
-}
-
-fn walk(d: &Path) -> Vec<std::path::PathBuf> {
-    let mut out = Vec::new();
-    if let Ok(rd) = std::fs::read_dir(d) {
-        for e in rd.flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                out.extend(walk(&p));
-            } else {
-                out.push(p);
-            }
-        }
-    }
-    out
 }
 
 /// An ablation spec with a [sweep]: one row per point, the chosen baseline, a paired t over the
@@ -527,7 +621,13 @@ fn ablation_of_a_real_sweep_spec() {
         "seed = 3\nprofile = \"quick\"\n[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"knn\"\n[sweep]\n\"model.k\" = [1, 5]\n",
     )
     .unwrap();
-    let run = |args: &[&str]| bin().current_dir(dir).env("BEDPOSE_DATA_DIR", dir.join("data")).args(args).assert();
+    let run = |args: &[&str]| {
+        bedpose()
+            .current_dir(dir)
+            .env("BEDPOSE_DATA_DIR", dir.join("data"))
+            .args(args)
+            .assert()
+    };
     run(&["run", "-q", "knn_k.toml", "--results", "res"]).success();
     run(&[
         "report",
@@ -543,7 +643,10 @@ fn ablation_of_a_real_sweep_spec() {
     let t = csv(&dir.join("abl/ablation.csv"));
     assert_eq!(t.len(), 3, "{t:?}");
     let col = |name: &str| t[0].iter().position(|h| h == name).unwrap();
-    let k1 = t.iter().find(|r| r[0] == "model.k=1").unwrap_or_else(|| panic!("{t:?}"));
+    let k1 = t
+        .iter()
+        .find(|r| r[0] == "model.k=1")
+        .unwrap_or_else(|| panic!("{t:?}"));
     let k5 = t.iter().find(|r| r[0] == "model.k=5").unwrap();
     assert_eq!(k5[col("Δ overall")], "0");
     let folds: usize = k1[col("Shared folds")].parse().unwrap();

@@ -1,18 +1,7 @@
 //! End-to-end tests of `bedpose simulate` and `bedpose inspect` on the `tiny` preset.
 
-use assert_cmd::Command;
+use crate::util::{bedpose, python3, python_has, simulate_tiny as simulate};
 use predicates::prelude::*;
-use std::path::Path;
-
-fn bedpose() -> Command {
-    Command::cargo_bin("bedpose").expect("binary")
-}
-
-fn simulate(out: &Path, extra: &[&str]) {
-    let mut c = bedpose();
-    c.args(["simulate", "--preset", "tiny", "--quiet", "--out"]).arg(out).args(extra);
-    c.assert().success();
-}
 
 #[test]
 fn simulate_tiny_writes_the_dataset() {
@@ -30,30 +19,53 @@ fn simulate_tiny_writes_the_dataset() {
     }
     let ds = bedpose::data::Dataset::load(&out).unwrap();
     assert_eq!(ds.participants.len(), 5);
-    assert!(ds.participants.iter().all(|p| p.pressure.shape()[1..] == [64, 27]));
+    assert!(ds
+        .participants
+        .iter()
+        .all(|p| p.pressure.shape()[1..] == [64, 27]));
     // No temporary folder is left beside the dataset.
-    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name())
+        .collect();
     assert_eq!(left.len(), 1, "{left:?}");
     // A second run refuses to overwrite without --force, with exit 2.
-    bedpose().args(["simulate", "--preset", "tiny", "--quiet", "--out"]).arg(&out).assert().code(2).stderr(predicate::str::contains("--force"));
+    bedpose()
+        .args(["simulate", "--preset", "tiny", "--quiet", "--out"])
+        .arg(&out)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("--force"));
 }
 
 #[test]
 fn same_seed_same_bytes_other_seed_other_bytes() {
     let dir = tempfile::tempdir().unwrap();
-    let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
     simulate(&a, &[]);
     simulate(&b, &[]);
     simulate(&c, &["--seed", "11"]);
     for f in ["manifest.toml", "p2.npz", "p4.npz", "p6.npz"] {
-        assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{f} differs between equal seeds");
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between equal seeds"
+        );
     }
-    assert_ne!(std::fs::read(a.join("p4.npz")).unwrap(), std::fs::read(c.join("p4.npz")).unwrap());
+    assert_ne!(
+        std::fs::read(a.join("p4.npz")).unwrap(),
+        std::fs::read(c.join("p4.npz")).unwrap()
+    );
 }
 
 #[test]
 fn numpy_reads_the_files() {
-    if std::process::Command::new("python3").args(["-c", "import numpy"]).env("OPENBLAS_CORETYPE", "Haswell").output().map(|o| !o.status.success()).unwrap_or(true) {
+    if !python_has("numpy") {
         println!("skipped: python3 with numpy is not available");
         return;
     }
@@ -66,15 +78,26 @@ fn numpy_reads_the_files() {
         "import numpy as np\nz = np.load(r'{}')\nprint(z['pressure'].dtype, z['pressure'].shape, z['markers'].shape, z['posture'].dtype, float(z['pressure'].sum()), float(z['markers'][3, 4, 1]))",
         out.join(format!("p{}.npz", p.id)).display()
     );
-    let o = std::process::Command::new("python3").args(["-c", &script]).env("OPENBLAS_CORETYPE", "Haswell").output().unwrap();
+    let o = python3().args(["-c", &script]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout).to_string();
     let n = p.n_frames();
-    assert!(text.starts_with(&format!("float32 ({n}, 64, 27) ({n}, 10, 3) uint8 ")), "{text}");
-    let vals: Vec<f64> = text.split_whitespace().rev().take(2).map(|v| v.parse().unwrap()).collect();
+    assert!(
+        text.starts_with(&format!("float32 ({n}, 64, 27) ({n}, 10, 3) uint8 ")),
+        "{text}"
+    );
+    let vals: Vec<f64> = text
+        .split_whitespace()
+        .rev()
+        .take(2)
+        .map(|v| v.parse().unwrap())
+        .collect();
     let sum: f64 = p.pressure.iter().map(|v| *v as f64).sum();
     assert!((vals[1] - sum).abs() < 1e-3 * sum.max(1.0), "{text}");
-    assert!((vals[0] - p.markers[[3, 4, 1]] as f64).abs() < 1e-6, "{text}");
+    assert!(
+        (vals[0] - p.markers[[3, 4, 1]] as f64).abs() < 1e-6,
+        "{text}"
+    );
 }
 
 #[test]
@@ -92,7 +115,14 @@ fn inspect_prints_a_summary_and_draws_a_frame() {
         .stdout(predicate::str::contains("leg_air"))
         .stdout(predicate::str::contains("supine F/W"));
     let png = dir.path().join("f.png");
-    bedpose().arg("inspect").arg(&out).args(["--frame", "4:3", "--png"]).arg(&png).assert().success().stdout(predicate::str::contains("Right Elbow"));
+    bedpose()
+        .arg("inspect")
+        .arg(&out)
+        .args(["--frame", "4:3", "--png"])
+        .arg(&png)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("Right Elbow"));
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
     assert!(bytes.len() > 2000);
@@ -102,18 +132,81 @@ fn inspect_prints_a_summary_and_draws_a_frame() {
 fn bad_arguments_exit_2_with_a_message() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x");
-    bedpose().args(["simulate", "--preset", "tinny", "--out"]).arg(&out).assert().code(2).stderr(predicate::str::contains("did you mean `tiny`"));
-    bedpose().args(["simulate", "--preset", "tiny", "--set", "sensor.noize_sd=1", "--out"]).arg(&out).assert().code(2).stderr(predicate::str::contains("sensor.noize_sd"));
-    bedpose().args(["simulate", "--preset", "tiny", "--set", "mat.rows=0", "--out"]).arg(&out).assert().code(2).stderr(predicate::str::contains("mat.rows"));
-    bedpose().args(["inspect"]).arg(dir.path().join("missing")).assert().code(2).stderr(predicate::str::contains("manifest.toml"));
+    bedpose()
+        .args(["simulate", "--preset", "tinny", "--out"])
+        .arg(&out)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("did you mean `tiny`"));
+    bedpose()
+        .args([
+            "simulate",
+            "--preset",
+            "tiny",
+            "--set",
+            "sensor.noize_sd=1",
+            "--out",
+        ])
+        .arg(&out)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("sensor.noize_sd"));
+    bedpose()
+        .args([
+            "simulate",
+            "--preset",
+            "tiny",
+            "--set",
+            "mat.rows=0",
+            "--out",
+        ])
+        .arg(&out)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("mat.rows"));
+    bedpose()
+        .args(["inspect"])
+        .arg(dir.path().join("missing"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("manifest.toml"));
     simulate(&out, &[]);
-    bedpose().arg("inspect").arg(&out).args(["--frame", "99:0", "--png"]).arg(dir.path().join("a.png")).assert().code(2).stderr(predicate::str::contains("participant 99"));
-    bedpose().arg("inspect").arg(&out).args(["--frame", "4:100000"]).assert().code(2).stderr(predicate::str::contains("frames"));
-    bedpose().arg("inspect").arg(&out).args(["--frame", "nonsense"]).assert().code(2);
-    bedpose().arg("inspect").arg(&out).args(["--frame", "4:0", "--png"]).arg(dir.path().join("a.jpg")).assert().code(2);
+    bedpose()
+        .arg("inspect")
+        .arg(&out)
+        .args(["--frame", "99:0", "--png"])
+        .arg(dir.path().join("a.png"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("participant 99"));
+    bedpose()
+        .arg("inspect")
+        .arg(&out)
+        .args(["--frame", "4:100000"])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("frames"));
+    bedpose()
+        .arg("inspect")
+        .arg(&out)
+        .args(["--frame", "nonsense"])
+        .assert()
+        .code(2);
+    bedpose()
+        .arg("inspect")
+        .arg(&out)
+        .args(["--frame", "4:0", "--png"])
+        .arg(dir.path().join("a.jpg"))
+        .assert()
+        .code(2);
     // A corrupted file is named with its array.
     std::fs::write(out.join("p3.npz"), b"not a zip").unwrap();
-    bedpose().arg("inspect").arg(&out).assert().code(2).stderr(predicate::str::contains("p3.npz"));
+    bedpose()
+        .arg("inspect")
+        .arg(&out)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("p3.npz"));
 }
 
 #[test]
@@ -122,13 +215,36 @@ fn config_file_and_set_override_the_preset() {
     let cfg = dir.path().join("s.toml");
     std::fs::write(&cfg, "[simulate]\npreset = \"tiny\"\nseed = 4\n[simulate.participants]\nn_cv = 1\nn_female = 0\n").unwrap();
     let out = dir.path().join("d");
-    bedpose().args(["simulate", "--quiet", "--set", "sensor.noise_sd=0", "--set", "motion.arm_sweep_frames=1", "--config"]).arg(&cfg).arg("--out").arg(&out).assert().success();
+    bedpose()
+        .args([
+            "simulate",
+            "--quiet",
+            "--set",
+            "sensor.noise_sd=0",
+            "--set",
+            "motion.arm_sweep_frames=1",
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
     let ds = bedpose::data::Dataset::load(&out).unwrap();
     assert_eq!(ds.participants.len(), 3);
     assert_eq!(ds.manifest.seed, Some(4));
-    assert_eq!(ds.manifest.params["sensor"]["noise_sd"].as_float(), Some(0.0));
+    assert_eq!(
+        ds.manifest.params["sensor"]["noise_sd"].as_float(),
+        Some(0.0)
+    );
     assert!(ds.manifest.participants.iter().all(|p| p.sex == "M"));
     let svg = dir.path().join("f.svg");
-    bedpose().arg("inspect").arg(&out).args(["--frame", "2:0", "--png"]).arg(&svg).assert().success();
+    bedpose()
+        .arg("inspect")
+        .arg(&out)
+        .args(["--frame", "2:0", "--png"])
+        .arg(&svg)
+        .assert()
+        .success();
     assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
 }

@@ -5,7 +5,7 @@
 Run once, from the repository root:  python3 tools/make_original_fixtures.py
 (numpy required). The output is committed; the tests never run this script.
 
-What it writes follows original-method.md §1.2 exactly: per participant
+What it writes follows docs/original-code.md §1.2 exactly: per participant
 `subject_<S>/p_files/trainval_*.p`, each a dict of per-image lists under `images` (3948 numpy
 float64 scalars: the 64x27 map zero-padded by 10 taxels to 84x47, row-major), `markers_xyz_m`
 (numpy float64 arrays of 30, metres, padded mat frame), `pseudomarkers_xyz_m` (15),
@@ -44,7 +44,7 @@ PY2 = sys.version_info[0] == 2
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "fixtures", "original")
 PAD, ROWS, COLS = 10, 64, 27
 PROWS, PCOLS = ROWS + 2 * PAD, COLS + 2 * PAD
-# Per-image keys in the documented order (original-method.md §1.2) and their lengths.
+# Per-image keys in the documented order (docs/original-code.md §1.2) and their lengths.
 KEYS = [
     ("images", None),
     ("markers_xyz_m", 30),

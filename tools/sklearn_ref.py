@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """scikit-learn side of bedpose's baseline parity tests and of `bedpose bench baselines`
-(original-method.md §6).
+(docs/original-code.md §6).
 
     sklearn_ref.py MODEL X.npy Y.npy Q.npy OUT.npy [--threads N]
 
@@ -8,7 +8,7 @@ MODEL is knn | ridge | kernel_ridge, with the paper's settings:
 KNeighborsRegressor(n_neighbors=10, weights='distance'), Ridge(alpha=0.7),
 KernelRidge(alpha=0.4, kernel='rbf') (gamma=None: 1/n_features). Fits on X (n×d) / Y (n×m),
 predicts Q, saves the predictions to OUT.npy and prints one JSON line
-{"model", "fit_s", "predict_s"}. Run with OPENBLAS_CORETYPE=Haswell (rust-stack-notes.md §8).
+{"model", "fit_s", "predict_s"}. Run with OPENBLAS_CORETYPE=Haswell.
 """
 import json
 import os

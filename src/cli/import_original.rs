@@ -1,10 +1,9 @@
-//! `bedpose import-original <folder> --out <dataset> [--force]` (issue 3): read the paper's
+//! `bedpose import-original <folder> --out <dataset> [--force]`: read the paper's
 //! recorded dataset in its original `subject_<S>/p_files/trainval_*.p` files and write the
-//! project's dataset format. See `crate::data::import_original` for the mapping.
+//! project's dataset format. See `bedpose::data::import_original` for the mapping.
 
-use super::CliError;
-use crate::data::import_original::{self, ImportError};
-use crate::data::{DataError, Role};
+use bedpose::data::import_original;
+use bedpose::data::Role;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -19,13 +18,9 @@ pub struct Args {
     pub force: bool,
 }
 
-pub fn run(args: Args) -> Result<(), CliError> {
+pub fn run(args: Args) -> anyhow::Result<()> {
     let mut log = |line: &str| eprintln!("{line}");
-    let imp = import_original::import(&args.folder, &args.out, args.force, &mut log).map_err(|e| match e {
-        // A failure to write the output is not a bad input.
-        ImportError::Write(DataError::Io { .. }) => CliError::Failed(e.to_string()),
-        _ => CliError::Input(e.to_string()),
-    })?;
+    let imp = import_original::import(&args.folder, &args.out, args.force, &mut log)?;
     for w in &imp.warnings {
         eprintln!("warning: {w}");
     }
@@ -38,7 +33,15 @@ pub fn run(args: Args) -> Result<(), CliError> {
         args.out.display()
     );
     for p in &imp.manifest.participants {
-        println!("  participant {:>2}  {:<6}  {} frames", p.id, match p.role { Role::Design => "design", Role::Cv => "cv" }, p.frames);
+        println!(
+            "  participant {:>2}  {:<6}  {} frames",
+            p.id,
+            match p.role {
+                Role::Design => "design",
+                Role::Cv => "cv",
+            },
+            p.frames
+        );
     }
     Ok(())
 }

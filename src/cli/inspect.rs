@@ -1,14 +1,14 @@
 //! `bedpose inspect <dataset>`: a summary of a dataset folder (participants, frames per posture,
 //! subset and motion, pressure statistics, force balance), or with `--frame P:N --png out.png`
-//! one frame drawn as a heat map with its 10 markers (original-method.md §8.7).
+//! one frame drawn as a heat map with its 10 markers (docs/original-code.md §8.7).
 //!
 //! Force balance: the force an image represents is Σ value / units_per_mmhg · 133.322 Pa ·
-//! pitch² (N); on a supine frame of an unsaturated mat it should equal body weight (simulator.md
+//! pitch² (N); on a supine frame of an unsaturated mat it should equal body weight (docs/simulator.md
 //! "Checks"). `units_per_mmhg` comes from the manifest's simulator parameters (1 otherwise).
 
 use super::CliError;
-use crate::data::{Dataset, Posture, Subset, MARKER_LABELS};
-use crate::report::pressure_map::{draw_pressure_map, Overlay, OverlayKind};
+use bedpose::data::{Dataset, Posture, Subset, MARKER_LABELS};
+use bedpose::report::pressure_map::{draw_pressure_map, Overlay, OverlayKind};
 use ndarray::Axis;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -25,21 +25,36 @@ pub struct Args {
     pub png: Option<PathBuf>,
 }
 
-fn parse_frame(s: &str) -> Result<(u32, usize), CliError> {
-    let bad = || CliError::Input(format!("--frame `{s}`: expected PARTICIPANT:FRAME, e.g. 9:120"));
+fn parse_frame(s: &str) -> anyhow::Result<(u32, usize)> {
+    let bad = || {
+        CliError::arg(format!(
+            "--frame `{s}`: expected PARTICIPANT:FRAME, e.g. 9:120"
+        ))
+    };
     let (a, b) = s.split_once(':').ok_or_else(bad)?;
-    Ok((a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?))
+    Ok((
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    ))
 }
 
-pub fn run(args: Args) -> Result<(), CliError> {
+pub fn run(args: Args) -> anyhow::Result<()> {
     let frame = args.frame.as_deref().map(parse_frame).transpose()?;
     if args.png.is_some() && frame.is_none() {
-        return Err(CliError::Input("--png needs --frame P:N".into()));
+        return Err(CliError::arg("--png needs --frame P:N").into());
     }
     if let Some(png) = &args.png {
-        let ext = png.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        let ext = png
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("")
+            .to_ascii_lowercase();
         if ext != "png" && ext != "svg" {
-            return Err(CliError::Input(format!("--png {}: the file must end in .png or .svg", png.display())));
+            return Err(CliError::arg(format!(
+                "--png {}: the file must end in .png or .svg",
+                png.display()
+            ))
+            .into());
         }
     }
     let ds = Dataset::load(&args.dataset)?;
@@ -72,7 +87,10 @@ pub fn units_per_mmhg(ds: &Dataset) -> f64 {
 
 /// Force (N) that one image represents.
 fn image_force_n(img: ndarray::ArrayView2<f32>, pitch_m: f64, upm: f64) -> f64 {
-    img.iter().map(|v| *v as f64).sum::<f64>() / upm * crate::sim::sensor::PA_PER_MMHG * pitch_m * pitch_m
+    img.iter().map(|v| *v as f64).sum::<f64>() / upm
+        * bedpose::sim::sensor::PA_PER_MMHG
+        * pitch_m
+        * pitch_m
 }
 
 /// The text summary of a dataset.
@@ -82,17 +100,37 @@ pub fn summary(ds: &Dataset) -> String {
     let mut s = String::new();
     let total: usize = ds.participants.iter().map(|p| p.n_frames()).sum();
     let _ = writeln!(s, "dataset {}", ds.root.display());
-    let _ = writeln!(s, "  generator {}; source {}; seed {}", m.generator, m.source, m.seed.map(|v| v.to_string()).unwrap_or_else(|| "-".into()));
-    let _ = writeln!(s, "  mat {}×{} taxels, pitch {} m, saturation {}", m.mat.rows, m.mat.cols, m.mat.pitch_m, m.mat.saturation);
-    let _ = writeln!(s, "  {} participants, {total} frames\n", m.participants.len());
+    let _ = writeln!(
+        s,
+        "  generator {}; source {}; seed {}",
+        m.generator,
+        m.source,
+        m.seed.map(|v| v.to_string()).unwrap_or_else(|| "-".into())
+    );
+    let _ = writeln!(
+        s,
+        "  mat {}×{} taxels, pitch {} m, saturation {}",
+        m.mat.rows, m.mat.cols, m.mat.pitch_m, m.mat.saturation
+    );
+    let _ = writeln!(
+        s,
+        "  {} participants, {total} frames\n",
+        m.participants.len()
+    );
     let _ = writeln!(s, "participants");
-    let _ = writeln!(s, "  {:>4} {:<6} {:<3} {:>8} {:>9} {:>7} {:>7} {:>7} {:>7}", "id", "role", "sex", "height_m", "weight_kg", "frames", "main", "leg_air", "leg_mat");
+    let _ = writeln!(
+        s,
+        "  {:>4} {:<6} {:<3} {:>8} {:>9} {:>7} {:>7} {:>7} {:>7}",
+        "id", "role", "sex", "height_m", "weight_kg", "frames", "main", "leg_air", "leg_mat"
+    );
     for info in &m.participants {
-        let Some(p) = ds.participant(info.id) else { continue };
+        let Some(p) = ds.participant(info.id) else {
+            continue;
+        };
         let cnt = |sub: Subset| p.subset.iter().filter(|v| **v == sub as u8).count();
         let role = match info.role {
-            crate::data::Role::Design => "design",
-            crate::data::Role::Cv => "cv",
+            bedpose::data::Role::Design => "design",
+            bedpose::data::Role::Cv => "cv",
         };
         let _ = writeln!(
             s,
@@ -130,15 +168,24 @@ pub fn summary(ds: &Dataset) -> String {
     // Pressure statistics and force balance.
     let upm = units_per_mmhg(ds);
     let sat = m.mat.saturation;
-    let _ = writeln!(s, "\npressure (sensor units) and force balance (image force / body weight, mean over frames)");
-    let _ = writeln!(s, "  {:>4} {:>7} {:>7} {:>9} {:>9} {:>11} {:>11}", "id", "mean", "max", "nonzero%", "at_sat%", "supine F/W", "seated F/W");
+    let _ = writeln!(
+        s,
+        "\npressure (sensor units) and force balance (image force / body weight, mean over frames)"
+    );
+    let _ = writeln!(
+        s,
+        "  {:>4} {:>7} {:>7} {:>9} {:>9} {:>11} {:>11}",
+        "id", "mean", "max", "nonzero%", "at_sat%", "supine F/W", "seated F/W"
+    );
     let mut all_sum = 0.0f64;
     let mut all_n = 0usize;
     let mut all_max = 0.0f32;
     let mut all_nz = 0usize;
     let mut all_sat = 0usize;
     for info in &m.participants {
-        let Some(p) = ds.participant(info.id) else { continue };
+        let Some(p) = ds.participant(info.id) else {
+            continue;
+        };
         let vals = p.pressure.iter();
         let (mut sum, mut mx, mut nz, mut at) = (0.0f64, 0.0f32, 0usize, 0usize);
         for v in vals {
@@ -158,7 +205,13 @@ pub fn summary(ds: &Dataset) -> String {
             ratio[k].0 += image_force_n(img, m.mat.pitch_m, upm) / w;
             ratio[k].1 += 1;
         }
-        let fmt = |r: (f64, usize)| if r.1 == 0 { "-".to_string() } else { format!("{:.3}", r.0 / r.1 as f64) };
+        let fmt = |r: (f64, usize)| {
+            if r.1 == 0 {
+                "-".to_string()
+            } else {
+                format!("{:.3}", r.0 / r.1 as f64)
+            }
+        };
         let _ = writeln!(
             s,
             "  {:>4} {:>7.2} {:>7.1} {:>9.2} {:>9.3} {:>11} {:>11}",
@@ -189,22 +242,45 @@ pub fn summary(ds: &Dataset) -> String {
     s
 }
 
-fn frame_view(ds: &Dataset, pid: u32, n: usize, png: Option<&std::path::Path>) -> Result<(), CliError> {
+fn frame_view(
+    ds: &Dataset,
+    pid: u32,
+    n: usize,
+    png: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
     let ids: Vec<String> = ds.participants.iter().map(|p| p.id.to_string()).collect();
-    let p = ds.participant(pid).ok_or_else(|| CliError::Input(format!("--frame {pid}:{n}: participant {pid} is not in the dataset (ids {})", ids.join(", "))))?;
+    let p = ds.participant(pid).ok_or_else(|| {
+        CliError::arg(format!(
+            "--frame {pid}:{n}: participant {pid} is not in the dataset (ids {})",
+            ids.join(", ")
+        ))
+    })?;
     if n >= p.n_frames() {
-        return Err(CliError::Input(format!("--frame {pid}:{n}: participant {pid} has {} frames (0–{})", p.n_frames(), p.n_frames().saturating_sub(1))));
+        return Err(CliError::arg(format!(
+            "--frame {pid}:{n}: participant {pid} has {} frames (0–{})",
+            p.n_frames(),
+            p.n_frames().saturating_sub(1)
+        ))
+        .into());
     }
     let m = &ds.manifest;
     let img = p.pressure.index_axis(Axis(0), n);
-    let post = Posture::from_code(p.posture[n]).map(|x| x.name()).unwrap_or("?");
-    let sub = Subset::from_code(p.subset[n]).map(|x| x.name()).unwrap_or("?");
+    let post = Posture::from_code(p.posture[n])
+        .map(|x| x.name())
+        .unwrap_or("?");
+    let sub = Subset::from_code(p.subset[n])
+        .map(|x| x.name())
+        .unwrap_or("?");
     let motion = m.motion_name(p.motion[n]);
     let weight = m.participant(pid).map(|i| i.weight_kg).unwrap_or(f64::NAN);
     let force = image_force_n(img, m.mat.pitch_m, units_per_mmhg(ds));
     use std::fmt::Write;
     let mut text = String::new();
-    let _ = writeln!(text, "participant {pid} frame {n}: {post}, bed {:.1}°, {motion}, subset {sub}", p.bed_angle_deg[n]);
+    let _ = writeln!(
+        text,
+        "participant {pid} frame {n}: {post}, bed {:.1}°, {motion}, subset {sub}",
+        p.bed_angle_deg[n]
+    );
     let _ = writeln!(
         text,
         "  pressure sum {:.1}, max {:.1}, {} taxels > 0; force {force:.1} N = {:.3} × body weight",
@@ -214,13 +290,33 @@ fn frame_view(ds: &Dataset, pid: u32, n: usize, png: Option<&std::path::Path>) -
         force / (weight * 9.81)
     );
     for (k, name) in MARKER_LABELS.iter().enumerate() {
-        let _ = writeln!(text, "  {name:<12} x {:>7.4}  y {:>7.4}  z {:>7.4}", p.markers[[n, k, 0]], p.markers[[n, k, 1]], p.markers[[n, k, 2]]);
+        let _ = writeln!(
+            text,
+            "  {name:<12} x {:>7.4}  y {:>7.4}  z {:>7.4}",
+            p.markers[[n, k, 0]],
+            p.markers[[n, k, 1]],
+            p.markers[[n, k, 2]]
+        );
     }
     if let Some(out) = png {
-        let pts: Vec<[f32; 3]> = (0..crate::data::N_MARKERS).map(|k| [p.markers[[n, k, 0]], p.markers[[n, k, 1]], p.markers[[n, k, 2]]]).collect();
-        let overlays = [Overlay { points_m: pts, color: plotters::style::RGBColor(0, 200, 0), kind: OverlayKind::Markers, label: Some("markers".into()) }];
+        let pts: Vec<[f32; 3]> = (0..bedpose::data::N_MARKERS)
+            .map(|k| {
+                [
+                    p.markers[[n, k, 0]],
+                    p.markers[[n, k, 1]],
+                    p.markers[[n, k, 2]],
+                ]
+            })
+            .collect();
+        let overlays = [Overlay {
+            points_m: pts,
+            color: plotters::style::RGBColor(0, 200, 0),
+            kind: OverlayKind::Markers,
+            label: Some("markers".into()),
+        }];
         let title = format!("p{pid} frame {n}: {post}, {motion}");
-        draw_pressure_map(out, img, &m.mat, &overlays, &title).map_err(CliError::Failed)?;
+        draw_pressure_map(out, img, &m.mat, &overlays, &title)
+            .map_err(|e| CliError::failed("drawing", e))?;
         let _ = writeln!(text, "wrote {}", out.display());
     }
     emit(&text);

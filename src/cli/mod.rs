@@ -1,21 +1,25 @@
-//! The command line (design.md "CLI"): one file per verb, each with its clap `Args` and `run`.
-//! Exit codes: 0 ok, 1 a run failed, 2 bad input.
+//! The command line: one file per verb, each with its clap `Args` and `run`. Exit codes: 0 ok,
+//! 1 a run failed, 2 bad input; [`exit_code`] decides by the types in the error's chain.
 
-pub mod simulate;
+pub mod bench;
+pub mod features;
 pub mod import_original;
 pub mod inspect;
-pub mod features;
-pub mod run;
 pub mod plan;
+pub mod predict;
 pub mod report;
 pub mod reproduce;
-pub mod bench;
-pub mod predict;
+pub mod run;
+pub mod simulate;
 
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "bedpose", version, about = "Reproducible benchmark harness for 3D human pose estimation from a bed's pressure image (Clever et al., IROS 2018)")]
+#[command(
+    name = "bedpose",
+    version,
+    about = "Reproducible benchmark harness for 3D human pose estimation from a bed's pressure image (Clever et al., IROS 2018)"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -45,34 +49,71 @@ pub enum Command {
     Predict(predict::Args),
 }
 
-/// An error that ends the program: bad input (exit 2) or a failed run (exit 1).
+/// Failures and bad arguments that the binary itself finds (the library's errors say for
+/// themselves whether they are bad input).
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
-    #[error("{0}")]
-    Input(String),
-    #[error("{0}")]
-    Failed(String),
+    /// A flag, an argument or an input file that cannot be used; exit 2.
+    #[error("{reason}")]
+    BadArgument { reason: String },
+    /// The user stopped the run; finished work is kept; exit 1.
+    #[error("interrupted: finished units are kept; run again to resume")]
+    Interrupted,
+    /// Some units failed (each is listed above); exit 1.
+    #[error("{failed} of {total} units failed")]
+    UnitsFailed { failed: usize, total: usize },
+    /// A step of the binary's own failed (writing an output, a child process); exit 1.
+    #[error("{what}: {reason}")]
+    Failed { what: String, reason: String },
 }
 
 impl CliError {
-    pub fn exit_code(&self) -> i32 {
-        match self {
-            Self::Input(_) => 2,
-            Self::Failed(_) => 1,
+    /// Bad input found by the binary (the message names the flag or file and the reason).
+    pub fn arg(reason: impl Into<String>) -> Self {
+        Self::BadArgument {
+            reason: reason.into(),
         }
+    }
+    /// A failed step of the binary's own.
+    pub fn failed(what: impl Into<String>, reason: impl std::fmt::Display) -> Self {
+        Self::Failed {
+            what: what.into(),
+            reason: reason.to_string(),
+        }
+    }
+    fn is_input(&self) -> bool {
+        matches!(self, Self::BadArgument { .. })
     }
 }
 
-impl From<crate::data::DataError> for CliError {
-    fn from(e: crate::data::DataError) -> Self {
-        match e {
-            crate::data::DataError::Io { .. } => CliError::Input(e.to_string()),
-            _ => CliError::Input(e.to_string()),
+/// 2 when any error in the chain is bad input, 1 otherwise (ripgrep's way: decide by type).
+pub fn exit_code(e: &anyhow::Error) -> i32 {
+    let input = e.chain().any(|c| {
+        macro_rules! input_if {
+            ($($t:ty),*) => { $( if let Some(x) = c.downcast_ref::<$t>() { return x.is_input(); } )* };
         }
+        input_if!(
+            CliError,
+            bedpose::spec::SpecError,
+            bedpose::data::DataError,
+            bedpose::data::import_original::ImportError,
+            bedpose::sim::SimError,
+            bedpose::results::StoreError,
+            bedpose::runner::RunnerError,
+            bedpose::report::ReportError,
+            bedpose::models::ModelError,
+            bedpose::models::convnet::PredictError
+        );
+        false
+    });
+    if input {
+        2
+    } else {
+        1
     }
 }
 
-pub fn dispatch(cli: Cli) -> Result<(), CliError> {
+pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(a),
         Command::ImportOriginal(a) => import_original::run(a),

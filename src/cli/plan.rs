@@ -1,9 +1,8 @@
 //! `bedpose plan <spec>…`: every unit (spec point × fold) with its hash and whether it is cached;
-//! nothing runs (issue 4). `--emit shell` prints one `bedpose run --unit <hash> <spec>` line per
+//! nothing runs. `--emit shell` prints one `bedpose run --unit <hash> <spec>` line per
 //! pending unit (for GNU parallel); `--emit slurm` an sbatch job-array script running them.
 
-use super::CliError;
-use crate::runner::plan::{emit_shell, emit_slurm, plan_specs, EmitContext};
+use bedpose::runner::plan::{emit_shell, emit_slurm, plan_specs, EmitContext};
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -31,8 +30,8 @@ pub struct Args {
     pub emit: Emit,
 }
 
-pub fn run(args: Args) -> Result<(), CliError> {
-    let units = plan_specs(&args.specs, &args.results).map_err(super::run::runner_error)?;
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let units = plan_specs(&args.specs, &args.results)?;
     let ctx = EmitContext::current(&args.results);
     let mut out = String::new();
     match args.emit {
@@ -51,20 +50,46 @@ pub fn run(args: Args) -> Result<(), CliError> {
             }
         }
         Emit::Table => {
-            let w = units.iter().map(|u| u.spec_name.len()).max().unwrap_or(4).max(4);
-            out.push_str(&format!("{:<16}  {:<7}  {:<w$}  {:<10}  point\n", "hash", "state", "spec", "fold"));
+            let w = units
+                .iter()
+                .map(|u| u.spec_name.len())
+                .max()
+                .unwrap_or(4)
+                .max(4);
+            out.push_str(&format!(
+                "{:<16}  {:<7}  {:<w$}  {:<10}  point\n",
+                "hash", "state", "spec", "fold"
+            ));
             for u in &units {
                 let state = if u.cached { "cached" } else { "pending" };
-                out.push_str(&format!("{:<16}  {:<7}  {:<w$}  {:<10}  {}\n", u.hash, state, u.spec_name, u.fold_id, u.point_label));
+                out.push_str(&format!(
+                    "{:<16}  {:<7}  {:<w$}  {:<10}  {}\n",
+                    u.hash, state, u.spec_name, u.fold_id, u.point_label
+                ));
             }
             let cached = units.iter().filter(|u| u.cached).count();
-            let mut stages: Vec<(&str, &str, bool)> = units.iter().filter_map(|u| u.stage.as_ref().map(|s| (s.spec.name.as_str(), s.hash.as_str(), s.cached))).collect();
+            let mut stages: Vec<(&str, &str, bool)> = units
+                .iter()
+                .filter_map(|u| {
+                    u.stage
+                        .as_ref()
+                        .map(|s| (s.spec.name.as_str(), s.hash.as_str(), s.cached))
+                })
+                .collect();
             stages.sort();
             stages.dedup();
             for (name, hash, cached) in stages {
-                out.push_str(&format!("stage {name} {hash}: {}\n", if cached { "cached" } else { "pending" }));
+                out.push_str(&format!(
+                    "stage {name} {hash}: {}\n",
+                    if cached { "cached" } else { "pending" }
+                ));
             }
-            out.push_str(&format!("{} units: {} cached, {} pending\n", units.len(), cached, units.len() - cached));
+            out.push_str(&format!(
+                "{} units: {} cached, {} pending\n",
+                units.len(),
+                cached,
+                units.len() - cached
+            ));
         }
     }
     print!("{out}");

@@ -1,9 +1,8 @@
 //! `bedpose report <spec or results folder>… --out <dir>`: the paper's tables and figures (or an
-//! ablation's) from stored fold results only; never trains (issue 7, issue 8; `report::build`).
+//! ablation's) from stored fold results only; never trains (`report::build`).
 //! Exit 2 when an input does not exist or nothing is stored for it.
 
-use super::CliError;
-use crate::report::build::{build, ReportOptions};
+use bedpose::report::build::{build, ReportOptions};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -22,20 +21,14 @@ pub struct Args {
     pub baseline: Option<String>,
 }
 
-pub fn run(args: Args) -> Result<(), CliError> {
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let collected = bedpose::runner::collect::collect(&args.inputs, &args.results)?;
     let opts = ReportOptions {
         inputs: args.inputs,
         out: args.out.clone(),
-        results_root: args.results,
         baseline: args.baseline,
     };
-    let summary = build(&opts).map_err(|e| {
-        if e.is_input() {
-            CliError::Input(e.to_string())
-        } else {
-            CliError::Failed(e.to_string())
-        }
-    })?;
+    let summary = build(&collected, &opts)?;
     for m in &summary.missing {
         eprintln!("warning: {m}");
     }
@@ -48,7 +41,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
     }
     println!(
         "report ({}) from {} fold(s): {} file(s) in {}",
-        if summary.ablation { "ablation" } else { "paper" },
+        if summary.ablation {
+            "ablation"
+        } else {
+            "paper"
+        },
         summary.n_folds,
         summary.files.len(),
         args.out.display()

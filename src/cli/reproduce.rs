@@ -39,29 +39,43 @@ pub fn profile_dir(experiments: &Path, profile: &str) -> PathBuf {
 }
 
 /// The profile's specs, sorted by file name so that the order is stable.
-pub fn profile_specs(dir: &Path) -> Result<Vec<PathBuf>, CliError> {
-    let entries = std::fs::read_dir(dir).map_err(|e| CliError::Input(format!("{}: cannot read the experiment folder: {e}", dir.display())))?;
+pub fn profile_specs(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| {
+        CliError::arg(format!(
+            "{}: cannot read the experiment folder: {e}",
+            dir.display()
+        ))
+    })?;
     let mut specs: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "toml"))
         .collect();
     specs.sort();
     if specs.is_empty() {
-        return Err(CliError::Input(format!("{}: no experiment specs (*.toml) here", dir.display())));
+        return Err(CliError::arg(format!(
+            "{}: no experiment specs (*.toml) here",
+            dir.display()
+        ))
+        .into());
     }
     Ok(specs)
 }
 
-fn verb(args: Vec<String>) -> Result<(), CliError> {
-    let cli = Cli::try_parse_from(args).map_err(|e| CliError::Failed(format!("internal: {e}")))?;
+fn verb(args: Vec<String>) -> anyhow::Result<()> {
+    let cli = Cli::try_parse_from(args).map_err(|e| CliError::failed("internal", e))?;
     super::dispatch(cli)
 }
 
-pub fn run(args: Args) -> Result<(), CliError> {
+pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
     let specs = profile_specs(&profile_dir(&args.experiments, &args.profile))?;
     let spec_args: Vec<String> = specs.iter().map(|p| p.display().to_string()).collect();
-    eprintln!("reproduce --profile {}: {} specs: {}", args.profile, specs.len(), spec_args.join(" "));
+    eprintln!(
+        "reproduce --profile {}: {} specs: {}",
+        args.profile,
+        specs.len(),
+        spec_args.join(" ")
+    );
     if args.profile == "full" {
         eprintln!(
             "note: the full profile is the paper's settings (300 epochs for each ConvNet and fold, \
@@ -73,7 +87,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
 
     let mut run_error = None;
     if !args.report_only {
-        let mut a = vec!["bedpose".to_string(), "run".into(), "--results".into(), args.results.display().to_string()];
+        let mut a = vec![
+            "bedpose".to_string(),
+            "run".into(),
+            "--results".into(),
+            args.results.display().to_string(),
+        ];
         if let Some(j) = args.jobs {
             a.push("--jobs".into());
             a.push(j.to_string());
@@ -87,11 +106,24 @@ pub fn run(args: Args) -> Result<(), CliError> {
     }
     let run_s = started.elapsed().as_secs_f64();
 
-    let mut a = vec!["bedpose".to_string(), "report".into(), "--results".into(), args.results.display().to_string(), "--out".into(), args.out.display().to_string()];
+    let mut a = vec![
+        "bedpose".to_string(),
+        "report".into(),
+        "--results".into(),
+        args.results.display().to_string(),
+        "--out".into(),
+        args.out.display().to_string(),
+    ];
     a.extend(spec_args);
     verb(a)?;
     let total_s = started.elapsed().as_secs_f64();
-    eprintln!("reproduce --profile {}: runs {:.0} s, total {:.0} s; report in {}", args.profile, run_s, total_s, args.out.display());
+    eprintln!(
+        "reproduce --profile {}: runs {:.0} s, total {:.0} s; report in {}",
+        args.profile,
+        run_s,
+        total_s,
+        args.out.display()
+    );
     match run_error {
         Some(e) => Err(e),
         None => Ok(()),

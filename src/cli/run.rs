@@ -1,11 +1,11 @@
-//! `bedpose run <spec>…`: run the units that are not cached yet (issue 4), folds in parallel
+//! `bedpose run <spec>…`: run the units that are not cached yet, folds in parallel
 //! (`--jobs`, default all cores), a bar per unit on a terminal and log lines otherwise. One
 //! unit's failure does not stop the others; the exit code is 1 when any unit failed or the run
 //! was interrupted (SIGINT; finished units are kept, the next run resumes), 2 on bad input.
 //! `--unit <hash>` runs exactly one unit into the shared results folder.
 
 use super::CliError;
-use crate::runner::{run_specs, RunOptions, RunnerError, UnitStatus};
+use bedpose::runner::{run_specs, RunOptions, UnitStatus};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -27,30 +27,41 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// Map a runner error to an exit code: bad input 2, anything else 1.
-pub fn runner_error(e: RunnerError) -> CliError {
-    if e.is_input() {
-        CliError::Input(e.to_string())
-    } else {
-        CliError::Failed(e.to_string())
-    }
-}
-
-pub fn run(args: Args) -> Result<(), CliError> {
-    let opts = RunOptions { jobs: args.jobs, results_root: args.results.clone(), only_unit: args.unit.clone(), quiet: args.quiet };
-    let summary = run_specs(&args.specs, &opts).map_err(runner_error)?;
-    let (done, cached, failed, stopped) = (summary.n_done(), summary.n_cached(), summary.n_failed(), summary.n_interrupted());
-    println!("{} units: {done} run, {cached} cached, {failed} failed, {stopped} interrupted", summary.outcomes.len());
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let opts = RunOptions {
+        jobs: args.jobs,
+        results_root: args.results.clone(),
+        only_unit: args.unit.clone(),
+        quiet: args.quiet,
+    };
+    let summary = run_specs(&args.specs, &opts)?;
+    let (done, cached, failed, stopped) = (
+        summary.n_done(),
+        summary.n_cached(),
+        summary.n_failed(),
+        summary.n_interrupted(),
+    );
+    println!(
+        "{} units: {done} run, {cached} cached, {failed} failed, {stopped} interrupted",
+        summary.outcomes.len()
+    );
     for o in &summary.outcomes {
         if let UnitStatus::Failed(e) = &o.status {
-            println!("failed: {} fold {} ({}): {e}", o.spec_name, o.fold_id, o.hash);
+            println!(
+                "failed: {} fold {} ({}): {e}",
+                o.spec_name, o.fold_id, o.hash
+            );
         }
     }
     if summary.all_ok() {
         Ok(())
     } else if summary.interrupted {
-        Err(CliError::Failed("interrupted: finished units are kept; run again to resume".into()))
+        Err(CliError::Interrupted.into())
     } else {
-        Err(CliError::Failed(format!("{failed} of {} units failed", summary.outcomes.len())))
+        Err(CliError::UnitsFailed {
+            failed,
+            total: summary.outcomes.len(),
+        }
+        .into())
     }
 }

@@ -1,7 +1,7 @@
 //! `Frames`: a contiguous selection of frames from one or more participants, the unit of data a
 //! model sees. Models never read files; the runner builds `Frames` for each fold.
 
-use super::{Dataset, N_MARKERS};
+use super::{DataError, Dataset, N_MARKERS};
 use ndarray::{s, Array1, Array3, Axis};
 
 #[derive(Clone, Debug, Default)]
@@ -34,8 +34,16 @@ pub struct FrameFilter {
 }
 
 impl FrameFilter {
-    pub const TRAIN: FrameFilter = FrameFilter { stride: 1, main: true, uncertainty_sets: false };
-    pub const TEST: FrameFilter = FrameFilter { stride: 1, main: true, uncertainty_sets: true };
+    pub const TRAIN: FrameFilter = FrameFilter {
+        stride: 1,
+        main: true,
+        uncertainty_sets: false,
+    };
+    pub const TEST: FrameFilter = FrameFilter {
+        stride: 1,
+        main: true,
+        uncertainty_sets: true,
+    };
 }
 
 impl Frames {
@@ -49,16 +57,21 @@ impl Frames {
     /// Gather the frames of `ids` (in that order) that pass `filter`. The stride applies within
     /// each participant and each subset kind separately, so that the small uncertainty sets keep
     /// every frame unless a stride is asked for them too.
-    pub fn gather(ds: &Dataset, ids: &[u32], filter: FrameFilter) -> Result<Frames, String> {
+    pub fn gather(ds: &Dataset, ids: &[u32], filter: FrameFilter) -> Result<Frames, DataError> {
         let mut picks: Vec<(usize, usize)> = Vec::new(); // (participant index, frame)
         for &id in ids {
-            let pi = ds.participants.iter().position(|p| p.id == id).ok_or_else(|| format!("participant {id} is not in the dataset"))?;
+            let pi = ds.participants.iter().position(|p| p.id == id).ok_or(
+                DataError::NoParticipant {
+                    id,
+                    path: ds.root.clone(),
+                },
+            )?;
             let p = &ds.participants[pi];
             let mut main_count = 0usize;
             for f in 0..p.n_frames() {
                 let sub = p.subset[f];
                 if sub == 0 && filter.main {
-                    if main_count % filter.stride.max(1) == 0 {
+                    if main_count.is_multiple_of(filter.stride.max(1)) {
                         picks.push((pi, f));
                     }
                     main_count += 1;
@@ -82,15 +95,23 @@ impl Frames {
         };
         for (i, &(pi, f)) in picks.iter().enumerate() {
             let p = &ds.participants[pi];
-            out.pressure.slice_mut(s![i, .., ..]).assign(&p.pressure.index_axis(Axis(0), f));
-            out.markers_m.slice_mut(s![i, .., ..]).assign(&p.markers.index_axis(Axis(0), f));
+            out.pressure
+                .slice_mut(s![i, .., ..])
+                .assign(&p.pressure.index_axis(Axis(0), f));
+            out.markers_m
+                .slice_mut(s![i, .., ..])
+                .assign(&p.markers.index_axis(Axis(0), f));
             out.bed_angle_deg[i] = p.bed_angle_deg[f];
             out.posture[i] = p.posture[f];
             out.motion[i] = p.motion[f];
             out.subset[i] = p.subset[f];
             out.participant[i] = p.id;
             out.frame_index[i] = f as u32;
-            out.height_m[i] = ds.manifest.participant(p.id).map(|x| x.height_m as f32).unwrap_or(0.0);
+            out.height_m[i] = ds
+                .manifest
+                .participant(p.id)
+                .map(|x| x.height_m as f32)
+                .unwrap_or(0.0);
         }
         Ok(out)
     }
@@ -129,17 +150,38 @@ mod tests {
         assert_eq!(all.participant[n5], 2);
         assert_eq!(all.frame_index[n5 + 3], 3);
         let p5 = ds.participant(5).unwrap();
-        assert_eq!(all.pressure.index_axis(Axis(0), 7), p5.pressure.index_axis(Axis(0), 7));
-        assert!((all.height_m[0] as f64 - ds.manifest.participant(5).unwrap().height_m).abs() < 1e-6);
+        assert_eq!(
+            all.pressure.index_axis(Axis(0), 7),
+            p5.pressure.index_axis(Axis(0), 7)
+        );
+        assert!(
+            (all.height_m[0] as f64 - ds.manifest.participant(5).unwrap().height_m).abs() < 1e-6
+        );
         let train = Frames::gather(&ds, &ids, FrameFilter::TRAIN).unwrap();
         assert!(train.subset.iter().all(|s| *s == 0));
         assert!(train.len() < all.len());
-        let half = Frames::gather(&ds, &ids, FrameFilter { stride: 2, ..FrameFilter::TRAIN }).unwrap();
-        assert!(half.len() < train.len() && 2 * half.len() + 2 * 5 >= train.len(), "{} of {}", half.len(), train.len());
+        let half = Frames::gather(
+            &ds,
+            &ids,
+            FrameFilter {
+                stride: 2,
+                ..FrameFilter::TRAIN
+            },
+        )
+        .unwrap();
+        assert!(
+            half.len() < train.len() && 2 * half.len() + 2 * 5 >= train.len(),
+            "{} of {}",
+            half.len(),
+            train.len()
+        );
         // The main set comes first in each file, so the kept main frames have even indices.
         assert!(half.frame_index.iter().all(|f| f % 2 == 0));
         let sel = all.select(&[3, 0]);
         assert_eq!(sel.frame_index.to_vec(), vec![3, 0]);
-        assert!(Frames::gather(&ds, &[99], FrameFilter::TEST).unwrap_err().contains("99"));
+        assert!(Frames::gather(&ds, &[99], FrameFilter::TEST)
+            .unwrap_err()
+            .to_string()
+            .contains("99"));
     }
 }

@@ -1,6 +1,7 @@
 //! `manifest.toml`: what made a dataset, its mat, its motions and its participants.
 
 use super::{DataError, MatGeometry};
+use crate::core::ParamError;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -61,29 +62,50 @@ impl Manifest {
     pub fn read(dir: &Path) -> Result<Self, DataError> {
         let path = dir.join("manifest.toml");
         if !path.exists() {
-            return Err(DataError::NotADataset { path: dir.to_path_buf() });
+            return Err(DataError::NotADataset {
+                path: dir.to_path_buf(),
+            });
         }
-        let text = std::fs::read_to_string(&path).map_err(|source| DataError::Io { path: path.clone(), source })?;
-        let m: Manifest = toml::from_str(&text).map_err(|e| DataError::Manifest { path: path.clone(), msg: e.to_string() })?;
-        m.validate().map_err(|msg| DataError::Manifest { path, msg })?;
+        let text = std::fs::read_to_string(&path).map_err(|source| DataError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let m: Manifest = toml::from_str(&text).map_err(|e| DataError::Manifest {
+            path: path.clone(),
+            msg: e.to_string(),
+        })?;
+        m.validate().map_err(|e| DataError::Manifest {
+            path,
+            msg: e.to_string(),
+        })?;
         Ok(m)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    /// Check the manifest; the error names the key (`mat.rows`, `participants.9.weight_kg`).
+    pub fn validate(&self) -> Result<(), ParamError> {
         if self.format_version != FORMAT_VERSION {
-            return Err(format!("format_version {} is not supported (expected {})", self.format_version, FORMAT_VERSION));
+            return Err(ParamError::new(
+                "format_version",
+                format!(
+                    "{} is not supported (expected {})",
+                    self.format_version, FORMAT_VERSION
+                ),
+            ));
         }
-        self.mat.validate().map_err(|e| format!("[mat] {e}"))?;
+        self.mat
+            .validate()
+            .map_err(|e| ParamError::new(format!("mat.{}", e.key), e.reason))?;
         let mut seen = std::collections::BTreeSet::new();
         for p in &self.participants {
+            let key = |k: &str| format!("participants.{}.{k}", p.id);
             if !seen.insert(p.id) {
-                return Err(format!("participant {} listed twice", p.id));
+                return Err(ParamError::new(key("id"), "listed twice"));
             }
             if !(p.height_m.is_finite() && p.height_m > 0.0) {
-                return Err(format!("participant {}: height_m must be positive", p.id));
+                return Err(ParamError::new(key("height_m"), "must be positive"));
             }
             if !(p.weight_kg.is_finite() && p.weight_kg > 0.0) {
-                return Err(format!("participant {}: weight_kg must be positive", p.id));
+                return Err(ParamError::new(key("weight_kg"), "must be positive"));
             }
         }
         Ok(())
@@ -93,10 +115,18 @@ impl Manifest {
         self.participants.iter().find(|p| p.id == id)
     }
     pub fn ids_with_role(&self, role: Role) -> Vec<u32> {
-        self.participants.iter().filter(|p| p.role == role).map(|p| p.id).collect()
+        self.participants
+            .iter()
+            .filter(|p| p.role == role)
+            .map(|p| p.id)
+            .collect()
     }
     pub fn motion_name(&self, id: u8) -> &str {
-        self.motions.iter().find(|m| m.id == id).map(|m| m.name.as_str()).unwrap_or("unknown")
+        self.motions
+            .iter()
+            .find(|m| m.id == id)
+            .map(|m| m.name.as_str())
+            .unwrap_or("unknown")
     }
     /// Content hash of the dataset: sha256 of the canonical manifest (which holds each file's sha256).
     pub fn content_hash(&self) -> String {
@@ -112,7 +142,15 @@ mod tests {
 
     #[test]
     fn validation_names_the_problem() {
-        let info = |id| ParticipantInfo { id, role: Role::Design, sex: "M".into(), height_m: 1.7, weight_kg: 70.0, frames: 1, sha256: String::new() };
+        let info = |id| ParticipantInfo {
+            id,
+            role: Role::Design,
+            sex: "M".into(),
+            height_m: 1.7,
+            weight_kg: 70.0,
+            frames: 1,
+            sha256: String::new(),
+        };
         let mut m = Manifest {
             format_version: FORMAT_VERSION,
             generator: "t".into(),
@@ -130,15 +168,23 @@ mod tests {
         m.participants[1].sha256 = "x".into();
         assert_ne!(h, m.content_hash());
         m.participants[1].id = 2;
-        assert!(m.validate().unwrap_err().contains("listed twice"));
+        assert!(m
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("listed twice"));
         m.participants[1].id = 3;
         m.participants[1].weight_kg = -1.0;
-        assert!(m.validate().unwrap_err().contains("weight_kg"));
+        assert!(m.validate().unwrap_err().to_string().contains("weight_kg"));
         m.participants[1].weight_kg = 70.0;
         m.format_version = 9;
-        assert!(m.validate().unwrap_err().contains("format_version"));
+        assert!(m
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("format_version"));
         m.format_version = FORMAT_VERSION;
         m.mat.rows = 0;
-        assert!(m.validate().unwrap_err().contains("[mat]"));
+        assert!(m.validate().unwrap_err().to_string().contains("`mat."));
     }
 }

@@ -1,17 +1,18 @@
-//! Dataset format (design.md "Dataset format"): a folder with `manifest.toml` and one
+//! Dataset format (docs/data-format.md "Dataset format"): a folder with `manifest.toml` and one
 //! `p<ID>.npz` per participant. Coordinates are metres in the original dataset's padded mat
-//! frame (original-method.md §2.2): unpadded taxel (r, c) has its centre at
+//! frame (docs/original-code.md §2.2): unpadded taxel (r, c) has its centre at
 //! x = (c + pad)·d, y = (rows + pad − 1 − r)·d, z = height above the flat mat.
 
-pub mod manifest;
-pub mod npz;
 pub mod frames;
 pub mod import_original;
+pub mod manifest;
+pub mod npz;
 
 pub use frames::{FrameFilter, Frames};
 pub use manifest::{Manifest, MotionInfo, ParticipantInfo, Role};
 pub use npz::{Dataset, ParticipantData};
 
+use crate::core::ParamError;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -34,7 +35,7 @@ pub const MARKER_LABELS: [&str; N_MARKERS] = [
     "Right Ankle",
     "Left Ankle",
 ];
-/// Marker pairs swapped by a left–right flip (original-method.md §3.4).
+/// Marker pairs swapped by a left–right flip (docs/original-code.md §3.4).
 pub const FLIP_PAIRS: [(usize, usize); 4] = [(2, 3), (4, 5), (6, 7), (8, 9)];
 
 /// Posture codes stored in the `posture` array.
@@ -57,6 +58,11 @@ impl Posture {
             Self::Supine => "supine",
             Self::Seated => "seated",
         }
+    }
+    pub fn from_name(s: &str) -> Option<Self> {
+        [Self::Supine, Self::Seated]
+            .into_iter()
+            .find(|p| p.name() == s)
     }
 }
 
@@ -87,9 +93,14 @@ impl Subset {
             Self::LegMat => "leg_mat",
         }
     }
+    pub fn from_name(s: &str) -> Option<Self> {
+        [Self::Main, Self::LegAir, Self::LegMat]
+            .into_iter()
+            .find(|x| x.name() == s)
+    }
 }
 
-/// Geometry of the pressure mat and of the two-plane bed (simulator.md "Frame and bed").
+/// Geometry of the pressure mat and of the two-plane bed (docs/simulator.md "Frame and bed").
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MatGeometry {
@@ -110,7 +121,14 @@ pub struct MatGeometry {
 impl MatGeometry {
     /// The 64×27 Boditrak mat of the paper.
     pub fn paper() -> Self {
-        Self { rows: 64, cols: 27, pitch_m: 0.0286, pad: 10, head_rest_rows: 25, saturation: 100.0 }
+        Self {
+            rows: 64,
+            cols: 27,
+            pitch_m: 0.0286,
+            pad: 10,
+            head_rest_rows: 25,
+            saturation: 100.0,
+        }
     }
     pub fn padded_rows(&self) -> usize {
         self.rows + 2 * self.pad
@@ -142,18 +160,35 @@ impl MatGeometry {
     pub fn hinge_y_m(&self) -> f64 {
         self.row_to_y(self.head_rest_rows as f64 - 0.5)
     }
-    pub fn validate(&self) -> Result<(), String> {
+    /// Check the geometry; the error's key is relative to the `[mat]` table.
+    pub fn validate(&self) -> Result<(), ParamError> {
         if self.rows == 0 || self.cols == 0 {
-            return Err(format!("mat must have at least one row and column (got {}×{})", self.rows, self.cols));
+            let key = if self.rows == 0 { "rows" } else { "cols" };
+            return Err(ParamError::new(
+                key,
+                format!(
+                    "the mat must have at least one row and column (got {}×{})",
+                    self.rows, self.cols
+                ),
+            ));
         }
         if !(self.pitch_m.is_finite() && self.pitch_m > 0.0) {
-            return Err(format!("pitch_m must be positive (got {})", self.pitch_m));
+            return Err(ParamError::new(
+                "pitch_m",
+                format!("must be positive (got {})", self.pitch_m),
+            ));
         }
         if self.head_rest_rows > self.rows {
-            return Err(format!("head_rest_rows {} exceeds rows {}", self.head_rest_rows, self.rows));
+            return Err(ParamError::new(
+                "head_rest_rows",
+                format!("{} exceeds rows {}", self.head_rest_rows, self.rows),
+            ));
         }
         if !(self.saturation.is_finite() && self.saturation > 0.0) {
-            return Err(format!("saturation must be positive (got {})", self.saturation));
+            return Err(ParamError::new(
+                "saturation",
+                format!("must be positive (got {})", self.saturation),
+            ));
         }
         Ok(())
     }
@@ -163,15 +198,43 @@ impl MatGeometry {
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: not a dataset folder (no manifest.toml)")]
     NotADataset { path: PathBuf },
     #[error("{path}: {msg}")]
     Manifest { path: PathBuf, msg: String },
     #[error("{path}: array `{array}`: {msg}")]
-    Array { path: PathBuf, array: String, msg: String },
+    Array {
+        path: PathBuf,
+        array: String,
+        msg: String,
+    },
     #[error("{path}: holds a dataset already (use --force to overwrite)")]
     Exists { path: PathBuf },
-    #[error("{0}")]
-    Other(String),
+    #[error("{path}: folder exists and is not empty (and is not a dataset)")]
+    NotEmpty { path: PathBuf },
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: cannot encode: {msg}")]
+    Encode { path: PathBuf, msg: String },
+    #[error("{path}: participant {id} is not in the dataset")]
+    NoParticipant { id: u32, path: PathBuf },
+    #[error("participant {id} has data but no manifest row")]
+    NoManifestRow { id: u32 },
+}
+
+impl DataError {
+    /// Bad input (a missing, malformed or unexpected dataset) rather than a failed write.
+    pub fn is_input(&self) -> bool {
+        !matches!(
+            self,
+            Self::Write { .. } | Self::Encode { .. } | Self::NoManifestRow { .. }
+        )
+    }
 }

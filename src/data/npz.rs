@@ -7,7 +7,7 @@ use ndarray_npy::{NpzReader, NpzWriter};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-/// All frames of one participant (design.md "Dataset format").
+/// All frames of one participant (docs/data-format.md "Dataset format").
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParticipantData {
     pub id: u32,
@@ -62,31 +62,63 @@ impl Dataset {
                 return Err(DataError::Array {
                     path,
                     array: "pressure".into(),
-                    msg: format!("{} frames, but the manifest says {}", p.n_frames(), info.frames),
+                    msg: format!(
+                        "{} frames, but the manifest says {}",
+                        p.n_frames(),
+                        info.frames
+                    ),
                 });
             }
             participants.push(p);
         }
         participants.sort_by_key(|p| p.id);
-        Ok(Self { root: dir.to_path_buf(), manifest, participants })
+        Ok(Self {
+            root: dir.to_path_buf(),
+            manifest,
+            participants,
+        })
     }
 
     /// Write a dataset folder atomically: everything goes to a temporary sibling folder that is
     /// renamed into place at the end, so an interrupted write leaves no half dataset.
     /// Fills in the per-file sha256 and frame counts of the manifest.
-    pub fn write(dir: &Path, manifest: &Manifest, participants: &[ParticipantData], force: bool) -> Result<Manifest, DataError> {
+    pub fn write(
+        dir: &Path,
+        manifest: &Manifest,
+        participants: &[ParticipantData],
+        force: bool,
+    ) -> Result<Manifest, DataError> {
         if dir.join("manifest.toml").exists() && !force {
-            return Err(DataError::Exists { path: dir.to_path_buf() });
+            return Err(DataError::Exists {
+                path: dir.to_path_buf(),
+            });
         }
-        if dir.exists() && !dir.join("manifest.toml").exists() && dir.read_dir().map(|mut d| d.next().is_some()).unwrap_or(false) {
-            return Err(DataError::Other(format!("{}: folder exists and is not empty (and is not a dataset)", dir.display())));
+        if dir.exists()
+            && !dir.join("manifest.toml").exists()
+            && dir
+                .read_dir()
+                .map(|mut d| d.next().is_some())
+                .unwrap_or(false)
+        {
+            return Err(DataError::NotEmpty {
+                path: dir.to_path_buf(),
+            });
         }
-        let parent = dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(|source| DataError::Io { path: parent.to_path_buf(), source })?;
+        let parent = dir
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent).map_err(|source| DataError::Write {
+            path: parent.to_path_buf(),
+            source,
+        })?;
         let tmp = tempfile::Builder::new()
             .prefix(".bedpose-dataset-")
             .tempdir_in(parent)
-            .map_err(|source| DataError::Io { path: parent.to_path_buf(), source })?;
+            .map_err(|source| DataError::Write {
+                path: parent.to_path_buf(),
+                source,
+            })?;
         let mut manifest = manifest.clone();
         manifest.format_version = FORMAT_VERSION;
         // Compress the participants' files in parallel (each file depends only on its data, and
@@ -97,7 +129,10 @@ impl Dataset {
             .map(|p| {
                 let path = tmp.path().join(ParticipantData::file_name(p.id));
                 write_participant(&path, p)?;
-                let bytes = std::fs::read(&path).map_err(|source| DataError::Io { path: path.clone(), source })?;
+                let bytes = std::fs::read(&path).map_err(|source| DataError::Write {
+                    path: path.clone(),
+                    source,
+                })?;
                 use sha2::{Digest, Sha256};
                 Ok(hex::encode(Sha256::digest(&bytes)))
             })
@@ -108,36 +143,65 @@ impl Dataset {
                 .participants
                 .iter_mut()
                 .find(|i| i.id == p.id)
-                .ok_or_else(|| DataError::Other(format!("participant {} has data but no manifest row", p.id)))?;
+                .ok_or(DataError::NoManifestRow { id: p.id })?;
             info.sha256 = sha;
             info.frames = p.n_frames();
         }
-        manifest.validate().map_err(|msg| DataError::Manifest { path: dir.join("manifest.toml"), msg })?;
-        let text = toml::to_string(&manifest).map_err(|e| DataError::Other(e.to_string()))?;
+        manifest.validate().map_err(|e| DataError::Manifest {
+            path: dir.join("manifest.toml"),
+            msg: e.to_string(),
+        })?;
+        let text = toml::to_string(&manifest).map_err(|e| DataError::Encode {
+            path: dir.join("manifest.toml"),
+            msg: e.to_string(),
+        })?;
         let mpath = tmp.path().join("manifest.toml");
-        std::fs::write(&mpath, text).map_err(|source| DataError::Io { path: mpath, source })?;
+        std::fs::write(&mpath, text).map_err(|source| DataError::Write {
+            path: mpath,
+            source,
+        })?;
         let tmp_path = tmp.keep();
         if dir.exists() {
-            std::fs::remove_dir_all(dir).map_err(|source| DataError::Io { path: dir.to_path_buf(), source })?;
+            std::fs::remove_dir_all(dir).map_err(|source| DataError::Write {
+                path: dir.to_path_buf(),
+                source,
+            })?;
         }
-        std::fs::rename(&tmp_path, dir).map_err(|source| DataError::Io { path: dir.to_path_buf(), source })?;
+        std::fs::rename(&tmp_path, dir).map_err(|source| DataError::Write {
+            path: dir.to_path_buf(),
+            source,
+        })?;
         Ok(manifest)
     }
 }
 
 /// Write one participant's arrays (deflate-compressed, fixed zip timestamps: same data, same bytes).
 pub fn write_participant(path: &Path, p: &ParticipantData) -> Result<(), DataError> {
-    let file = File::create(path).map_err(|source| DataError::Io { path: path.to_path_buf(), source })?;
-    let err = |array: &str, e: ndarray_npy::WriteNpzError| DataError::Array { path: path.to_path_buf(), array: array.into(), msg: e.to_string() };
+    let file = File::create(path).map_err(|source| DataError::Write {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let err = |array: &str, e: ndarray_npy::WriteNpzError| DataError::Array {
+        path: path.to_path_buf(),
+        array: array.into(),
+        msg: e.to_string(),
+    };
     let mut w = NpzWriter::new_compressed(std::io::BufWriter::new(file));
-    w.add_array("pressure", &p.pressure).map_err(|e| err("pressure", e))?;
-    w.add_array("markers", &p.markers).map_err(|e| err("markers", e))?;
-    w.add_array("bed_angle_deg", &p.bed_angle_deg).map_err(|e| err("bed_angle_deg", e))?;
-    w.add_array("posture", &p.posture).map_err(|e| err("posture", e))?;
-    w.add_array("motion", &p.motion).map_err(|e| err("motion", e))?;
-    w.add_array("subset", &p.subset).map_err(|e| err("subset", e))?;
+    w.add_array("pressure", &p.pressure)
+        .map_err(|e| err("pressure", e))?;
+    w.add_array("markers", &p.markers)
+        .map_err(|e| err("markers", e))?;
+    w.add_array("bed_angle_deg", &p.bed_angle_deg)
+        .map_err(|e| err("bed_angle_deg", e))?;
+    w.add_array("posture", &p.posture)
+        .map_err(|e| err("posture", e))?;
+    w.add_array("motion", &p.motion)
+        .map_err(|e| err("motion", e))?;
+    w.add_array("subset", &p.subset)
+        .map_err(|e| err("subset", e))?;
     if let Some(j) = &p.joints_true {
-        w.add_array("joints_true", j).map_err(|e| err("joints_true", e))?;
+        w.add_array("joints_true", j)
+            .map_err(|e| err("joints_true", e))?;
     }
     if let Some(c) = &p.contact {
         w.add_array("contact", c).map_err(|e| err("contact", e))?;
@@ -147,9 +211,21 @@ pub fn write_participant(path: &Path, p: &ParticipantData) -> Result<(), DataErr
 }
 
 /// Read and check one participant file against the manifest's mat and motions.
-pub fn read_participant(path: &Path, id: u32, mat: &MatGeometry, manifest: &Manifest) -> Result<ParticipantData, DataError> {
-    let file = File::open(path).map_err(|source| DataError::Io { path: path.to_path_buf(), source })?;
-    let bad = |array: &str, msg: String| DataError::Array { path: path.to_path_buf(), array: array.into(), msg };
+pub fn read_participant(
+    path: &Path,
+    id: u32,
+    mat: &MatGeometry,
+    manifest: &Manifest,
+) -> Result<ParticipantData, DataError> {
+    let file = File::open(path).map_err(|source| DataError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let bad = |array: &str, msg: String| DataError::Array {
+        path: path.to_path_buf(),
+        array: array.into(),
+        msg,
+    };
     let mut npz = NpzReader::new(std::io::BufReader::new(file))
         .map_err(|e| bad("(zip)", format!("not a readable npz file: {e}")))?;
     let names = npz.names().map_err(|e| bad("(zip)", e.to_string()))?;
@@ -168,52 +244,126 @@ pub fn read_participant(path: &Path, id: u32, mat: &MatGeometry, manifest: &Mani
     let posture: Array1<u8> = get!("posture", u8, ndarray::Ix1);
     let motion: Array1<u8> = get!("motion", u8, ndarray::Ix1);
     let subset: Array1<u8> = get!("subset", u8, ndarray::Ix1);
-    let joints_true: Option<Array3<f32>> =
-        if names.iter().any(|n| n == "joints_true") { Some(get!("joints_true", f32, ndarray::Ix3)) } else { None };
-    let contact: Option<Array2<u8>> =
-        if names.iter().any(|n| n == "contact") { Some(get!("contact", u8, ndarray::Ix2)) } else { None };
+    let joints_true: Option<Array3<f32>> = if names.iter().any(|n| n == "joints_true") {
+        Some(get!("joints_true", f32, ndarray::Ix3))
+    } else {
+        None
+    };
+    let contact: Option<Array2<u8>> = if names.iter().any(|n| n == "contact") {
+        Some(get!("contact", u8, ndarray::Ix2))
+    } else {
+        None
+    };
 
     let n = pressure.shape()[0];
     if pressure.shape()[1..] != [mat.rows, mat.cols] {
-        return Err(bad("pressure", format!("shape {:?}, expected N×{}×{}", pressure.shape(), mat.rows, mat.cols)));
+        return Err(bad(
+            "pressure",
+            format!(
+                "shape {:?}, expected N×{}×{}",
+                pressure.shape(),
+                mat.rows,
+                mat.cols
+            ),
+        ));
     }
     if markers.shape() != [n, N_MARKERS, 3] {
-        return Err(bad("markers", format!("shape {:?}, expected {}×{}×3", markers.shape(), n, N_MARKERS)));
+        return Err(bad(
+            "markers",
+            format!(
+                "shape {:?}, expected {}×{}×3",
+                markers.shape(),
+                n,
+                N_MARKERS
+            ),
+        ));
     }
-    for (name, len) in [("bed_angle_deg", bed_angle_deg.len()), ("posture", posture.len()), ("motion", motion.len()), ("subset", subset.len())] {
+    for (name, len) in [
+        ("bed_angle_deg", bed_angle_deg.len()),
+        ("posture", posture.len()),
+        ("motion", motion.len()),
+        ("subset", subset.len()),
+    ] {
         if len != n {
-            return Err(bad(name, format!("length {len}, expected {n} (one per frame)")));
+            return Err(bad(
+                name,
+                format!("length {len}, expected {n} (one per frame)"),
+            ));
         }
     }
     if let Some(j) = &joints_true {
         if j.shape()[0] != n || j.shape()[2] != 3 {
-            return Err(bad("joints_true", format!("shape {:?}, expected {n}×J×3", j.shape())));
+            return Err(bad(
+                "joints_true",
+                format!("shape {:?}, expected {n}×J×3", j.shape()),
+            ));
         }
     }
     if let Some(c) = &contact {
         if c.shape()[0] != n {
-            return Err(bad("contact", format!("shape {:?}, expected {n}×S", c.shape())));
+            return Err(bad(
+                "contact",
+                format!("shape {:?}, expected {n}×S", c.shape()),
+            ));
         }
     }
-    if let Some((i, v)) = pressure.iter().enumerate().find(|(_, v)| !v.is_finite() || **v < 0.0 || **v > mat.saturation) {
-        return Err(bad("pressure", format!("value {v} at flat index {i} is outside [0, {}]", mat.saturation)));
+    if let Some((i, v)) = pressure
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite() || **v < 0.0 || **v > mat.saturation)
+    {
+        return Err(bad(
+            "pressure",
+            format!(
+                "value {v} at flat index {i} is outside [0, {}]",
+                mat.saturation
+            ),
+        ));
     }
     if let Some(v) = markers.iter().find(|v| !v.is_finite() || v.abs() > 10.0) {
-        return Err(bad("markers", format!("value {v} is not a plausible position in metres")));
+        return Err(bad(
+            "markers",
+            format!("value {v} is not a plausible position in metres"),
+        ));
     }
-    if let Some(v) = bed_angle_deg.iter().find(|v| !v.is_finite() || **v < -5.0 || **v > 90.0) {
-        return Err(bad("bed_angle_deg", format!("angle {v} is outside [-5, 90] degrees")));
+    if let Some(v) = bed_angle_deg
+        .iter()
+        .find(|v| !v.is_finite() || **v < -5.0 || **v > 90.0)
+    {
+        return Err(bad(
+            "bed_angle_deg",
+            format!("angle {v} is outside [-5, 90] degrees"),
+        ));
     }
     if let Some(v) = posture.iter().find(|v| Posture::from_code(**v).is_none()) {
-        return Err(bad("posture", format!("code {v} is not 0 (supine) or 1 (seated)")));
+        return Err(bad(
+            "posture",
+            format!("code {v} is not 0 (supine) or 1 (seated)"),
+        ));
     }
     if let Some(v) = subset.iter().find(|v| Subset::from_code(**v).is_none()) {
         return Err(bad("subset", format!("code {v} is not 0, 1 or 2")));
     }
-    if let Some(v) = motion.iter().find(|v| !manifest.motions.iter().any(|m| m.id == **v)) {
-        return Err(bad("motion", format!("motion id {v} is not named in the manifest")));
+    if let Some(v) = motion
+        .iter()
+        .find(|v| !manifest.motions.iter().any(|m| m.id == **v))
+    {
+        return Err(bad(
+            "motion",
+            format!("motion id {v} is not named in the manifest"),
+        ));
     }
-    Ok(ParticipantData { id, pressure, markers, bed_angle_deg, posture, motion, subset, joints_true, contact })
+    Ok(ParticipantData {
+        id,
+        pressure,
+        markers,
+        bed_angle_deg,
+        posture,
+        motion,
+        subset,
+        joints_true,
+        contact,
+    })
 }
 
 #[cfg(test)]
@@ -229,8 +379,25 @@ mod tests {
             source: String::new(),
             seed: Some(1),
             mat: MatGeometry::paper(),
-            motions: vec![MotionInfo { id: 0, name: "a".into() }, MotionInfo { id: 3, name: "b".into() }],
-            participants: vec![ParticipantInfo { id: 9, role: Role::Cv, sex: "F".into(), height_m: 1.6, weight_kg: 55.0, frames: n_frames, sha256: String::new() }],
+            motions: vec![
+                MotionInfo {
+                    id: 0,
+                    name: "a".into(),
+                },
+                MotionInfo {
+                    id: 3,
+                    name: "b".into(),
+                },
+            ],
+            participants: vec![ParticipantInfo {
+                id: 9,
+                role: Role::Cv,
+                sex: "F".into(),
+                height_m: 1.6,
+                weight_kg: 55.0,
+                frames: n_frames,
+                sha256: String::new(),
+            }],
             params: toml::Table::new(),
         }
     }
@@ -238,7 +405,9 @@ mod tests {
     fn data(n: usize) -> ParticipantData {
         ParticipantData {
             id: 9,
-            pressure: Array::from_shape_fn((n, 64, 27), |(f, r, c)| ((f * 7 + r * 3 + c) % 101) as f32),
+            pressure: Array::from_shape_fn((n, 64, 27), |(f, r, c)| {
+                ((f * 7 + r * 3 + c) % 101) as f32
+            }),
             markers: Array::from_shape_fn((n, 10, 3), |(f, m, k)| 0.1 * (f + m + k) as f32),
             bed_angle_deg: Array::from_shape_fn(n, |f| if f % 2 == 0 { 0.0 } else { 60.0 }),
             posture: Array::from_shape_fn(n, |f| (f % 2) as u8),
@@ -260,7 +429,10 @@ mod tests {
         assert_eq!(ds.manifest, m);
         // Same data, same bytes.
         let a = std::fs::read(out.join("p9.npz")).unwrap();
-        assert!(matches!(Dataset::write(&out, &manifest(4), &[data(4)], false), Err(DataError::Exists { .. })));
+        assert!(matches!(
+            Dataset::write(&out, &manifest(4), &[data(4)], false),
+            Err(DataError::Exists { .. })
+        ));
         Dataset::write(&out, &manifest(4), &[data(4)], true).unwrap();
         assert_eq!(a, std::fs::read(out.join("p9.npz")).unwrap());
         // Nothing but the dataset is left in the parent.
@@ -274,7 +446,10 @@ mod tests {
         let m = manifest(p.n_frames());
         let e = read_participant(&path, 9, &m.mat, &m).unwrap_err();
         let text = e.to_string();
-        assert!(text.contains("p9.npz") && text.contains(&format!("`{array}`")) && text.contains(what), "{text}");
+        assert!(
+            text.contains("p9.npz") && text.contains(&format!("`{array}`")) && text.contains(what),
+            "{text}"
+        );
     }
 
     #[test]
@@ -313,22 +488,32 @@ mod tests {
         let p = data(2);
         {
             let mut w = NpzWriter::new(File::create(&path).unwrap());
-            w.add_array("pressure", &p.pressure.mapv(|v| v as f64)).unwrap();
+            w.add_array("pressure", &p.pressure.mapv(|v| v as f64))
+                .unwrap();
             w.add_array("markers", &p.markers).unwrap();
             w.finish().unwrap();
         }
         let m = manifest(2);
-        let e = read_participant(&path, 9, &m.mat, &m).unwrap_err().to_string();
-        assert!(e.contains("p9.npz") && e.contains("`pressure`") && e.contains("dtype"), "{e}");
+        let e = read_participant(&path, 9, &m.mat, &m)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("p9.npz") && e.contains("`pressure`") && e.contains("dtype"),
+            "{e}"
+        );
         {
             let mut w = NpzWriter::new(File::create(&path).unwrap());
             w.add_array("pressure", &p.pressure).unwrap();
             w.finish().unwrap();
         }
-        let e = read_participant(&path, 9, &m.mat, &m).unwrap_err().to_string();
+        let e = read_participant(&path, 9, &m.mat, &m)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("`markers`") && e.contains("missing"), "{e}");
         std::fs::write(&path, b"garbage").unwrap();
-        let e = read_participant(&path, 9, &m.mat, &m).unwrap_err().to_string();
+        let e = read_participant(&path, 9, &m.mat, &m)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("p9.npz") && e.contains("npz"), "{e}");
     }
 
@@ -337,21 +522,24 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("ds");
         Dataset::write(&out, &manifest(4), &[data(4)], false).unwrap();
-        let text = std::fs::read_to_string(out.join("manifest.toml")).unwrap().replace("frames = 4", "frames = 5");
+        let text = std::fs::read_to_string(out.join("manifest.toml"))
+            .unwrap()
+            .replace("frames = 4", "frames = 5");
         std::fs::write(out.join("manifest.toml"), text).unwrap();
         let e = Dataset::load(&out).unwrap_err().to_string();
         assert!(e.contains("p9.npz") && e.contains("manifest says 5"), "{e}");
         std::fs::write(out.join("manifest.toml"), "format_version = 1\n").unwrap();
         let e = Dataset::load(&out).unwrap_err().to_string();
         assert!(e.contains("manifest.toml"), "{e}");
-        assert!(matches!(Dataset::load(dir.path()), Err(DataError::NotADataset { .. })));
+        assert!(matches!(
+            Dataset::load(dir.path()),
+            Err(DataError::NotADataset { .. })
+        ));
     }
 
     #[test]
     fn numpy_loads_what_we_write() {
-        let ok = std::process::Command::new("python3").args(["-c", "import numpy"]).env("OPENBLAS_CORETYPE", "Haswell").output().map(|o| o.status.success()).unwrap_or(false);
-        if !ok {
-            println!("skipped: python3 with numpy is not available");
+        if !crate::core::reference::available("numpy_loads_what_we_write", &["numpy"]) {
             return;
         }
         let dir = tempfile::tempdir().unwrap();
@@ -361,7 +549,11 @@ mod tests {
             "import numpy as np\nz = np.load(r'{}')\nprint(sorted(z.files), z['pressure'].dtype, z['pressure'].shape, float(z['pressure'][2, 5, 7]), z['motion'].tolist(), z['contact'].dtype)",
             path.display()
         );
-        let o = std::process::Command::new("python3").args(["-c", &script]).env("OPENBLAS_CORETYPE", "Haswell").output().unwrap();
+        let o = std::process::Command::new("python3")
+            .args(["-c", &script])
+            .env("OPENBLAS_CORETYPE", "Haswell")
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let text = String::from_utf8_lossy(&o.stdout).trim().to_string();
         let v = data(3).pressure[[2, 5, 7]];

@@ -1,9 +1,10 @@
-//! The curves of original-method.md §7.6 and §8.3.
+//! The curves of docs/original-code.md §7.6 and §8.3.
 //! - Uncertainty discard (§7.6, `dropout_std_threshold`): for 200 thresholds τ from max(s) down to
 //!   0, keep the joints with MC std s ≤ τ; fraction kept (relative to the count at the largest τ)
 //!   and MPJPE of the kept ones (0 when none is kept). Its complement: the joints with s ≥ τ.
 //! - Error threshold (§8.3, `error_threshold`): fraction of joints with error ≤ threshold, and
 //!   the complement (error > threshold), for thresholds 0…300 mm.
+//!
 //! Units: millimetres throughout.
 
 use serde::Serialize;
@@ -70,10 +71,17 @@ pub fn discard_curve(error_mm: &[f64], std_mm: &[f64], n_thresholds: usize) -> D
         let frac = |k: usize| if n == 0 { 0.0 } else { k as f64 / n as f64 };
         c.threshold_mm.push(tau);
         c.kept_fraction.push(frac(kept));
-        c.kept_mpjpe_mm.push(if kept == 0 { 0.0 } else { prefix[kept] / kept as f64 });
+        c.kept_mpjpe_mm.push(if kept == 0 {
+            0.0
+        } else {
+            prefix[kept] / kept as f64
+        });
         c.discarded_fraction.push(frac(disc));
-        c.discarded_mpjpe_mm
-            .push(if disc == 0 { 0.0 } else { (total - prefix[below]) / disc as f64 });
+        c.discarded_mpjpe_mm.push(if disc == 0 {
+            0.0
+        } else {
+            (total - prefix[below]) / disc as f64
+        });
     }
     c
 }
@@ -148,7 +156,12 @@ mod tests {
         let s: Vec<f64> = (0..50).map(|i| (i * 3 % 11) as f64 * 0.5).collect();
         let c = discard_curve(&e, &s, 11);
         for (k, &tau) in c.threshold_mm.iter().enumerate() {
-            let kept: Vec<f64> = e.iter().zip(&s).filter(|(_, &v)| v <= tau).map(|(&x, _)| x).collect();
+            let kept: Vec<f64> = e
+                .iter()
+                .zip(&s)
+                .filter(|(_, &v)| v <= tau)
+                .map(|(&x, _)| x)
+                .collect();
             assert!((c.kept_fraction[k] - kept.len() as f64 / 50.0).abs() < 1e-15);
             let m = if kept.is_empty() {
                 0.0

@@ -1,4 +1,4 @@
-//! Evaluation (original-method.md §7; paper §V, Table I): per-joint error, MPJPE supine / seated /
+//! Evaluation (docs/original-code.md §7; paper §V, Table I): per-joint error, MPJPE supine / seated /
 //! overall pooled over all (image, joint) pairs of the main test set as the original did, the
 //! per-fold MPJPE and its spread over folds, the unpaired t-tests between methods (§7.4), the
 //! uncertainty test (§7.5), the uncertainty-discard and error-threshold curves (§7.6, §8.3).
@@ -11,7 +11,7 @@ pub mod stats;
 pub mod uncertainty;
 
 use crate::data::{Posture, Subset, MARKER_NAMES, N_MARKERS};
-use crate::runner::store::{PredictionTable, UnitRecord};
+use crate::results::PredictionTable;
 use serde::Serialize;
 pub use stats::{Summary, TTest, TestKind};
 
@@ -23,12 +23,7 @@ pub enum EvalError {
     Stats { what: String, msg: String },
 }
 
-/// One stored fold: its record (`fold-<id>.json`) and its rows (`fold-<id>.parquet`).
-#[derive(Clone, Debug)]
-pub struct FoldResult {
-    pub record: UnitRecord,
-    pub table: PredictionTable,
-}
+pub use crate::results::FoldResult;
 
 /// The paper's six methods, and the no-learning floor this crate adds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
@@ -102,14 +97,20 @@ impl Method {
     /// own field) is the fallback for the kind.
     pub fn from_spec(spec: &serde_json::Value, model_kind: &str) -> Option<Method> {
         let model = spec.get("model");
-        let kind = model.and_then(|m| m.get("kind")).and_then(|k| k.as_str()).unwrap_or(model_kind);
+        let kind = model
+            .and_then(|m| m.get("kind"))
+            .and_then(|k| k.as_str())
+            .unwrap_or(model_kind);
         match kind {
             "knn" => Some(Self::Knn),
             "ridge" => Some(Self::Lrr),
             "kernel_ridge" => Some(Self::Krr),
             "direct" => Some(Self::Direct),
             "mean_pose" => Some(Self::MeanPose),
-            "kinematic" => match model.and_then(|m| m.get("lengths")).and_then(|l| l.as_str()) {
+            "kinematic" => match model
+                .and_then(|m| m.get("lengths"))
+                .and_then(|l| l.as_str())
+            {
                 Some("constant") => Some(Self::KinConst),
                 Some("regressed") => Some(Self::KinRegr),
                 _ => None,
@@ -139,22 +140,29 @@ impl Selection {
         }
     }
     fn keeps(&self, t: &PredictionTable, i: usize) -> bool {
-        t.subset[i] == self.subset.name()
-            && self.posture.is_none_or(|p| t.posture[i] == p.name())
+        t.subset[i] == self.subset
+            && self.posture.is_none_or(|p| t.posture[i] == p)
             && self.joint.is_none_or(|j| t.joint_index[i] as usize == j)
     }
 }
 
 /// The rows of `tables` that `sel` keeps, in table order then row order.
-pub fn selected_rows<'a>(tables: &'a [&'a PredictionTable], sel: Selection) -> impl Iterator<Item = (&'a PredictionTable, usize)> + 'a {
-    tables
-        .iter()
-        .flat_map(move |t| (0..t.len()).filter(move |&i| sel.keeps(t, i)).map(move |i| (*t, i)))
+pub fn selected_rows<'a>(
+    tables: &'a [&'a PredictionTable],
+    sel: Selection,
+) -> impl Iterator<Item = (&'a PredictionTable, usize)> + 'a {
+    tables.iter().flat_map(move |t| {
+        (0..t.len())
+            .filter(move |&i| sel.keeps(t, i))
+            .map(move |i| (*t, i))
+    })
 }
 
 /// Per-(image, joint) errors (mm) pooled over `tables`, in table then row order.
 pub fn errors(tables: &[&PredictionTable], sel: Selection) -> Vec<f64> {
-    selected_rows(tables, sel).map(|(t, i)| t.error_mm[i]).collect()
+    selected_rows(tables, sel)
+        .map(|(t, i)| t.error_mm[i])
+        .collect()
 }
 
 /// Pairs (error, MC std) of the rows that have a std (mm).
@@ -198,12 +206,19 @@ pub fn mpjpe(folds: &[&FoldResult], posture: Option<Posture>) -> Mpjpe {
     let pooled = Summary::of(&errors(&tables, Selection::main(posture)));
     let per_fold: Vec<(String, f64)> = folds
         .iter()
-        .filter_map(|f| Summary::of(&errors(&[&f.table], Selection::main(posture))).map(|s| (f.record.fold_id.clone(), s.mean)))
+        .filter_map(|f| {
+            Summary::of(&errors(&[&f.table], Selection::main(posture)))
+                .map(|s| (f.record.fold_id.clone(), s.mean))
+        })
         .collect();
     let v: Vec<f64> = per_fold.iter().map(|p| p.1).collect();
     Mpjpe {
         pooled,
-        fold_mean: if v.is_empty() { f64::NAN } else { stats::mean(&v) },
+        fold_mean: if v.is_empty() {
+            f64::NAN
+        } else {
+            stats::mean(&v)
+        },
         fold_std: stats::std_sample(&v),
         per_fold,
     }
@@ -233,7 +248,7 @@ pub fn joint_index(name: &str) -> Option<usize> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::runner::store::Provenance;
+    use crate::results::{Provenance, UnitRecord};
 
     /// A table with `n_img` images per posture; error of (image i, joint j) = base + i + j.
     pub(crate) fn table(base: f64, n_img: usize, postures: &[&str]) -> PredictionTable {
@@ -243,8 +258,9 @@ pub(crate) mod tests {
                 for j in 0..N_MARKERS {
                     t.participant.push(9);
                     t.frame.push(i as u32);
-                    t.posture.push(p.to_string());
-                    t.subset.push("main".into());
+                    t.posture
+                        .push(Posture::from_name(p).expect("a posture name"));
+                    t.subset.push(crate::data::Subset::Main);
                     t.motion.push("m".into());
                     t.joint.push(MARKER_NAMES[j].into());
                     t.joint_index.push(j as u32);
@@ -280,6 +296,7 @@ pub(crate) mod tests {
             spec: serde_json::json!({"model": {"kind": "knn"}}),
             provenance: Provenance::default(),
             loss_curve: vec![],
+            timings: Default::default(),
             info: Default::default(),
             showcase: vec![],
         }
@@ -322,13 +339,15 @@ pub(crate) mod tests {
             assert!((s.mean - (1.0 + j as f64)).abs() < 1e-12);
             assert!((s.std - (2.0f64 / 3.0).sqrt()).abs() < 1e-12);
         }
-        assert!(per_joint(&[&a], Some(Posture::Seated)).iter().all(|s| s.is_none()));
+        assert!(per_joint(&[&a], Some(Posture::Seated))
+            .iter()
+            .all(|s| s.is_none()));
     }
 
     #[test]
     fn other_subsets_are_not_in_the_mpjpe() {
         let mut t = table(0.0, 1, &["supine"]);
-        t.subset[0] = "leg_air".into();
+        t.subset[0] = crate::data::Subset::LegAir;
         t.error_mm[0] = 1e6;
         let e = errors(&[&t], Selection::main(None));
         assert_eq!(e.len(), 9);
@@ -340,7 +359,13 @@ pub(crate) mod tests {
         assert_eq!(Method::from_spec(&k, ""), Some(Method::KinRegr));
         let c = serde_json::json!({"model": {"kind": "kinematic", "lengths": "constant"}});
         assert_eq!(Method::from_spec(&c, ""), Some(Method::KinConst));
-        assert_eq!(Method::from_spec(&serde_json::json!({}), "kernel_ridge"), Some(Method::Krr));
-        assert_eq!(Method::from_spec(&serde_json::json!({"model": {"kind": "kinematic"}}), ""), None);
+        assert_eq!(
+            Method::from_spec(&serde_json::json!({}), "kernel_ridge"),
+            Some(Method::Krr)
+        );
+        assert_eq!(
+            Method::from_spec(&serde_json::json!({"model": {"kind": "kinematic"}}), ""),
+            None
+        );
     }
 }

@@ -1,4 +1,4 @@
-//! Descriptive statistics and t-tests (original-method.md §7.4–§7.5): Student's and Welch's
+//! Descriptive statistics and t-tests (docs/original-code.md §7.4–§7.5): Student's and Welch's
 //! unpaired t-tests as `scipy.stats.ttest_ind(a, b, equal_var=True/False)` computes them, and a
 //! paired t-test over folds (for ablations). t, the degrees of freedom (Welch–Satterthwaite for
 //! Welch) and the two-sided p are computed here; the p-value comes from statrs' Student t CDF.
@@ -229,7 +229,11 @@ mod tests {
     #[test]
     fn p_of_known_quantiles() {
         // t = 2.228138851986 is the 97.5 % quantile at df = 10 → p = 0.05.
-        assert!(close(two_sided_p(2.228138851986, 10.0).unwrap(), 0.05, 1e-9));
+        assert!(close(
+            two_sided_p(2.228138851986, 10.0).unwrap(),
+            0.05,
+            1e-9
+        ));
         // df = 1 is the Cauchy distribution: P(|T| > 1) = 0.5 exactly.
         assert!(close(two_sided_p(-1.0, 1.0).unwrap(), 0.5, 1e-12));
         assert_eq!(two_sided_p(0.0, 7.0).unwrap(), 1.0);
@@ -258,7 +262,10 @@ mod tests {
 
     #[test]
     fn too_few_or_not_finite_is_an_error() {
-        assert!(matches!(student_t(&[1.0], &[1.0, 2.0]), Err(EvalError::TooFew { .. })));
+        assert!(matches!(
+            student_t(&[1.0], &[1.0, 2.0]),
+            Err(EvalError::TooFew { .. })
+        ));
         assert!(welch_t(&[1.0, f64::NAN], &[1.0, 2.0]).is_err());
     }
 
@@ -278,28 +285,44 @@ mod tests {
                 .env("OPENBLAS_CORETYPE", "Haswell")
                 .output()
         };
-        if !py("import scipy").map(|o| o.status.success()).unwrap_or(false) {
-            println!("skipped: scipy not importable");
+        if !crate::core::reference::available("matches_scipy", &["scipy"]) {
             return;
         }
         // Uneven samples with unequal variances and sizes.
-        let a: Vec<f64> = (0..37).map(|i| 70.0 + ((i * 37 % 23) as f64) * 1.7 - (i % 5) as f64).collect();
-        let b: Vec<f64> = (0..37).map(|i| 74.0 + ((i * 11 % 31) as f64) * 2.9).collect();
+        let a: Vec<f64> = (0..37)
+            .map(|i| 70.0 + ((i * 37 % 23) as f64) * 1.7 - (i % 5) as f64)
+            .collect();
+        let b: Vec<f64> = (0..37)
+            .map(|i| 74.0 + ((i * 11 % 31) as f64) * 2.9)
+            .collect();
         let b_short = &b[..29];
         let code = format!(
             "import json, scipy.stats as st\na={a:?}\nb={b:?}\nc=b[:29]\nr=[st.ttest_ind(a,c,equal_var=True), st.ttest_ind(a,c,equal_var=False), st.ttest_rel(a,b)]\nprint(json.dumps([[float(x.statistic), float(x.df), float(x.pvalue)] for x in r]))"
         );
         let o = py(&code).unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let want: Vec<[f64; 3]> = serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
+        let want: Vec<[f64; 3]> =
+            serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
         let got = [
             student_t(&a, b_short).unwrap(),
             welch_t(&a, b_short).unwrap(),
             paired_t(&a, &b).unwrap(),
         ];
         for (g, w) in got.iter().zip(&want) {
-            assert!(close(g.t, w[0], 1e-10), "{:?} t {} vs {}", g.kind, g.t, w[0]);
-            assert!(close(g.df, w[1], 1e-10), "{:?} df {} vs {}", g.kind, g.df, w[1]);
+            assert!(
+                close(g.t, w[0], 1e-10),
+                "{:?} t {} vs {}",
+                g.kind,
+                g.t,
+                w[0]
+            );
+            assert!(
+                close(g.df, w[1], 1e-10),
+                "{:?} df {} vs {}",
+                g.kind,
+                g.df,
+                w[1]
+            );
             assert!(close(g.p, w[2], 1e-8), "{:?} p {} vs {}", g.kind, g.p, w[2]);
         }
     }

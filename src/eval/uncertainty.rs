@@ -1,4 +1,4 @@
-//! The uncertainty t-test of original-method.md §7.5 (paper §V "Measure of Uncertainty"): the
+//! The uncertainty t-test of docs/original-code.md §7.5 (paper §V "Measure of Uncertainty"): the
 //! MC-dropout std of the moving leg's knee and ankle in the "leg in the air" test set (subset
 //! `leg_air`) against the "leg on the mat" set (`leg_mat`), Welch's unpaired t-test, per side and
 //! both sides pooled, separately for knees and ankles. Units: mm.
@@ -10,7 +10,7 @@
 
 use super::stats::{welch_t, Summary, TTest};
 use crate::data::Subset;
-use crate::runner::store::PredictionTable;
+use crate::results::PredictionTable;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -47,7 +47,9 @@ pub fn side_from_motion(motion: &str) -> Option<Side> {
     let right = tokens
         .iter()
         .any(|t| *t == "right" || *t == "r" || *t == "rleg" || *t == "rightleg");
-    let left = tokens.iter().any(|t| *t == "left" || *t == "l" || *t == "lleg" || *t == "leftleg");
+    let left = tokens
+        .iter()
+        .any(|t| *t == "left" || *t == "l" || *t == "lleg" || *t == "leftleg");
     match (right, left) {
         (true, false) => Some(Side::Right),
         (false, true) => Some(Side::Left),
@@ -69,15 +71,19 @@ pub struct UncertaintyRow {
 }
 
 /// The MC stds of the moving leg's knee or ankle (`ankle` = false: knee) in `subset`, per side.
-pub fn moving_leg_stds(tables: &[&PredictionTable], subset: Subset, ankle: bool) -> BTreeMap<Side, Vec<f64>> {
+pub fn moving_leg_stds(
+    tables: &[&PredictionTable],
+    subset: Subset,
+    ankle: bool,
+) -> BTreeMap<Side, Vec<f64>> {
     let mut out: BTreeMap<Side, Vec<f64>> = BTreeMap::new();
     for t in tables {
         // Fallback sides: rank of the frame among its (participant, posture) group's frames.
-        let mut groups: BTreeMap<(u32, &str), Vec<u32>> = BTreeMap::new();
+        let mut groups: BTreeMap<(u32, crate::data::Posture), Vec<u32>> = BTreeMap::new();
         for i in 0..t.len() {
-            if t.subset[i] == subset.name() {
+            if t.subset[i] == subset {
                 groups
-                    .entry((t.participant[i], t.posture[i].as_str()))
+                    .entry((t.participant[i], t.posture[i]))
                     .or_default()
                     .push(t.frame[i]);
             }
@@ -87,12 +93,12 @@ pub fn moving_leg_stds(tables: &[&PredictionTable], subset: Subset, ankle: bool)
             v.dedup();
         }
         for i in 0..t.len() {
-            if t.subset[i] != subset.name() {
+            if t.subset[i] != subset {
                 continue;
             }
             let Some(s) = t.std_mm[i] else { continue };
             let side = side_from_motion(&t.motion[i]).unwrap_or_else(|| {
-                let frames = &groups[&(t.participant[i], t.posture[i].as_str())];
+                let frames = &groups[&(t.participant[i], t.posture[i])];
                 let rank = frames.partition_point(|&f| f < t.frame[i]);
                 if 2 * rank < frames.len() {
                     Side::Right
@@ -144,12 +150,19 @@ mod tests {
     use super::*;
     use crate::data::MARKER_NAMES;
 
-    fn push(t: &mut PredictionTable, subset: &str, motion: &str, frame: u32, std: impl Fn(usize) -> f64) {
+    fn push(
+        t: &mut PredictionTable,
+        subset: &str,
+        motion: &str,
+        frame: u32,
+        std: impl Fn(usize) -> f64,
+    ) {
         for j in 0..10 {
             t.participant.push(9);
             t.frame.push(frame);
-            t.posture.push("supine".into());
-            t.subset.push(subset.into());
+            t.posture.push(crate::data::Posture::Supine);
+            t.subset
+                .push(crate::data::Subset::from_name(subset).expect("a subset name"));
             t.motion.push(motion.into());
             t.joint.push(MARKER_NAMES[j].into());
             t.joint_index.push(j as u32);
@@ -163,7 +176,10 @@ mod tests {
     #[test]
     fn sides_from_names() {
         assert_eq!(side_from_motion("leg_air_right"), Some(Side::Right));
-        assert_eq!(side_from_motion("supine leg abduction (L)"), Some(Side::Left));
+        assert_eq!(
+            side_from_motion("supine leg abduction (L)"),
+            Some(Side::Left)
+        );
         assert_eq!(side_from_motion("leg_mat"), None);
         assert_eq!(side_from_motion("left_right"), None);
     }
@@ -173,13 +189,13 @@ mod tests {
         let mut t = PredictionTable::default();
         // Named sides: right frames have std 10+f on the right knee, left frames 20+f on the left.
         for f in 0..4u32 {
-            push(
-                &mut t,
-                "leg_air",
-                "leg_air_right",
-                f,
-                |j| if j == 6 { 10.0 + f as f64 } else { 999.0 },
-            );
+            push(&mut t, "leg_air", "leg_air_right", f, |j| {
+                if j == 6 {
+                    10.0 + f as f64
+                } else {
+                    999.0
+                }
+            });
             push(&mut t, "leg_air", "leg_air_left", 10 + f, |j| {
                 if j == 7 {
                     20.0 + f as f64
@@ -188,20 +204,20 @@ mod tests {
                 }
             });
             // Unnamed sides: first half right, second half left (frames 100..108).
-            push(
-                &mut t,
-                "leg_mat",
-                "leg_mat",
-                100 + f,
-                |j| if j == 6 { 1.0 + f as f64 } else { 999.0 },
-            );
-            push(
-                &mut t,
-                "leg_mat",
-                "leg_mat",
-                104 + f,
-                |j| if j == 7 { 2.0 + f as f64 } else { 999.0 },
-            );
+            push(&mut t, "leg_mat", "leg_mat", 100 + f, |j| {
+                if j == 6 {
+                    1.0 + f as f64
+                } else {
+                    999.0
+                }
+            });
+            push(&mut t, "leg_mat", "leg_mat", 104 + f, |j| {
+                if j == 7 {
+                    2.0 + f as f64
+                } else {
+                    999.0
+                }
+            });
         }
         let air = moving_leg_stds(&[&t], Subset::LegAir, false);
         assert_eq!(air[&Side::Right], vec![10.0, 11.0, 12.0, 13.0]);

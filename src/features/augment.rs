@@ -1,4 +1,4 @@
-//! Augmentations (original-method.md §3.3–3.6). Where the paper and the released code differ,
+//! Augmentations (docs/original-code.md §3.3–3.6). Where the paper and the released code differ,
 //! `AugmentSpec` has an option; the paper's version is the default.
 //!
 //! Order, as the original (`synthetic_master`): scale → flip → shift on the padded C0/C1 (C2, the
@@ -10,9 +10,9 @@
 //! boundary prefilter, `mode='constant'` evaluation, align-corners coordinates), implemented
 //! here in [`zoom_cubic`]; the result is clipped to [0, saturation] (both channels, as the code).
 
+use crate::core::ParamError;
 use crate::data::{MatGeometry, FLIP_PAIRS};
 use crate::features::preprocess::crop_upsample;
-use crate::models::ParamError;
 use ndarray::{s, Array2, Array3, ArrayView2, Axis};
 use rand::distributions::{Distribution, WeightedIndex};
 use serde::{Deserialize, Serialize};
@@ -99,7 +99,13 @@ impl Default for AugmentSpec {
 impl AugmentSpec {
     /// No augmentation at all.
     pub fn none() -> Self {
-        Self { flip: false, shift: false, scale: false, noise: false, ..Self::default() }
+        Self {
+            flip: false,
+            shift: false,
+            scale: false,
+            noise: false,
+            ..Self::default()
+        }
     }
     pub fn validate(&self) -> Result<(), ParamError> {
         if !(self.shift_sigma_taxels.is_finite() && self.shift_sigma_taxels > 0.0) {
@@ -110,7 +116,10 @@ impl AugmentSpec {
         }
         let max_change = self.scale_step * self.scale_max_steps as f64;
         if !(self.scale_step.is_finite() && self.scale_step > 0.0 && max_change < 0.9) {
-            return Err(ParamError::new("scale_step", "scale_step × scale_max_steps must be in (0, 0.9)"));
+            return Err(ParamError::new(
+                "scale_step",
+                "scale_step × scale_max_steps must be in (0, 0.9)",
+            ));
         }
         if self.scale_max_steps < 0 {
             return Err(ParamError::new("scale_max_steps", "must be ≥ 0"));
@@ -311,10 +320,20 @@ pub fn zoom_cubic(img: ArrayView2<f64>, out_rows: usize, out_cols: usize) -> Arr
         spline_prefilter_1d(&mut v);
         col.assign(&ndarray::ArrayView1::from(&v));
     }
-    let factor = |n: usize, on: usize| if on > 1 { (n as f64 - 1.0) / (on as f64 - 1.0) } else { 0.0 };
+    let factor = |n: usize, on: usize| {
+        if on > 1 {
+            (n as f64 - 1.0) / (on as f64 - 1.0)
+        } else {
+            0.0
+        }
+    };
     let (fr, fc) = (factor(h, out_rows), factor(w, out_cols));
-    let tr: Vec<_> = (0..out_rows).map(|i| cubic_taps(i as f64 * fr, h)).collect();
-    let tc: Vec<_> = (0..out_cols).map(|j| cubic_taps(j as f64 * fc, w)).collect();
+    let tr: Vec<_> = (0..out_rows)
+        .map(|i| cubic_taps(i as f64 * fr, h))
+        .collect();
+    let tc: Vec<_> = (0..out_cols)
+        .map(|j| cubic_taps(j as f64 * fc, w))
+        .collect();
     let mut out = Array2::zeros((out_rows, out_cols));
     for (i, r) in tr.iter().enumerate() {
         let Some(r) = r else { continue };
@@ -349,13 +368,24 @@ pub struct ScaleGeometry {
 /// Scale the given channels of the padded stack by `m` (§3.3): cubic zoom, clip to
 /// [0, saturation], crop or zero-paste back to the padded size, centred with ⌊Δ/2⌋ offsets.
 /// m = 1 leaves the stack unchanged (and unclipped), as the original.
-pub fn scale_channels(stack: &mut Array3<f32>, channels: &[usize], m: f64, mat: &MatGeometry) -> ScaleGeometry {
+pub fn scale_channels(
+    stack: &mut Array3<f32>,
+    channels: &[usize],
+    m: f64,
+    mat: &MatGeometry,
+) -> ScaleGeometry {
     let (_, h, w) = stack.dim();
     let nr = ((h as f64) * m).round().max(1.0) as usize;
     let nc = ((w as f64) * m).round().max(1.0) as usize;
     let uc = (nr as i64 - h as i64).div_euclid(2);
     let lc = (nc as i64 - w as i64).div_euclid(2);
-    let geom = ScaleGeometry { m, new_rows: nr, new_cols: nc, uc, lc };
+    let geom = ScaleGeometry {
+        m,
+        new_rows: nr,
+        new_cols: nc,
+        uc,
+        lc,
+    };
     if nr == h && nc == w {
         return geom;
     }
@@ -384,22 +414,39 @@ pub fn scale_channels(stack: &mut Array3<f32>, channels: &[usize], m: f64, mat: 
 }
 
 /// Update the labels after `scale_channels`.
-pub fn scale_markers(markers_m: &mut Array2<f32>, g: &ScaleGeometry, rule: ScaleLabels, mat: &MatGeometry) {
+pub fn scale_markers(
+    markers_m: &mut Array2<f32>,
+    g: &ScaleGeometry,
+    rule: ScaleLabels,
+    mat: &MatGeometry,
+) {
     let d = mat.pitch_m;
     let (h, w) = (mat.padded_rows() as f64, mat.padded_cols() as f64);
     if g.new_rows == mat.padded_rows() && g.new_cols == mat.padded_cols() {
         return;
     }
     for j in 0..markers_m.nrows() {
-        let (x, y, z) = (markers_m[[j, 0]] as f64, markers_m[[j, 1]] as f64, markers_m[[j, 2]] as f64);
+        let (x, y, z) = (
+            markers_m[[j, 0]] as f64,
+            markers_m[[j, 1]] as f64,
+            markers_m[[j, 2]] as f64,
+        );
         let (nx, ny) = match rule {
             ScaleLabels::Code => (
                 (x + d) * g.m - d * g.lc as f64 - d,
                 (y + d) * g.m + h * (1.0 - g.m) * d + d * g.uc as f64 - d,
             ),
             ScaleLabels::Exact => {
-                let zc = if g.new_cols > 1 { (g.new_cols as f64 - 1.0) / (w - 1.0) } else { 1.0 };
-                let zr = if g.new_rows > 1 { (g.new_rows as f64 - 1.0) / (h - 1.0) } else { 1.0 };
+                let zc = if g.new_cols > 1 {
+                    (g.new_cols as f64 - 1.0) / (w - 1.0)
+                } else {
+                    1.0
+                };
+                let zr = if g.new_rows > 1 {
+                    (g.new_rows as f64 - 1.0) / (h - 1.0)
+                } else {
+                    1.0
+                };
                 let col = x / d * zc - g.lc as f64;
                 let row = ((h - 1.0) - y / d) * zr - g.uc as f64;
                 (col * d, ((h - 1.0) - row) * d)
@@ -413,7 +460,12 @@ pub fn scale_markers(markers_m: &mut Array2<f32>, g: &ScaleGeometry, rule: Scale
 
 /// Add per-pixel integer noise to C0 and C1 of an upsampled stack (§3.6), then clip C0 to
 /// [0, saturation] and C1 to [0, 100·saturation] (the code's 100 and 10000).
-pub fn add_noise(stack: &mut Array3<f32>, spec: &AugmentSpec, mat: &MatGeometry, rng: &mut impl rand::Rng) {
+pub fn add_noise(
+    stack: &mut Array3<f32>,
+    spec: &AugmentSpec,
+    mat: &MatGeometry,
+    rng: &mut impl rand::Rng,
+) {
     let sampler = IntSampler::new(-spec.noise_max, spec.noise_max - 1, spec.noise_sigma, 0.5);
     let caps = [mat.saturation, 100.0 * mat.saturation];
     for (ch, cap) in caps.iter().enumerate() {
@@ -442,7 +494,13 @@ pub fn augment_padded(
             ScaleBins::Intended => 0.5,
             ScaleBins::CodeTypo => 0.05,
         };
-        let k = IntSampler::new(-spec.scale_max_steps, spec.scale_max_steps, spec.scale_sigma_steps, lower).sample(rng);
+        let k = IntSampler::new(
+            -spec.scale_max_steps,
+            spec.scale_max_steps,
+            spec.scale_sigma_steps,
+            lower,
+        )
+        .sample(rng);
         m = 1.0 + spec.scale_step * k as f64;
         if k != 0 {
             let g = scale_channels(&mut st, &[0, 1], m, mat);
@@ -457,7 +515,12 @@ pub fn augment_padded(
     }
     let mut shift = (0, 0);
     if spec.shift {
-        let smp = IntSampler::new(-spec.shift_max_taxels, spec.shift_max_taxels, spec.shift_sigma_taxels, 0.5);
+        let smp = IntSampler::new(
+            -spec.shift_max_taxels,
+            spec.shift_max_taxels,
+            spec.shift_sigma_taxels,
+            0.5,
+        );
         let dc = smp.sample(rng);
         let dr = smp.sample(rng);
         let dr = if seated_guard { 0 } else { dr };
@@ -487,12 +550,19 @@ pub fn augment_frame(
     rng: &mut impl rand::Rng,
     noise: bool,
 ) -> Augmented {
-    let (st, mk, scale, flipped, shift) = augment_padded(padded, markers_m, posture, spec, mat, rng);
+    let (st, mk, scale, flipped, shift) =
+        augment_padded(padded, markers_m, posture, spec, mat, rng);
     let mut up = crop_upsample(&st, mat);
     if noise {
         add_noise(&mut up, spec, mat, rng);
     }
-    Augmented { stack: up, markers_m: mk, scale, flipped, shift }
+    Augmented {
+        stack: up,
+        markers_m: mk,
+        scale,
+        flipped,
+        shift,
+    }
 }
 
 /// The padded pressure only (C0), cropped and upsampled: for the baselines' HOG.
@@ -511,8 +581,18 @@ mod tests {
     /// A pressure map with one Gaussian blob per marker (blobs of different sizes, so that a
     /// swap would be visible), and the markers at the blob centres.
     fn blobs(mat: &MatGeometry) -> (Array2<f32>, Array2<f32>) {
-        let centres: [(f64, f64); N_MARKERS] =
-            [(4.0, 13.0), (16.0, 13.0), (14.0, 5.0), (14.0, 21.0), (22.0, 3.0), (24.0, 23.0), (40.0, 8.0), (41.0, 18.0), (56.0, 9.0), (57.0, 17.0)];
+        let centres: [(f64, f64); N_MARKERS] = [
+            (4.0, 13.0),
+            (16.0, 13.0),
+            (14.0, 5.0),
+            (14.0, 21.0),
+            (22.0, 3.0),
+            (24.0, 23.0),
+            (40.0, 8.0),
+            (41.0, 18.0),
+            (56.0, 9.0),
+            (57.0, 17.0),
+        ];
         let mut p = Array2::<f32>::zeros((mat.rows, mat.cols));
         let mut mk = Array2::<f32>::zeros((N_MARKERS, 3));
         for (j, &(r, c)) in centres.iter().enumerate() {
@@ -552,18 +632,33 @@ mod tests {
         (sr / sw - r, sc / sw - c, peak)
     }
 
-    fn check_markers_over_blobs(st: &Array3<f32>, mk: &Array2<f32>, mat: &MatGeometry, tol_taxels: f64, peaks: Option<&[f32]>) {
+    fn check_markers_over_blobs(
+        st: &Array3<f32>,
+        mk: &Array2<f32>,
+        mat: &MatGeometry,
+        tol_taxels: f64,
+        peaks: Option<&[f32]>,
+    ) {
         for j in 0..N_MARKERS {
             let (dr, dc, peak) = blob_at(st, mk[[j, 0]], mk[[j, 1]], mat);
-            assert!(dr.abs() < tol_taxels && dc.abs() < tol_taxels, "marker {j} is off its blob by ({dr:.3}, {dc:.3}) taxels");
+            assert!(
+                dr.abs() < tol_taxels && dc.abs() < tol_taxels,
+                "marker {j} is off its blob by ({dr:.3}, {dc:.3}) taxels"
+            );
             if let Some(p) = peaks {
-                assert!((peak - p[j]).abs() < 0.5, "marker {j} sits on the wrong blob (peak {peak} vs {})", p[j]);
+                assert!(
+                    (peak - p[j]).abs() < 0.5,
+                    "marker {j} sits on the wrong blob (peak {peak} vs {})",
+                    p[j]
+                );
             }
         }
     }
 
     fn peaks_of(st: &Array3<f32>, mk: &Array2<f32>, mat: &MatGeometry) -> Vec<f32> {
-        (0..N_MARKERS).map(|j| blob_at(st, mk[[j, 0]], mk[[j, 1]], mat).2).collect()
+        (0..N_MARKERS)
+            .map(|j| blob_at(st, mk[[j, 0]], mk[[j, 1]], mat).2)
+            .collect()
     }
 
     #[test]
@@ -629,7 +724,10 @@ mod tests {
                 assert_eq!(m2[[j, 2]], mk[[j, 2]]);
             }
             // Pixel (r, c) of the original is at (r + dr, c + dc) now.
-            assert_eq!(s2[[0, (26 + dr) as usize, (23 + dc) as usize]], st[[0, 26, 23]]);
+            assert_eq!(
+                s2[[0, (26 + dr) as usize, (23 + dc) as usize]],
+                st[[0, 26, 23]]
+            );
             check_markers_over_blobs(&s2, &m2, &mat, 0.15, Some(&peaks_of(&st, &mk, &mat)));
         }
     }
@@ -651,7 +749,8 @@ mod tests {
             scale_markers(&mut m3, &g, ScaleLabels::Code, &mat);
             let zc = (g.new_cols as f64 - 1.0) / (mat.padded_cols() as f64 - 1.0);
             for j in 0..N_MARKERS {
-                let bound = (m - 1.0).abs() * mat.pitch_m + (m - zc).abs() * mk[[j, 0]] as f64 + 1e-5;
+                let bound =
+                    (m - 1.0).abs() * mat.pitch_m + (m - zc).abs() * mk[[j, 0]] as f64 + 1e-5;
                 assert!(((m3[[j, 0]] - m2[[j, 0]]) as f64).abs() <= bound);
                 assert!(((m3[[j, 1]] - m2[[j, 1]]) as f64).abs() < 0.5 * mat.pitch_m);
             }
@@ -684,7 +783,7 @@ mod tests {
         let (p, mk) = blobs(&mat);
         let st = padded_stack(p.view(), 40.0, &mat);
         let spec = AugmentSpec::default();
-        let mut rng = crate::seed::rng(1, "test");
+        let mut rng = crate::core::seed::rng(1, "test");
         let mut any_dc = false;
         for _ in 0..50 {
             let a = augment_frame(&st, mk.view(), 40.0, 1, &spec, &mat, &mut rng, false);
@@ -693,7 +792,10 @@ mod tests {
             any_dc |= a.shift.0 != 0;
         }
         assert!(any_dc);
-        let code = AugmentSpec { seated_rule: SeatedRule::Code, ..AugmentSpec::default() };
+        let code = AugmentSpec {
+            seated_rule: SeatedRule::Code,
+            ..AugmentSpec::default()
+        };
         let mut scaled = 0;
         let mut vshift = 0;
         for _ in 0..50 {
@@ -702,7 +804,10 @@ mod tests {
             vshift += (a.shift.1 != 0) as usize;
             assert_eq!(a.stack.dim(), (3, 128, 54));
         }
-        assert!(scaled > 10 && vshift > 10, "scaled {scaled}, vertical shifts {vshift}");
+        assert!(
+            scaled > 10 && vshift > 10,
+            "scaled {scaled}, vertical shifts {vshift}"
+        );
     }
 
     #[test]
@@ -710,14 +815,39 @@ mod tests {
         let mat = MatGeometry::paper();
         let (p, mk) = blobs(&mat);
         let st = padded_stack(p.view(), 30.0, &mat);
-        let spec = AugmentSpec { noise: true, ..AugmentSpec::default() };
-        let a = augment_frame(&st, mk.view(), 30.0, 0, &spec, &mat, &mut crate::seed::rng(5, "augment"), true);
-        let b = augment_frame(&st, mk.view(), 30.0, 0, &spec, &mat, &mut crate::seed::rng(5, "augment"), true);
+        let spec = AugmentSpec {
+            noise: true,
+            ..AugmentSpec::default()
+        };
+        let a = augment_frame(
+            &st,
+            mk.view(),
+            30.0,
+            0,
+            &spec,
+            &mat,
+            &mut crate::core::seed::rng(5, "augment"),
+            true,
+        );
+        let b = augment_frame(
+            &st,
+            mk.view(),
+            30.0,
+            0,
+            &spec,
+            &mat,
+            &mut crate::core::seed::rng(5, "augment"),
+            true,
+        );
         assert_eq!(a.stack, b.stack);
         assert_eq!(a.markers_m, b.markers_m);
         let plain = crop_upsample(&st, &mat);
         assert_eq!(a.stack.index_axis(Axis(0), 2), plain.index_axis(Axis(0), 2));
-        assert!(a.stack.index_axis(Axis(0), 0).iter().all(|v| (0.0..=100.0).contains(v)));
+        assert!(a
+            .stack
+            .index_axis(Axis(0), 0)
+            .iter()
+            .all(|v| (0.0..=100.0).contains(v)));
     }
 
     #[test]
@@ -738,28 +868,35 @@ mod tests {
     /// scipy's `zoom(order=3)` on random images: gated on scipy being importable.
     #[test]
     fn zoom_cubic_matches_scipy() {
+        if !crate::core::reference::available("zoom_cubic_matches_scipy", &["numpy", "scipy"]) {
+            return;
+        }
         let dir = tempfile::tempdir().expect("tempdir");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let img = Array2::from_shape_fn((84, 47), |_| rand::Rng::gen_range(&mut rng, 0.0..100.0f64));
+        let img =
+            Array2::from_shape_fn((84, 47), |_| rand::Rng::gen_range(&mut rng, 0.0..100.0f64));
         let inp = dir.path().join("img.npy");
         ndarray_npy::write_npy(&inp, &img).expect("write npy");
         let script = "import sys, numpy as np\nfrom scipy.ndimage import zoom\nx=np.load(sys.argv[1])\nfor m in [0.8,0.86,1.1,1.2]:\n    np.save(sys.argv[2]+'/z%.2f.npy'%m, zoom(x, m, order=3, mode='constant'))\n";
-        let out = std::process::Command::new("python3")
-            .args(["-c", script, inp.to_str().expect("utf8"), dir.path().to_str().expect("utf8")])
-            .env("OPENBLAS_CORETYPE", "Haswell")
-            .output();
-        match out {
-            Ok(o) if o.status.success() => {}
-            _ => {
-                eprintln!("skipping zoom_cubic_matches_scipy: python3 with scipy is not available");
-                return;
-            }
-        }
+        let _ = crate::core::reference::run(
+            script,
+            &[
+                inp.to_str().expect("utf8"),
+                dir.path().to_str().expect("utf8"),
+            ],
+        );
         let mut worst = 0.0f64;
         for m in [0.8, 0.86, 1.1, 1.2] {
-            let want: Array2<f64> = ndarray_npy::read_npy(dir.path().join(format!("z{m:.2}.npy"))).expect("read npy");
+            let want: Array2<f64> =
+                ndarray_npy::read_npy(dir.path().join(format!("z{m:.2}.npy"))).expect("read npy");
             let got = zoom_cubic(img.view(), want.nrows(), want.ncols());
-            assert_eq!(got.dim(), (((84.0 * m) as f64).round() as usize, ((47.0 * m) as f64).round() as usize));
+            assert_eq!(
+                got.dim(),
+                (
+                    (84.0f64 * m).round() as usize,
+                    (47.0f64 * m).round() as usize
+                )
+            );
             for (a, b) in got.iter().zip(want.iter()) {
                 worst = worst.max((a - b).abs());
             }

@@ -1,4 +1,4 @@
-//! The baselines' feature matrices (original-method.md §6): HOG of the 2×-upsampled pressure
+//! The baselines' feature matrices (docs/original-code.md §6): HOG of the 2×-upsampled pressure
 //! channel (C0 only), with the training images augmented **once each** (one random flip/shift per
 //! image, replacing it rather than adding a copy; the original sets scale = False) and the test
 //! images un-augmented. Targets are the 30 marker coordinates in **millimetres**, flipped/shifted
@@ -7,11 +7,11 @@
 //! Each frame's augmentation draws from its own ChaCha8 stream (the spec's "augment" stream,
 //! stream number = frame position), so the features do not depend on the thread count.
 
+use crate::core::Progress;
 use crate::data::{Frames, MatGeometry, N_MARKERS};
 use crate::features::augment::{augment_padded, AugmentSpec};
 use crate::features::hog::{hog_slice, HogParams};
 use crate::features::preprocess::{padded_stack, upsample2x_f64};
-use crate::models::Progress;
 use ndarray::{s, Array2, Axis};
 use rayon::prelude::*;
 
@@ -27,20 +27,37 @@ pub struct HogSet {
 /// The augmentation the baselines use: the spec's flip/shift switches and options; never scale
 /// nor noise (§6: `baseline_createHOGset` passes scale = False).
 pub fn baseline_augment(spec: &AugmentSpec) -> AugmentSpec {
-    AugmentSpec { scale: false, noise: false, ..spec.clone() }
+    AugmentSpec {
+        scale: false,
+        noise: false,
+        ..spec.clone()
+    }
 }
 
 /// HOG of frame `i` of `frames`, augmented with `aug` (None: as recorded), and its targets (mm).
-fn one(frames: &Frames, i: usize, mat: &MatGeometry, hog: &HogParams, aug: Option<(&AugmentSpec, u64)>) -> (Vec<f64>, Vec<f64>) {
+fn one(
+    frames: &Frames,
+    i: usize,
+    mat: &MatGeometry,
+    hog: &HogParams,
+    aug: Option<(&AugmentSpec, u64)>,
+) -> (Vec<f64>, Vec<f64>) {
     let pressure = frames.pressure.index_axis(Axis(0), i);
     let markers = frames.markers_m.index_axis(Axis(0), i);
     let (c0, mk) = match aug {
         Some((spec, seed)) => {
             let padded = padded_stack(pressure, frames.bed_angle_deg[i], mat);
-            let mut rng = crate::seed::rng(seed, "augment");
+            let mut rng = crate::core::seed::rng(seed, "augment");
             rng.set_stream(i as u64);
-            let (st, mk, ..) = augment_padded(&padded, markers, frames.posture[i], spec, mat, &mut rng);
-            let crop = st.slice(s![0, mat.pad..mat.pad + mat.rows, mat.pad..mat.pad + mat.cols]).mapv(|v| v as f64);
+            let (st, mk, ..) =
+                augment_padded(&padded, markers, frames.posture[i], spec, mat, &mut rng);
+            let crop = st
+                .slice(s![
+                    0,
+                    mat.pad..mat.pad + mat.rows,
+                    mat.pad..mat.pad + mat.cols
+                ])
+                .mapv(|v| v as f64);
             (crop, mk)
         }
         None => (pressure.mapv(|v| v as f64), markers.to_owned()),
@@ -57,10 +74,23 @@ fn one(frames: &Frames, i: usize, mat: &MatGeometry, hog: &HogParams, aug: Optio
 
 /// HOG features of every frame. `aug`: the augmentation spec and the spec's seed for training
 /// sets; None for test sets. Runs on the current rayon pool; results are in frame order.
-pub fn hog_set(frames: &Frames, mat: &MatGeometry, hog: &HogParams, aug: Option<(&AugmentSpec, u64)>, progress: &dyn Progress) -> HogSet {
+pub fn hog_set(
+    frames: &Frames,
+    mat: &MatGeometry,
+    hog: &HogParams,
+    aug: Option<(&AugmentSpec, u64)>,
+    progress: &dyn Progress,
+) -> HogSet {
     let n = frames.len();
     let nf = hog.n_features(2 * mat.rows, 2 * mat.cols);
-    progress.phase(if aug.is_some() { "hog (train)" } else { "hog (test)" }, n as u64);
+    progress.phase(
+        if aug.is_some() {
+            "hog (train)"
+        } else {
+            "hog (test)"
+        },
+        n as u64,
+    );
     let rows: Vec<(Vec<f64>, Vec<f64>)> = (0..n)
         .into_par_iter()
         .map(|i| {
@@ -78,51 +108,20 @@ pub fn hog_set(frames: &Frames, mat: &MatGeometry, hog: &HogParams, aug: Option<
     HogSet { x, y_mm }
 }
 
-/// Turn N×30 predictions (mm) into N×10×3 f32.
-pub fn to_pred_mm(y: &Array2<f64>) -> ndarray::Array3<f32> {
-    let n = y.nrows();
-    ndarray::Array3::from_shape_fn((n, N_MARKERS, 3), |(i, j, k)| y[[i, j * 3 + k]] as f32)
-}
-
-/// Run `f` on a local rayon pool of `threads` threads (the unit's budget, `ModelContext::threads`).
-pub fn with_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> Result<T, crate::models::ModelError> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.max(1))
-        .build()
-        .map_err(|e| crate::models::ModelError::Other(format!("thread pool of {threads}: {e}")))?;
-    Ok(pool.install(f))
-}
-
-/// The training set (augmented once per image with `baseline_augment(ctx.augment)` and the
-/// spec's seed) and the test set (as recorded) of one fold. Call inside the unit's pool.
-pub fn fold_sets(fold: &crate::models::FoldInput, ctx: &crate::models::ModelContext, hog: &HogParams) -> Result<(HogSet, HogSet), crate::models::ModelError> {
-    if fold.train.is_empty() {
-        return Err(crate::models::ModelError::Data("the fold has no training frames".into()));
-    }
-    let aug = baseline_augment(ctx.augment);
-    let train = hog_set(fold.train, ctx.mat, hog, Some((&aug, ctx.seed)), ctx.progress);
-    let test = hog_set(fold.test, ctx.mat, hog, None, ctx.progress);
-    if train.x.ncols() == 0 {
-        return Err(crate::models::ModelError::Data(format!(
-            "HOG with {}-pixel cells gives no features on a {}×{} image",
-            hog.cell,
-            2 * ctx.mat.rows,
-            2 * ctx.mat.cols
-        )));
-    }
-    Ok((train, test))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::models::NoProgress;
+    use crate::core::NoProgress;
     use ndarray::{Array1, Array3};
 
     fn frames(n: usize, mat: &MatGeometry) -> Frames {
         let mut f = Frames {
-            pressure: Array3::from_shape_fn((n, mat.rows, mat.cols), |(i, r, c)| ((i * 7 + r * 3 + c * 5) % 13) as f32),
-            markers_m: Array3::from_shape_fn((n, N_MARKERS, 3), |(i, j, k)| 0.3 + 0.01 * (i + j + k) as f32),
+            pressure: Array3::from_shape_fn((n, mat.rows, mat.cols), |(i, r, c)| {
+                ((i * 7 + r * 3 + c * 5) % 13) as f32
+            }),
+            markers_m: Array3::from_shape_fn((n, N_MARKERS, 3), |(i, j, k)| {
+                0.3 + 0.01 * (i + j + k) as f32
+            }),
             bed_angle_deg: Array1::zeros(n),
             posture: Array1::zeros(n),
             ..Frames::default()

@@ -1,4 +1,4 @@
-//! Histogram of oriented gradients, as `skimage.feature.hog` computes it (original-method.md §6):
+//! Histogram of oriented gradients, as `skimage.feature.hog` computes it (docs/original-code.md §6):
 //! central-difference gradients (zero on the border rows/columns), unsigned orientation
 //! (degrees mod 180), hard binning into `orientations` bins per cell of `cell × cell` pixels
 //! (each cell's sum of magnitudes divided by the cell's pixel count, accumulated in f32 as
@@ -23,7 +23,11 @@ pub struct HogParams {
 
 impl Default for HogParams {
     fn default() -> Self {
-        Self { orientations: 8, cell: 4, block: 1 }
+        Self {
+            orientations: 8,
+            cell: 4,
+            block: 1,
+        }
     }
 }
 
@@ -31,15 +35,18 @@ impl Default for HogParams {
 pub const HOG_EPS: f64 = 1e-5;
 
 impl HogParams {
-    pub fn validate(&self) -> Result<(), crate::models::ParamError> {
+    pub fn validate(&self) -> Result<(), crate::core::ParamError> {
         if self.orientations == 0 {
-            return Err(crate::models::ParamError::new("hog.orientations", "must be ≥ 1"));
+            return Err(crate::core::ParamError::new(
+                "hog.orientations",
+                "must be ≥ 1",
+            ));
         }
         if self.cell == 0 {
-            return Err(crate::models::ParamError::new("hog.cell", "must be ≥ 1"));
+            return Err(crate::core::ParamError::new("hog.cell", "must be ≥ 1"));
         }
         if self.block == 0 {
-            return Err(crate::models::ParamError::new("hog.block", "must be ≥ 1"));
+            return Err(crate::core::ParamError::new("hog.block", "must be ≥ 1"));
         }
         Ok(())
     }
@@ -69,7 +76,12 @@ fn np_mod(a: f64, b: f64) -> f64 {
 
 /// HOG of a row-major `h × w` image given as a slice (values in f64, as the original).
 pub fn hog_slice(img: &[f64], h: usize, w: usize, p: &HogParams) -> Vec<f64> {
-    assert_eq!(img.len(), h * w, "hog: image of {} values is not {h}×{w}", img.len());
+    assert_eq!(
+        img.len(),
+        h * w,
+        "hog: image of {} values is not {h}×{w}",
+        img.len()
+    );
     let nf = p.n_features(h, w);
     if nf == 0 {
         return Vec::new();
@@ -79,8 +91,16 @@ pub fn hog_slice(img: &[f64], h: usize, w: usize, p: &HogParams) -> Vec<f64> {
     let mut ori = vec![0.0f64; h * w];
     for r in 0..h {
         for c in 0..w {
-            let g_row = if r == 0 || r + 1 == h { 0.0 } else { img[(r + 1) * w + c] - img[(r - 1) * w + c] };
-            let g_col = if c == 0 || c + 1 == w { 0.0 } else { img[r * w + c + 1] - img[r * w + c - 1] };
+            let g_row = if r == 0 || r + 1 == h {
+                0.0
+            } else {
+                img[(r + 1) * w + c] - img[(r - 1) * w + c]
+            };
+            let g_col = if c == 0 || c + 1 == w {
+                0.0
+            } else {
+                img[r * w + c + 1] - img[r * w + c - 1]
+            };
             mag[r * w + c] = g_col.hypot(g_row);
             ori[r * w + c] = np_mod(g_row.atan2(g_col).to_degrees(), 180.0);
         }
@@ -104,7 +124,7 @@ pub fn hog_slice(img: &[f64], h: usize, w: usize, p: &HogParams) -> Vec<f64> {
     let mut hist = vec![0.0f64; ncr * ncc * no];
     let cell = p.cell;
     // skimage's cell window: rows [centre − cell/2, centre + (cell+1)/2) with centre = cell/2 + k·cell.
-    let (lo, hi) = (-((cell / 2) as i64), ((cell + 1) / 2) as i64);
+    let (lo, hi) = (-((cell / 2) as i64), cell.div_ceil(2) as i64);
     let mut total = vec![0.0f32; no];
     for ci in 0..ncr {
         for cj in 0..ncc {
@@ -189,7 +209,11 @@ mod tests {
     fn a_vertical_edge_fills_the_zero_degree_bin() {
         // Columns 0..8 zero, 8.. at 10: the gradient along columns is positive, orientation 0°.
         let img = Array2::from_shape_fn((8, 16), |(_, c)| if c >= 8 { 10.0 } else { 0.0 });
-        let p = HogParams { orientations: 8, cell: 4, block: 1 };
+        let p = HogParams {
+            orientations: 8,
+            cell: 4,
+            block: 1,
+        };
         let f = hog(img.view(), &p);
         assert_eq!(f.len(), 2 * 4 * 8);
         // Cell (0, 1) holds columns 4..8 (col 7 has g = 10) and cell (0, 2) columns 8..12 (col 8).
@@ -205,16 +229,24 @@ mod tests {
 
     #[test]
     fn blocks_of_two_cells_have_the_skimage_length() {
-        let p = HogParams { orientations: 9, cell: 8, block: 2 };
+        let p = HogParams {
+            orientations: 9,
+            cell: 8,
+            block: 2,
+        };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         let img = Array2::from_shape_fn((40, 33), |_| rng.gen_range(0.0..1.0));
         // skimage: cells 5×4, blocks 4×3, each 2·2·9.
         assert_eq!(hog(img.view(), &p).len(), 4 * 3 * 2 * 2 * 9);
     }
 
-    /// skimage parity on random images (issue 5: ≤ 1e-5): gated on scikit-image being importable.
+    /// skimage parity on random images (≤ 1e-5): gated on scikit-image being importable.
     #[test]
     fn matches_skimage_hog() {
+        if !crate::core::reference::available("matches_skimage_hog", &["numpy", "scipy", "skimage"])
+        {
+            return;
+        }
         let dir = tempfile::tempdir().expect("tempdir");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let n = 6;
@@ -248,17 +280,15 @@ mod tests {
         ndarray_npy::write_npy(&rawp, &raw).expect("write npy");
         let outr = dir.path().join("hog_raw.npy");
         let script = "import sys, numpy as np\nfrom skimage.feature import hog\nfrom scipy.ndimage import zoom\nx=np.load(sys.argv[1])\nf=lambda im: hog(im, orientations=8, pixels_per_cell=(4, 4), cells_per_block=(1, 1), block_norm='L1')\nnp.save(sys.argv[2], np.stack([f(im) for im in x]))\nnp.save(sys.argv[4], np.stack([f(zoom(im, 2, order=1)) for im in np.load(sys.argv[3])]))\n";
-        let out = std::process::Command::new("python3")
-            .args(["-c", script, inp.to_str().expect("utf8"), outp.to_str().expect("utf8"), rawp.to_str().expect("utf8"), outr.to_str().expect("utf8")])
-            .env("OPENBLAS_CORETYPE", "Haswell")
-            .output();
-        match out {
-            Ok(o) if o.status.success() => {}
-            _ => {
-                eprintln!("skipped matches_skimage_hog: python3 with scikit-image is not available");
-                return;
-            }
-        }
+        let _ = crate::core::reference::run(
+            script,
+            &[
+                inp.to_str().expect("utf8"),
+                outp.to_str().expect("utf8"),
+                rawp.to_str().expect("utf8"),
+                outr.to_str().expect("utf8"),
+            ],
+        );
         let want: Array2<f64> = ndarray_npy::read_npy(&outp).expect("read npy");
         assert_eq!(want.dim(), (n, 3328));
         let p = HogParams::default();
@@ -272,7 +302,8 @@ mod tests {
         let want_raw: Array2<f64> = ndarray_npy::read_npy(&outr).expect("read npy");
         let mut worst_raw = 0.0f64;
         for i in 0..n {
-            let up = crate::features::preprocess::upsample2x_f64(raw.index_axis(ndarray::Axis(0), i));
+            let up =
+                crate::features::preprocess::upsample2x_f64(raw.index_axis(ndarray::Axis(0), i));
             let got = hog(up.view(), &p);
             for (a, b) in got.iter().zip(want_raw.row(i).iter()) {
                 worst_raw = worst_raw.max((a - b).abs());

@@ -1,4 +1,4 @@
-//! Input pipeline (original-method.md §3, §6): crop and 2× align-corners bilinear upsampling,
+//! Input pipeline (docs/original-code.md §3, §6): crop and 2× align-corners bilinear upsampling,
 //! the Sobel channel, the bed-height channel, augmentations, HOG, and the baselines' feature
 //! matrices (`baseline`).
 

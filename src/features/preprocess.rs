@@ -1,4 +1,4 @@
-//! The network-input stack and its preprocessing (original-method.md §2.4, §3.1–3.2).
+//! The network-input stack and its preprocessing (docs/original-code.md §2.4, §3.1–3.2).
 //!
 //! On the zero-padded grid ((rows + 2·pad) × (cols + 2·pad), 84×47 on the paper's mat):
 //! - C0: raw pressure (sensor units, no normalisation);
@@ -20,7 +20,8 @@ use ndarray::{s, Array2, Array3, Array4, ArrayView2, Axis};
 pub fn pad(pressure: ArrayView2<f32>, mat: &MatGeometry) -> Array2<f32> {
     let (r, c) = pressure.dim();
     let mut out = Array2::zeros((r + 2 * mat.pad, c + 2 * mat.pad));
-    out.slice_mut(s![mat.pad..mat.pad + r, mat.pad..mat.pad + c]).assign(&pressure);
+    out.slice_mut(s![mat.pad..mat.pad + r, mat.pad..mat.pad + c])
+        .assign(&pressure);
     out
 }
 
@@ -58,7 +59,11 @@ pub fn height_channel(bed_angle_deg: f32, mat: &MatGeometry) -> Array2<f32> {
     let pitch_cm = mat.pitch_m * 100.0;
     let top_cm = hr as f64 * pitch_cm * (bed_angle_deg as f64).to_radians().sin();
     for r0 in 0..hr {
-        let frac = if hr > 1 { 1.0 - r0 as f64 / (hr - 1) as f64 } else { 1.0 };
+        let frac = if hr > 1 {
+            1.0 - r0 as f64 / (hr - 1) as f64
+        } else {
+            1.0
+        };
         out.row_mut(mat.pad + r0).fill((frac * top_cm) as f32);
     }
     out
@@ -66,7 +71,11 @@ pub fn height_channel(bed_angle_deg: f32, mat: &MatGeometry) -> Array2<f32> {
 
 /// The 3-channel stack on the padded grid, (3, rows+2·pad, cols+2·pad): C0 pressure, C1 Sobel
 /// magnitude (computed once, before augmentation), C2 bed height in cm.
-pub fn padded_stack(pressure: ArrayView2<f32>, bed_angle_deg: f32, mat: &MatGeometry) -> Array3<f32> {
+pub fn padded_stack(
+    pressure: ArrayView2<f32>,
+    bed_angle_deg: f32,
+    mat: &MatGeometry,
+) -> Array3<f32> {
     let p = pad(pressure, mat);
     let sob = sobel_magnitude(p.view());
     let h = height_channel(bed_angle_deg, mat);
@@ -91,7 +100,11 @@ pub fn upsample2x_f64(img: ArrayView2<f64>) -> Array2<f64> {
     let (h, w) = img.dim();
     let (oh, ow) = (2 * h, 2 * w);
     let taps = |n: usize, on: usize| -> Vec<(usize, usize, f64, f64)> {
-        let zoom = if on > 1 { (n as f64 - 1.0) / (on as f64 - 1.0) } else { 1.0 };
+        let zoom = if on > 1 {
+            (n as f64 - 1.0) / (on as f64 - 1.0)
+        } else {
+            1.0
+        };
         (0..on)
             .map(|i| {
                 if n == 1 {
@@ -128,7 +141,11 @@ pub fn crop_upsample(stack: &Array3<f32>, mat: &MatGeometry) -> Array3<f32> {
     let nc = stack.shape()[0];
     let mut out = Array3::zeros((nc, 2 * mat.rows, 2 * mat.cols));
     for ch in 0..nc {
-        let crop = stack.slice(s![ch, mat.pad..mat.pad + mat.rows, mat.pad..mat.pad + mat.cols]);
+        let crop = stack.slice(s![
+            ch,
+            mat.pad..mat.pad + mat.rows,
+            mat.pad..mat.pad + mat.cols
+        ]);
         out.index_axis_mut(Axis(0), ch).assign(&upsample2x(crop));
     }
     out
@@ -144,8 +161,13 @@ pub fn network_input(frames: &Frames, mat: &MatGeometry) -> Array4<f32> {
     let n = frames.len();
     let mut out = Array4::zeros((n, 3, 2 * mat.rows, 2 * mat.cols));
     for i in 0..n {
-        let st = padded_stack(frames.pressure.index_axis(Axis(0), i), frames.bed_angle_deg[i], mat);
-        out.index_axis_mut(Axis(0), i).assign(&crop_upsample(&st, mat));
+        let st = padded_stack(
+            frames.pressure.index_axis(Axis(0), i),
+            frames.bed_angle_deg[i],
+            mat,
+        );
+        out.index_axis_mut(Axis(0), i)
+            .assign(&crop_upsample(&st, mat));
     }
     out
 }
@@ -208,35 +230,55 @@ mod tests {
     /// Sobel magnitude and the 2× order-1 zoom against scipy (gated on scipy being importable).
     #[test]
     fn sobel_and_upsampling_match_scipy() {
+        if !crate::core::reference::available(
+            "sobel_and_upsampling_match_scipy",
+            &["numpy", "scipy"],
+        ) {
+            return;
+        }
         use rand::{Rng, SeedableRng};
         let dir = tempfile::tempdir().expect("tempdir");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-        let img = Array2::from_shape_fn((84, 47), |(r, c)| if r < 10 || c < 10 || r >= 74 || c >= 37 { 0.0 } else { rng.gen_range(0.0..100.0f32) });
+        let img = Array2::from_shape_fn((84, 47), |(r, c)| {
+            if r < 10 || c < 10 || r >= 74 || c >= 37 {
+                0.0
+            } else {
+                rng.gen_range(0.0..100.0f32)
+            }
+        });
         let crop = Array2::from_shape_fn((64, 27), |_| rng.gen_range(0.0..100.0f64));
         let (ip, cp) = (dir.path().join("img.npy"), dir.path().join("crop.npy"));
         ndarray_npy::write_npy(&ip, &img.mapv(|v| v as f64)).expect("npy");
         ndarray_npy::write_npy(&cp, &crop).expect("npy");
         let script = "import sys, numpy as np\nfrom scipy import ndimage\nx=np.load(sys.argv[1]); c=np.load(sys.argv[2])\nsx=ndimage.sobel(x, axis=0, mode='constant'); sy=ndimage.sobel(x, axis=1, mode='constant')\nnp.save(sys.argv[3]+'/sob.npy', np.sqrt(sx*sx+sy*sy))\nnp.save(sys.argv[3]+'/up.npy', ndimage.zoom(c, 2, order=1))\n";
-        let out = std::process::Command::new("python3")
-            .args(["-c", script, ip.to_str().expect("utf8"), cp.to_str().expect("utf8"), dir.path().to_str().expect("utf8")])
-            .env("OPENBLAS_CORETYPE", "Haswell")
-            .output();
-        match out {
-            Ok(o) if o.status.success() => {}
-            _ => {
-                eprintln!("skipped sobel_and_upsampling_match_scipy: python3 with scipy is not available");
-                return;
-            }
-        }
+        let _ = crate::core::reference::run(
+            script,
+            &[
+                ip.to_str().expect("utf8"),
+                cp.to_str().expect("utf8"),
+                dir.path().to_str().expect("utf8"),
+            ],
+        );
         let sob: Array2<f64> = ndarray_npy::read_npy(dir.path().join("sob.npy")).expect("npy");
         let ours = sobel_magnitude(img.view());
-        let ds = ours.iter().zip(sob.iter()).map(|(a, b)| (*a as f64 - b).abs() / b.abs().max(1.0)).fold(0.0, f64::max);
+        let ds = ours
+            .iter()
+            .zip(sob.iter())
+            .map(|(a, b)| (*a as f64 - b).abs() / b.abs().max(1.0))
+            .fold(0.0, f64::max);
         let up: Array2<f64> = ndarray_npy::read_npy(dir.path().join("up.npy")).expect("npy");
         let ours_up = upsample2x_f64(crop.view());
         assert_eq!(up.dim(), (128, 54));
-        let du = ours_up.iter().zip(up.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let du = ours_up
+            .iter()
+            .zip(up.iter())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         eprintln!("sobel vs scipy: max rel diff {ds:e}; zoom(order=1) vs scipy: max |diff| {du:e}");
         assert!(ds < 1e-6, "sobel {ds}");
-        assert!(du == 0.0, "upsample differs from scipy by {du} (must be bit-exact for HOG)");
+        assert!(
+            du == 0.0,
+            "upsample differs from scipy by {du} (must be bit-exact for HOG)"
+        );
     }
 }

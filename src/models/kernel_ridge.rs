@@ -1,4 +1,4 @@
-//! Kernel ridge regression on HOG (original-method.md §6, "KRR"): scikit-learn's
+//! Kernel ridge regression on HOG (docs/original-code.md §6, "KRR"): scikit-learn's
 //! `KernelRidge(alpha=0.4, kernel='rbf')`, γ = 1/n_features by default (gamma=None), no
 //! intercept, exact solve: (K + αI) A = y by Cholesky (faer), prediction K(x*, X)·A. The RBF
 //! kernel is computed as sklearn does, exp(−γ·max(0, ‖x‖² − 2x·x′ + ‖x′‖²)), with an exact zero
@@ -7,16 +7,15 @@
 //! Memory: one n×n f64 kernel, factorised in place (no second copy): 8·n² bytes, 1.9 GB for one
 //! paper fold's ~15,500 training images, plus the n×3328 f64 features (0.41 GB) and the
 //! n_test×n test kernel. scikit-learn peaks at 6.3 GB on the same problem
-//! (rust-stack-notes.md §8). Targets and predictions in millimetres.
+//!. Targets and predictions in millimetres.
 
+use super::baseline::{Fitted, Regressor};
 use super::ridge::{a_b, a_bt, as_faer, spd_solve_in_place, standard, to_ndarray};
-use super::{FoldInput, FoldOutput, ModelContext, ModelError, ParamError, PoseModel};
-use crate::features::baseline::{fold_sets, to_pred_mm, with_pool};
+use super::{ModelError, ParamError};
 use crate::features::hog::HogParams;
 use faer::{Mat, Par};
 use ndarray::{Array1, Array2};
 use serde::{Deserialize, Serialize};
-use std::time::Instant;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -30,7 +29,11 @@ pub struct KernelRidgeParams {
 
 impl Default for KernelRidgeParams {
     fn default() -> Self {
-        Self { alpha: 0.4, gamma: None, hog: HogParams::default() }
+        Self {
+            alpha: 0.4,
+            gamma: None,
+            hog: HogParams::default(),
+        }
     }
 }
 
@@ -49,7 +52,10 @@ impl KernelRidgeParams {
 }
 
 fn row_sq_norms(x: &Array2<f64>) -> Array1<f64> {
-    x.rows().into_iter().map(|r| r.iter().map(|v| v * v).sum()).collect()
+    x.rows()
+        .into_iter()
+        .map(|r| r.iter().map(|v| v * v).sum())
+        .collect()
 }
 
 /// RBF kernel between the rows of `a` and `b` (`same`: a is b, zero the diagonal distance).
@@ -62,7 +68,11 @@ fn rbf(a: &Array2<f64>, b: &Array2<f64>, gamma: f64, same: bool, par: Par) -> Ma
         let cols: Vec<_> = k.col_iter_mut().collect();
         cols.into_par_iter().enumerate().for_each(|(j, col)| {
             for (i, v) in col.iter_mut().enumerate() {
-                let d2 = if same && i == j { 0.0 } else { (na[i] - 2.0 * *v + nb[j]).max(0.0) };
+                let d2 = if same && i == j {
+                    0.0
+                } else {
+                    (na[i] - 2.0 * *v + nb[j]).max(0.0)
+                };
                 *v = (-gamma * d2).exp();
             }
         });
@@ -79,20 +89,36 @@ pub struct KernelRidgeFit {
 }
 
 /// sklearn `KernelRidge(alpha, kernel='rbf', gamma).fit(x, y)`.
-pub fn fit_kernel_ridge(x: Array2<f64>, y: &Array2<f64>, alpha: f64, gamma: Option<f64>, par: Par) -> Result<KernelRidgeFit, ModelError> {
+pub fn fit_kernel_ridge(
+    x: Array2<f64>,
+    y: &Array2<f64>,
+    alpha: f64,
+    gamma: Option<f64>,
+    par: Par,
+) -> Result<KernelRidgeFit, ModelError> {
     let (n, d) = x.dim();
     if n == 0 || y.nrows() != n {
-        return Err(ModelError::Data(format!("kernel ridge: {n} samples against {} targets", y.nrows())));
+        return Err(ModelError::Data(format!(
+            "kernel ridge: {n} samples against {} targets",
+            y.nrows()
+        )));
     }
     let gamma = gamma.unwrap_or(1.0 / d.max(1) as f64);
     let x = standard(x);
     let y = standard(y.clone());
     let k = rbf(&x, &x, gamma, true, par);
     let dual = spd_solve_in_place(k, alpha, as_faer(&y), par, "kernel ridge")?;
-    Ok(KernelRidgeFit { x_train: x, dual, gamma })
+    Ok(KernelRidgeFit {
+        x_train: x,
+        dual,
+        gamma,
+    })
 }
 
 impl KernelRidgeFit {
+    pub fn n_train(&self) -> usize {
+        self.x_train.nrows()
+    }
     pub fn predict(&self, x: &Array2<f64>, par: Par) -> Array2<f64> {
         if x.nrows() == 0 {
             return Array2::zeros((0, self.dual.ncols()));
@@ -103,43 +129,39 @@ impl KernelRidgeFit {
     }
 }
 
+/// Kernel ridge regression (RBF) as a HOG baseline.
 pub struct KernelRidge {
     pub params: KernelRidgeParams,
 }
 
-impl KernelRidge {
-    pub fn new(params: KernelRidgeParams) -> Self {
-        Self { params }
+impl Regressor for KernelRidge {
+    type Fitted = KernelRidgeFit;
+    fn hog(&self) -> &HogParams {
+        &self.params.hog
+    }
+    fn fit(&self, x: Array2<f64>, y_mm: &Array2<f64>) -> Result<KernelRidgeFit, ModelError> {
+        fit_kernel_ridge(
+            x,
+            y_mm,
+            self.params.alpha,
+            self.params.gamma,
+            Par::rayon(rayon::current_num_threads()),
+        )
     }
 }
 
-impl PoseModel for KernelRidge {
-    fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
-        let p = &self.params;
-        with_pool(ctx.threads, || {
-            let t0 = Instant::now();
-            let (train, test) = fold_sets(fold, ctx, &p.hog)?;
-            let t_feat = t0.elapsed().as_secs_f64();
-            let (n, d) = train.x.dim();
-            let par = Par::rayon(ctx.threads.max(1));
-            ctx.progress.phase("fit", 1);
-            let t1 = Instant::now();
-            let fit = fit_kernel_ridge(train.x, &train.y_mm, p.alpha, p.gamma, par)?;
-            let t_fit = t1.elapsed().as_secs_f64();
-            ctx.progress.inc(1);
-            let t2 = Instant::now();
-            let pred = fit.predict(&test.x, par);
-            let t_pred = t2.elapsed().as_secs_f64();
-            let mut info = serde_json::Map::new();
-            info.insert("n_train".into(), n.into());
-            info.insert("n_features".into(), d.into());
-            info.insert("gamma".into(), fit.gamma.into());
-            info.insert("kernel_bytes".into(), (8 * n * n).into());
-            info.insert("features_s".into(), t_feat.into());
-            info.insert("fit_s".into(), t_fit.into());
-            info.insert("predict_s".into(), t_pred.into());
-            Ok(FoldOutput { pred_mm: to_pred_mm(&pred), info, ..FoldOutput::default() })
-        })?
+impl Fitted for KernelRidgeFit {
+    fn predict(&self, q: &Array2<f64>) -> Result<Array2<f64>, ModelError> {
+        Ok(KernelRidgeFit::predict(
+            self,
+            q,
+            Par::rayon(rayon::current_num_threads()),
+        ))
+    }
+    fn describe(&self, info: &mut serde_json::Map<String, serde_json::Value>) {
+        let n = self.n_train();
+        info.insert("gamma".into(), self.gamma.into());
+        info.insert("kernel_bytes".into(), (8 * n * n).into());
     }
 }
 
@@ -155,7 +177,12 @@ mod tests {
         assert!((fit.gamma - 1.0 / 8.0).abs() < 1e-15);
         // Direct: K_ij = exp(−γ‖xi − xj‖²); (K + αI)·A = y.
         let k = Array2::from_shape_fn((30, 30), |(i, j)| {
-            let d2: f64 = x.row(i).iter().zip(x.row(j).iter()).map(|(a, b)| (a - b) * (a - b)).sum();
+            let d2: f64 = x
+                .row(i)
+                .iter()
+                .zip(x.row(j).iter())
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum();
             (-fit.gamma * d2).exp()
         });
         let a = to_ndarray(fit.dual.as_ref());

@@ -1,25 +1,24 @@
-//! K-nearest-neighbour regression on HOG (original-method.md §6, "KNN"): scikit-learn's
+//! K-nearest-neighbour regression on HOG (docs/original-code.md §6, "KNN"): scikit-learn's
 //! `KNeighborsRegressor(n_neighbors=10, weights='distance', metric='minkowski', p=2)`:
 //! Euclidean distance on the 3328 HOG features, prediction Σ wᵢyᵢ / Σ wᵢ with wᵢ = 1/dᵢ; a query
 //! at distance 0 from some training points takes the plain mean of those points (sklearn's rule).
 //! The neighbour search (`search`): `brute` (default), an exact brute-force search like
 //! scikit-learn's `algorithm='brute'`: squared distances ‖q‖² − 2q·x + ‖x‖² by faer GEMM in
 //! chunks of queries, the k smallest selected, then their distances recomputed directly; or
-//! linfa-nn's `linear`, `ball_tree`, `kd_tree` indexes (rust-stack-notes.md §5). All are exact and
+//! linfa-nn's `linear`, `ball_tree`, `kd_tree` indexes. All are exact and
 //! the tests check that they agree; linfa-nn's linear search took 72 s for one quick-profile fold
 //! (530 queries × 3,870 × 3,328) where the GEMM search takes about a second, hence the default.
 //! Targets and predictions in millimetres.
 
-use super::{FoldInput, FoldOutput, ModelContext, ModelError, ParamError, PoseModel};
-use crate::features::baseline::{fold_sets, to_pred_mm, with_pool};
-use crate::features::hog::HogParams;
+use super::baseline::{Fitted, Regressor};
 use super::ridge::{a_bt, as_faer, standard};
+use super::{ModelError, ParamError};
+use crate::features::hog::HogParams;
 use faer::Par;
 use linfa_nn::{distance::L2Dist, CommonNearestNeighbour, NearestNeighbour};
 use ndarray::{Array2, ArrayView1};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::time::Instant;
 
 /// sklearn `weights`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -54,7 +53,12 @@ pub struct KnnParams {
 
 impl Default for KnnParams {
     fn default() -> Self {
-        Self { k: 10, weights: KnnWeights::Distance, search: KnnSearch::Brute, hog: HogParams::default() }
+        Self {
+            k: 10,
+            weights: KnnWeights::Distance,
+            search: KnnSearch::Brute,
+            hog: HogParams::default(),
+        }
     }
 }
 
@@ -69,7 +73,12 @@ impl KnnParams {
 
 /// The k nearest training rows of every query, as (distance, index) sorted by distance (then
 /// index), by GEMM in chunks of queries. Runs on the current rayon pool.
-pub fn brute_neighbours(x: &Array2<f64>, q: &Array2<f64>, k: usize, par: Par) -> Vec<Vec<(f64, usize)>> {
+pub fn brute_neighbours(
+    x: &Array2<f64>,
+    q: &Array2<f64>,
+    k: usize,
+    par: Par,
+) -> Vec<Vec<(f64, usize)>> {
     let x = standard(x.clone());
     let xn: Vec<f64> = x.rows().into_iter().map(|r| r.dot(&r)).collect();
     let n = x.nrows();
@@ -85,8 +94,11 @@ pub fn brute_neighbours(x: &Array2<f64>, q: &Array2<f64>, k: usize, par: Par) ->
             .map(|i| {
                 let qi = qc.row(i);
                 let qn = qi.dot(&qi);
-                let mut d2: Vec<(f64, usize)> = (0..n).map(|j| ((qn - 2.0 * g[(i, j)] + xn[j]).max(0.0), j)).collect();
-                let cmp = |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+                let mut d2: Vec<(f64, usize)> = (0..n)
+                    .map(|j| ((qn - 2.0 * g[(i, j)] + xn[j]).max(0.0), j))
+                    .collect();
+                let cmp =
+                    |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
                 if k < n {
                     d2.select_nth_unstable_by(k - 1, cmp);
                     d2.truncate(k);
@@ -94,7 +106,17 @@ pub fn brute_neighbours(x: &Array2<f64>, q: &Array2<f64>, k: usize, par: Par) ->
                 // Exact distances for the chosen few.
                 let mut nb: Vec<(f64, usize)> = d2
                     .iter()
-                    .map(|&(_, j)| (x.row(j).iter().zip(qi.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt(), j))
+                    .map(|&(_, j)| {
+                        (
+                            x.row(j)
+                                .iter()
+                                .zip(qi.iter())
+                                .map(|(a, b)| (a - b) * (a - b))
+                                .sum::<f64>()
+                                .sqrt(),
+                            j,
+                        )
+                    })
                     .collect();
                 nb.sort_by(cmp);
                 nb
@@ -107,32 +129,60 @@ pub fn brute_neighbours(x: &Array2<f64>, q: &Array2<f64>, k: usize, par: Par) ->
 }
 
 /// The k nearest training rows of every query with a linfa-nn index.
-fn linfa_neighbours(x: &Array2<f64>, q: &Array2<f64>, k: usize, search: KnnSearch) -> Result<Vec<Vec<(f64, usize)>>, ModelError> {
+fn linfa_neighbours(
+    x: &Array2<f64>,
+    q: &Array2<f64>,
+    k: usize,
+    search: KnnSearch,
+) -> Result<Vec<Vec<(f64, usize)>>, ModelError> {
     let algo = match search {
         KnnSearch::BallTree => CommonNearestNeighbour::BallTree,
         KnnSearch::KdTree => CommonNearestNeighbour::KdTree,
         _ => CommonNearestNeighbour::LinearSearch,
     };
-    let index = algo.from_batch(x, L2Dist).map_err(|e| ModelError::Other(format!("knn index: {e}")))?;
+    let index = algo
+        .from_batch(x, L2Dist)
+        .map_err(|e| ModelError::Search(format!("index: {e}")))?;
     (0..q.nrows())
         .into_par_iter()
         .map(|i| {
             let qi = q.row(i);
-            let nb = index.k_nearest(qi, k).map_err(|e| ModelError::Other(format!("knn query {i}: {e}")))?;
-            let dist = |p: &ArrayView1<f64>| -> f64 { p.iter().zip(qi.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt() };
+            let nb = index
+                .k_nearest(qi, k)
+                .map_err(|e| ModelError::Search(format!("query {i}: {e}")))?;
+            let dist = |p: &ArrayView1<f64>| -> f64 {
+                p.iter()
+                    .zip(qi.iter())
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>()
+                    .sqrt()
+            };
             Ok(nb.iter().map(|(p, j)| (dist(p), *j)).collect())
         })
         .collect()
 }
 
 /// Fit (index) `x`/`y` and predict `q`: N_q × n_outputs. Runs on the current rayon pool.
-pub fn knn_predict(x: &Array2<f64>, y: &Array2<f64>, q: &Array2<f64>, k: usize, weights: KnnWeights, search: KnnSearch) -> Result<Array2<f64>, ModelError> {
+pub fn knn_predict(
+    x: &Array2<f64>,
+    y: &Array2<f64>,
+    q: &Array2<f64>,
+    k: usize,
+    weights: KnnWeights,
+    search: KnnSearch,
+) -> Result<Array2<f64>, ModelError> {
     let n = x.nrows();
     if k > n {
-        return Err(ModelError::Data(format!("knn: k = {k} neighbours but only {n} training samples")));
+        return Err(ModelError::Data(format!(
+            "knn: k = {k} neighbours but only {n} training samples"
+        )));
     }
     if q.ncols() != x.ncols() {
-        return Err(ModelError::Data(format!("knn: queries have {} features, training {}", q.ncols(), x.ncols())));
+        return Err(ModelError::Data(format!(
+            "knn: queries have {} features, training {}",
+            q.ncols(),
+            x.ncols()
+        )));
     }
     let m = y.ncols();
     let mut pred = Array2::zeros((q.nrows(), m));
@@ -148,7 +198,9 @@ pub fn knn_predict(x: &Array2<f64>, y: &Array2<f64>, q: &Array2<f64>, k: usize, 
             KnnWeights::Uniform => vec![1.0; ds.len()],
             KnnWeights::Distance => {
                 if ds.iter().any(|(d, _)| *d == 0.0) {
-                    ds.iter().map(|(d, _)| if *d == 0.0 { 1.0 } else { 0.0 }).collect()
+                    ds.iter()
+                        .map(|(d, _)| if *d == 0.0 { 1.0 } else { 0.0 })
+                        .collect()
                 } else {
                     ds.iter().map(|(d, _)| 1.0 / d).collect()
                 }
@@ -170,31 +222,31 @@ pub struct Knn {
     pub params: KnnParams,
 }
 
-impl Knn {
-    pub fn new(params: KnnParams) -> Self {
-        Self { params }
+/// KNN "fits" by keeping the training set.
+pub struct KnnFit {
+    x: Array2<f64>,
+    y_mm: Array2<f64>,
+    params: KnnParams,
+}
+
+impl Regressor for Knn {
+    type Fitted = KnnFit;
+    fn hog(&self) -> &HogParams {
+        &self.params.hog
+    }
+    fn fit(&self, x: Array2<f64>, y_mm: &Array2<f64>) -> Result<KnnFit, ModelError> {
+        Ok(KnnFit {
+            x,
+            y_mm: y_mm.clone(),
+            params: self.params.clone(),
+        })
     }
 }
 
-impl PoseModel for Knn {
-    fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
+impl Fitted for KnnFit {
+    fn predict(&self, q: &Array2<f64>) -> Result<Array2<f64>, ModelError> {
         let p = &self.params;
-        with_pool(ctx.threads, || {
-            let t0 = Instant::now();
-            let (train, test) = fold_sets(fold, ctx, &p.hog)?;
-            let t_feat = t0.elapsed().as_secs_f64();
-            ctx.progress.phase("predict", 1);
-            let t1 = Instant::now();
-            let pred = knn_predict(&train.x, &train.y_mm, &test.x, p.k, p.weights, p.search)?;
-            let t_pred = t1.elapsed().as_secs_f64();
-            ctx.progress.inc(1);
-            let mut info = serde_json::Map::new();
-            info.insert("n_train".into(), train.x.nrows().into());
-            info.insert("n_features".into(), train.x.ncols().into());
-            info.insert("features_s".into(), t_feat.into());
-            info.insert("predict_s".into(), t_pred.into());
-            Ok(FoldOutput { pred_mm: to_pred_mm(&pred), info, ..FoldOutput::default() })
-        })?
+        knn_predict(&self.x, &self.y_mm, q, p.k, p.weights, p.search)
     }
 }
 
@@ -209,7 +261,17 @@ mod tests {
         let got = knn_predict(&x, &y, &q, 10, KnnWeights::Distance, KnnSearch::Brute).expect("knn");
         for i in 0..q.nrows() {
             let mut d: Vec<(f64, usize)> = (0..x.nrows())
-                .map(|j| (x.row(j).iter().zip(q.row(i).iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt(), j))
+                .map(|j| {
+                    (
+                        x.row(j)
+                            .iter()
+                            .zip(q.row(i).iter())
+                            .map(|(a, b)| (a - b) * (a - b))
+                            .sum::<f64>()
+                            .sqrt(),
+                        j,
+                    )
+                })
                 .collect();
             d.sort_by(|a, b| a.0.total_cmp(&b.0));
             let sw: f64 = d[..10].iter().map(|(dd, _)| 1.0 / dd).sum();
@@ -249,7 +311,11 @@ mod tests {
                 assert_eq!(f.points.len(), 1);
                 let s = &f.points[0].spec;
                 assert_eq!(s.model.kind(), kind);
-                assert!(!s.augment.scale && s.augment.flip && s.augment.shift, "{}", path.display());
+                assert!(
+                    !s.augment.scale && s.augment.flip && s.augment.shift,
+                    "{}",
+                    path.display()
+                );
                 assert_eq!(s.data.train_stride, if profile == "quick" { 4 } else { 1 });
                 match &s.model {
                     ModelSpec::Knn(p) => assert_eq!(p.k, 10),

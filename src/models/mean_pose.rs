@@ -1,6 +1,6 @@
 //! The "no learning" floor: predict the training set's mean pose for the test frame's posture
 //! (supine / seated; the overall mean where the training set lacks that posture). Not in the
-//! paper; a sanity baseline for the tables (design.md "models"). Un-augmented markers; output in
+//! paper; a sanity baseline for the tables. Un-augmented markers; output in
 //! millimetres.
 
 use super::{FoldInput, FoldOutput, ModelContext, ModelError, ParamError, PoseModel};
@@ -67,21 +67,26 @@ impl PoseModel for MeanPose {
                 1 => &means[1],
                 _ => &overall,
             };
-            pred.index_axis_mut(Axis(0), i).assign(&m.mapv(|v| v as f32));
+            pred.index_axis_mut(Axis(0), i)
+                .assign(&m.mapv(|v| v as f32));
         }
         let mut info = serde_json::Map::new();
         info.insert("n_train".into(), tr.len().into());
-        Ok(FoldOutput { pred_mm: pred, info, ..FoldOutput::default() })
+        Ok(FoldOutput {
+            pred_mm: pred,
+            info,
+            ..FoldOutput::default()
+        })
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::NoProgress;
     use crate::data::{Frames, MatGeometry};
     use crate::features::augment::AugmentSpec;
-    use crate::models::NoProgress;
-    use crate::spec::TrainSpec;
+    use crate::models::TrainSpec;
     use ndarray::Array1;
 
     fn frames(postures: &[u8], value: impl Fn(usize) -> f32) -> Frames {
@@ -98,14 +103,44 @@ mod tests {
     fn predicts_the_mean_of_the_test_frames_posture() {
         let train = frames(&[0, 0, 1], |i| [0.1, 0.3, 1.0][i]);
         let test = frames(&[1, 0], |_| 0.0);
-        let (mat, aug, tr) = (MatGeometry::paper(), AugmentSpec::none(), TrainSpec::default());
+        let (mat, aug, tr) = (
+            MatGeometry::paper(),
+            AugmentSpec::none(),
+            TrainSpec::default(),
+        );
         let dir = std::env::temp_dir();
-        let ctx = ModelContext { seed: 1, mat: &mat, augment: &aug, train: &tr, work_dir: &dir, threads: 1, progress: &NoProgress, stage_dir: None, showcase: &[] };
-        let out = MeanPose::new(MeanPoseParams::default()).run_fold(&FoldInput { train: &train, test: &test }, &ctx).expect("fold");
+        let ctx = ModelContext {
+            seed: 1,
+            mat: &mat,
+            augment: &aug,
+            train: &tr,
+            work_dir: &dir,
+            threads: 1,
+            progress: &NoProgress,
+            stage_dir: None,
+            showcase: &[],
+        };
+        let out = MeanPose::new(MeanPoseParams::default())
+            .run_fold(
+                &FoldInput {
+                    train: &train,
+                    test: &test,
+                },
+                &ctx,
+            )
+            .expect("fold");
         assert_eq!(out.pred_mm.dim(), (2, N_MARKERS, 3));
         assert!((out.pred_mm[[0, 3, 1]] - 1000.0).abs() < 1e-3);
         assert!((out.pred_mm[[1, 3, 1]] - 200.0).abs() < 1e-3);
-        let pooled = MeanPose::new(MeanPoseParams { pooled: true }).run_fold(&FoldInput { train: &train, test: &test }, &ctx).expect("fold");
+        let pooled = MeanPose::new(MeanPoseParams { pooled: true })
+            .run_fold(
+                &FoldInput {
+                    train: &train,
+                    test: &test,
+                },
+                &ctx,
+            )
+            .expect("fold");
         assert!((pooled.pred_mm[[0, 0, 0]] - 466.6667).abs() < 1e-2);
     }
 }

@@ -4,19 +4,19 @@
 //!
 //! Units: inputs in metres (markers) and sensor units (pressure); outputs in millimetres.
 
-pub mod mean_pose;
-pub mod knn;
-pub mod ridge;
-pub mod kernel_ridge;
+pub mod baseline;
 pub mod convnet;
-pub mod bench_baselines;
+pub mod kernel_ridge;
+pub mod knn;
+pub mod mean_pose;
+pub mod ridge;
+pub mod train_spec;
 
 use crate::data::{Frames, MatGeometry};
 use crate::features::augment::AugmentSpec;
-use crate::spec::TrainSpec;
-use ndarray::{Array2, Array3};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+pub use train_spec::{Backend, TrainSpec};
 
 /// `[model]` of a spec: the kind and that kind's parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -32,7 +32,14 @@ pub enum ModelSpec {
 }
 
 impl ModelSpec {
-    pub const KINDS: [&'static str; 6] = ["mean_pose", "knn", "ridge", "kernel_ridge", "direct", "kinematic"];
+    pub const KINDS: [&'static str; 6] = [
+        "mean_pose",
+        "knn",
+        "ridge",
+        "kernel_ridge",
+        "direct",
+        "kinematic",
+    ];
     pub fn kind(&self) -> &'static str {
         match self {
             Self::MeanPose(_) => "mean_pose",
@@ -58,63 +65,62 @@ impl ModelSpec {
     pub fn build(&self) -> Box<dyn PoseModel> {
         match self {
             Self::MeanPose(p) => Box::new(mean_pose::MeanPose::new(p.clone())),
-            Self::Knn(p) => Box::new(knn::Knn::new(p.clone())),
-            Self::Ridge(p) => Box::new(ridge::Ridge::new(p.clone())),
-            Self::KernelRidge(p) => Box::new(kernel_ridge::KernelRidge::new(p.clone())),
+            Self::Knn(p) => Box::new(baseline::HogBaseline(knn::Knn { params: p.clone() })),
+            Self::Ridge(p) => Box::new(baseline::HogBaseline(ridge::Ridge { params: p.clone() })),
+            Self::KernelRidge(p) => Box::new(baseline::HogBaseline(kernel_ridge::KernelRidge {
+                params: p.clone(),
+            })),
             Self::Direct(p) => Box::new(convnet::DirectNet::new(p.clone())),
             Self::Kinematic(p) => Box::new(convnet::KinematicNet::new(p.clone())),
         }
     }
 }
 
-/// A bad parameter value: `key` is relative to the table it lives in (e.g. `k`, `pretrain.epochs`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct ParamError {
-    pub key: String,
-    pub reason: String,
-}
-impl ParamError {
-    pub fn new(key: impl Into<String>, reason: impl Into<String>) -> Self {
-        Self { key: key.into(), reason: reason.into() }
-    }
-}
+pub use crate::core::ParamError;
+pub use crate::core::{NoProgress, Progress};
 
+/// Why a model could not finish a fold or a stage.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
+    /// The fold's frames cannot be used as given (none, too few, wrong sizes): bad input.
     #[error("{0}")]
     Data(String),
+    /// A solver or a network produced no usable numbers.
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// A checkpoint or weights file could not be read or written.
     #[error("{path}: {msg}")]
     Io { path: PathBuf, msg: String },
+    /// A checkpoint or weights file could not be encoded.
+    #[error("encoding {what}: {source}")]
+    Encode {
+        what: &'static str,
+        source: serde_json::Error,
+    },
+    /// The spec asks for a burn backend this binary was built without: bad input.
+    #[error("backend {backend} is not compiled in (build with `--features {backend}`)")]
+    Backend { backend: String },
+    /// A nearest-neighbour index failed.
+    #[error("nearest-neighbour search: {0}")]
+    Search(String),
+    /// The model needs its stage's output and the stage has not run.
+    #[error("{0}")]
+    NoStage(&'static str),
+    /// The user stopped the run (after a checkpoint).
     #[error("interrupted")]
     Interrupted,
-    #[error("{0}")]
-    Other(String),
 }
 
-/// Progress of a long unit: the runner draws it as a bar on a terminal or as log lines.
-pub trait Progress: Sync {
-    /// Start a phase ("fit", "epoch 3/10", "predict") of `len` steps.
-    fn phase(&self, name: &str, len: u64);
-    fn inc(&self, n: u64);
-    /// Has the user asked to stop (SIGINT)? Long loops check this between steps and return
-    /// `ModelError::Interrupted` after saving a checkpoint.
-    fn cancelled(&self) -> bool {
-        false
+impl ModelError {
+    /// Bad input (the spec or the data) rather than a failure while running.
+    pub fn is_input(&self) -> bool {
+        matches!(self, Self::Data(_) | Self::Backend { .. })
     }
-}
-
-/// A `Progress` that shows nothing (tests, library use).
-pub struct NoProgress;
-impl Progress for NoProgress {
-    fn phase(&self, _: &str, _: u64) {}
-    fn inc(&self, _: u64) {}
 }
 
 /// Everything a model gets besides the frames.
 pub struct ModelContext<'a> {
-    /// The spec's seed; split it with `crate::seed::rng(seed, "init" | "augment" | "mc" | …)`.
+    /// The spec's seed; split it with `crate::core::seed::rng(seed, "init" | "augment" | "mc" | …)`.
     pub seed: u64,
     pub mat: &'a MatGeometry,
     pub augment: &'a AugmentSpec,
@@ -147,40 +153,7 @@ pub struct StageSpec {
     pub identity: serde_json::Value,
 }
 
-/// Per-epoch training record.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct LossPoint {
-    pub epoch: usize,
-    /// Mean training loss over the epoch (the loss's own units; metres for the ConvNets).
-    pub train_loss: f64,
-    pub seconds: f64,
-}
-
-/// MC-dropout samples of one test frame, for the uncertainty figure.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct McSamples {
-    /// Index into the fold's test frames.
-    pub test_index: usize,
-    /// Names of the joints in `samples_mm` (the 10 markers, then unlabelled ones if any).
-    pub joint_names: Vec<String>,
-    /// V × J × 3, millimetres.
-    pub samples_mm: Vec<Vec<[f32; 3]>>,
-}
-
-/// What a model returns for one fold.
-#[derive(Clone, Debug, Default)]
-pub struct FoldOutput {
-    /// N×10×3 predicted markers (MC mean for the ConvNets), millimetres.
-    pub pred_mm: Array3<f32>,
-    /// N×10 MC-dropout uncertainty (norm of the per-axis std), millimetres; None for baselines.
-    pub std_mm: Option<Array2<f32>>,
-    /// Unlabelled joints estimated by a kinematic model: names and N×K×3 millimetres.
-    pub extra_joints: Option<(Vec<String>, Array3<f32>)>,
-    pub mc_samples: Vec<McSamples>,
-    pub loss_curve: Vec<LossPoint>,
-    /// Anything else worth recording (fit times, solver info, parameter counts).
-    pub info: serde_json::Map<String, serde_json::Value>,
-}
+pub use crate::results::{FoldOutput, LossPoint, McSamples};
 
 pub trait PoseModel: Send + Sync {
     /// The stage this model needs before its folds, if any.
@@ -188,8 +161,12 @@ pub trait PoseModel: Send + Sync {
         None
     }
     /// Run the stage on `frames` (the design participants), writing its output to `ctx.work_dir`.
-    fn run_stage(&self, _frames: &Frames, _ctx: &ModelContext) -> Result<serde_json::Map<String, serde_json::Value>, ModelError> {
-        Err(ModelError::Other("this model has no stage".into()))
+    fn run_stage(
+        &self,
+        _frames: &Frames,
+        _ctx: &ModelContext,
+    ) -> Result<serde_json::Map<String, serde_json::Value>, ModelError> {
+        Err(ModelError::NoStage("this model has no stage"))
     }
     /// Fit on `fold.train` and predict `fold.test`.
     fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError>;

@@ -1,18 +1,17 @@
-//! Linear ridge regression on HOG (original-method.md §6, "LRR"): scikit-learn's
+//! Linear ridge regression on HOG (docs/original-code.md §6, "LRR"): scikit-learn's
 //! `Ridge(alpha=0.7)` with its defaults: intercept (X and y centred), all 30 outputs at once,
 //! solver "cholesky": the primal (XᵀX + αI) W = Xᵀy when n_samples ≥ n_features, else the dual
-//! (XXᵀ + αI) A = y, W = XᵀA. Dense solves with faer (rust-stack-notes.md §5). Targets and
+//! (XXᵀ + αI) A = y, W = XᵀA. Dense solves with faer. Targets and
 //! predictions in millimetres.
 //!
 //! Also the dense helpers the kernel ridge shares: Gram products and an in-place Cholesky solve.
 
-use super::{FoldInput, FoldOutput, ModelContext, ModelError, ParamError, PoseModel};
-use crate::features::baseline::{fold_sets, to_pred_mm, with_pool};
+use super::baseline::{Fitted, Regressor};
+use super::{ModelError, ParamError};
 use crate::features::hog::HogParams;
 use faer::{Accum, Mat, MatRef, Par};
 use ndarray::{Array1, Array2, Axis};
 use serde::{Deserialize, Serialize};
-use std::time::Instant;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -26,7 +25,11 @@ pub struct RidgeParams {
 
 impl Default for RidgeParams {
     fn default() -> Self {
-        Self { alpha: 0.7, fit_intercept: true, hog: HogParams::default() }
+        Self {
+            alpha: 0.7,
+            fit_intercept: true,
+            hog: HogParams::default(),
+        }
     }
 }
 
@@ -51,7 +54,9 @@ pub(crate) fn standard(a: Array2<f64>) -> Array2<f64> {
 /// A standard-layout ndarray as a faer view (see `standard`).
 pub(crate) fn as_faer(a: &Array2<f64>) -> MatRef<'_, f64> {
     let (r, c) = a.dim();
-    let s = a.as_slice().expect("as_faer needs a standard-layout array (call `standard` first)");
+    let s = a
+        .as_slice()
+        .expect("as_faer needs a standard-layout array (call `standard` first)");
     MatRef::from_row_major_slice(s, r, c)
 }
 
@@ -83,7 +88,13 @@ pub(crate) fn a_b(a: MatRef<'_, f64>, b: MatRef<'_, f64>, par: Par) -> Mat<f64> 
 
 /// Solve (A + αI) X = B for symmetric positive definite A, overwriting A with its Cholesky
 /// factor (no second n×n copy) and returning X. `what` names the system in errors.
-pub(crate) fn spd_solve_in_place(mut a: Mat<f64>, alpha: f64, b: MatRef<'_, f64>, par: Par, what: &str) -> Result<Mat<f64>, ModelError> {
+pub(crate) fn spd_solve_in_place(
+    mut a: Mat<f64>,
+    alpha: f64,
+    b: MatRef<'_, f64>,
+    par: Par,
+    what: &str,
+) -> Result<Mat<f64>, ModelError> {
     use faer::dyn_stack::{MemBuffer, MemStack};
     use faer::linalg::cholesky::llt;
     let n = a.nrows();
@@ -92,14 +103,26 @@ pub(crate) fn spd_solve_in_place(mut a: Mat<f64>, alpha: f64, b: MatRef<'_, f64>
     }
     let req = llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default());
     let mut buf = MemBuffer::new(req);
-    llt::factor::cholesky_in_place(a.as_mut(), Default::default(), par, MemStack::new(&mut buf), Default::default())
-        .map_err(|e| ModelError::Numerical(format!("{what}: Cholesky of the {n}×{n} system failed ({e:?})")))?;
+    llt::factor::cholesky_in_place(
+        a.as_mut(),
+        Default::default(),
+        par,
+        MemStack::new(&mut buf),
+        Default::default(),
+    )
+    .map_err(|e| {
+        ModelError::Numerical(format!(
+            "{what}: Cholesky of the {n}×{n} system failed ({e:?})"
+        ))
+    })?;
     let mut x = b.to_owned();
     let req = llt::solve::solve_in_place_scratch::<f64>(n, x.ncols(), par);
     let mut buf = MemBuffer::new(req);
     llt::solve::solve_in_place(a.as_ref(), x.as_mut(), par, MemStack::new(&mut buf));
     if x.col_iter().any(|c| c.iter().any(|v| !v.is_finite())) {
-        return Err(ModelError::Numerical(format!("{what}: the solution is not finite")));
+        return Err(ModelError::Numerical(format!(
+            "{what}: the solution is not finite"
+        )));
     }
     Ok(x)
 }
@@ -115,13 +138,25 @@ pub struct RidgeFit {
 }
 
 /// sklearn `Ridge(alpha, fit_intercept).fit(x, y)` with the Cholesky solver.
-pub fn fit_ridge(x: &Array2<f64>, y: &Array2<f64>, alpha: f64, fit_intercept: bool, par: Par) -> Result<RidgeFit, ModelError> {
+pub fn fit_ridge(
+    x: &Array2<f64>,
+    y: &Array2<f64>,
+    alpha: f64,
+    fit_intercept: bool,
+    par: Par,
+) -> Result<RidgeFit, ModelError> {
     let (n, d) = x.dim();
     if n == 0 || y.nrows() != n {
-        return Err(ModelError::Data(format!("ridge: {n} samples against {} targets", y.nrows())));
+        return Err(ModelError::Data(format!(
+            "ridge: {n} samples against {} targets",
+            y.nrows()
+        )));
     }
     let (xm, ym) = if fit_intercept {
-        (x.mean_axis(Axis(0)).expect("n > 0"), y.mean_axis(Axis(0)).expect("n > 0"))
+        (
+            x.mean_axis(Axis(0)).expect("n > 0"),
+            y.mean_axis(Axis(0)).expect("n > 0"),
+        )
     } else {
         (Array1::zeros(d), Array1::zeros(y.ncols()))
     };
@@ -135,7 +170,10 @@ pub fn fit_ridge(x: &Array2<f64>, y: &Array2<f64>, alpha: f64, fit_intercept: bo
     } else {
         let g = at_b(xf, xf, par);
         let xty = at_b(xf, yf, par);
-        (to_ndarray(spd_solve_in_place(g, alpha, xty.as_ref(), par, "ridge (primal)")?.as_ref()), "primal")
+        (
+            to_ndarray(spd_solve_in_place(g, alpha, xty.as_ref(), par, "ridge (primal)")?.as_ref()),
+            "primal",
+        )
     };
     let intercept = &ym - &xm.dot(&w);
     Ok(RidgeFit { w, intercept, form })
@@ -143,45 +181,37 @@ pub fn fit_ridge(x: &Array2<f64>, y: &Array2<f64>, alpha: f64, fit_intercept: bo
 
 impl RidgeFit {
     pub fn predict(&self, x: &Array2<f64>) -> Array2<f64> {
-        x.dot(&self.w) + &self.intercept.view().insert_axis(Axis(0))
+        x.dot(&self.w) + self.intercept.view().insert_axis(Axis(0))
     }
 }
 
+/// Ridge regression as a HOG baseline.
 pub struct Ridge {
     pub params: RidgeParams,
 }
 
-impl Ridge {
-    pub fn new(params: RidgeParams) -> Self {
-        Self { params }
+impl Regressor for Ridge {
+    type Fitted = RidgeFit;
+    fn hog(&self) -> &HogParams {
+        &self.params.hog
+    }
+    fn fit(&self, x: Array2<f64>, y_mm: &Array2<f64>) -> Result<RidgeFit, ModelError> {
+        fit_ridge(
+            &x,
+            y_mm,
+            self.params.alpha,
+            self.params.fit_intercept,
+            Par::rayon(rayon::current_num_threads()),
+        )
     }
 }
 
-impl PoseModel for Ridge {
-    fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
-        let p = &self.params;
-        with_pool(ctx.threads, || {
-            let t0 = Instant::now();
-            let (train, test) = fold_sets(fold, ctx, &p.hog)?;
-            let t_feat = t0.elapsed().as_secs_f64();
-            let par = Par::rayon(ctx.threads.max(1));
-            ctx.progress.phase("fit", 1);
-            let t1 = Instant::now();
-            let fit = fit_ridge(&train.x, &train.y_mm, p.alpha, p.fit_intercept, par)?;
-            let t_fit = t1.elapsed().as_secs_f64();
-            ctx.progress.inc(1);
-            let t2 = Instant::now();
-            let pred = fit.predict(&test.x);
-            let t_pred = t2.elapsed().as_secs_f64();
-            let mut info = serde_json::Map::new();
-            info.insert("n_train".into(), train.x.nrows().into());
-            info.insert("n_features".into(), train.x.ncols().into());
-            info.insert("solve".into(), fit.form.into());
-            info.insert("features_s".into(), t_feat.into());
-            info.insert("fit_s".into(), t_fit.into());
-            info.insert("predict_s".into(), t_pred.into());
-            Ok(FoldOutput { pred_mm: to_pred_mm(&pred), info, ..FoldOutput::default() })
-        })?
+impl Fitted for RidgeFit {
+    fn predict(&self, q: &Array2<f64>) -> Result<Array2<f64>, ModelError> {
+        Ok(RidgeFit::predict(self, q))
+    }
+    fn describe(&self, info: &mut serde_json::Map<String, serde_json::Value>) {
+        info.insert("solve".into(), self.form.into());
     }
 }
 
@@ -190,11 +220,18 @@ pub(crate) mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    pub(crate) fn random_problem(n: usize, d: usize, m: usize, nt: usize, seed: u64) -> (Array2<f64>, Array2<f64>, Array2<f64>) {
+    pub(crate) fn random_problem(
+        n: usize,
+        d: usize,
+        m: usize,
+        nt: usize,
+        seed: u64,
+    ) -> (Array2<f64>, Array2<f64>, Array2<f64>) {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let x = Array2::from_shape_fn((n, d), |_| rng.gen_range(0.0..1.0));
         let w = Array2::from_shape_fn((d, m), |_| rng.gen_range(-1.0..1.0));
-        let y = x.dot(&w).mapv(|v: f64| 100.0 * v.sin()) + Array2::from_shape_fn((n, m), |_| rng.gen_range(-5.0..5.0f64));
+        let y = x.dot(&w).mapv(|v: f64| 100.0 * v.sin())
+            + Array2::from_shape_fn((n, m), |_| rng.gen_range(-5.0..5.0f64));
         let xt = Array2::from_shape_fn((nt, d), |_| rng.gen_range(0.0..1.0));
         (x, y, xt)
     }
@@ -223,7 +260,17 @@ pub(crate) mod tests {
         let g = xc.t().dot(&xc) + Array2::<f64>::eye(25) * 0.7;
         let ym = y2.mean_axis(Axis(0)).expect("mean");
         let yc = &y2 - &ym.view().insert_axis(Axis(0));
-        let primal_w = to_ndarray(spd_solve_in_place(Mat::from_fn(25, 25, |i, j| g[[i, j]] - if i == j { 0.7 } else { 0.0 }), 0.7, as_faer(&xc.t().dot(&yc).as_standard_layout().to_owned()), Par::Seq, "t").expect("solve").as_ref());
+        let primal_w = to_ndarray(
+            spd_solve_in_place(
+                Mat::from_fn(25, 25, |i, j| g[[i, j]] - if i == j { 0.7 } else { 0.0 }),
+                0.7,
+                as_faer(&xc.t().dot(&yc).as_standard_layout().to_owned()),
+                Par::Seq,
+                "t",
+            )
+            .expect("solve")
+            .as_ref(),
+        );
         for (a, b) in primal_w.iter().zip(dual.w.iter()) {
             assert!((a - b).abs() < 1e-8 * (1.0 + a.abs()), "{a} vs {b}");
         }
@@ -233,7 +280,12 @@ pub(crate) mod tests {
 
     #[test]
     fn bad_alpha_is_rejected() {
-        assert!(RidgeParams { alpha: 0.0, ..RidgeParams::default() }.validate().is_err());
+        assert!(RidgeParams {
+            alpha: 0.0,
+            ..RidgeParams::default()
+        }
+        .validate()
+        .is_err());
         assert!(RidgeParams::default().validate().is_ok());
     }
 }

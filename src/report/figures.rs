@@ -1,5 +1,5 @@
 //! The report's figures, each written as PNG and SVG (plotters; font from `report::ensure_font`):
-//! - grouped bars with std error bars: the per-joint error figure of original-method.md §8.2
+//! - grouped bars with std error bars: the per-joint error figure of docs/original-code.md §8.2
 //!   (six bars per joint, width 0.13, colours c m y r g b, alpha 0.5, black error bars,
 //!   y up to 1.2 × the largest mean) and the ablation bars;
 //! - the uncertainty-discard curve and its complement (§7.6, §8.4: fraction green dashed on the
@@ -7,21 +7,19 @@
 //! - the error-threshold curves (§8.3: styles c-, m--, y-, r--, g-, b--);
 //! - a pressure map with ground truth (green, black edge), the estimate and its skeleton
 //!   (yellow), and the MC-dropout samples (a cloud), colormap bwr 0–100 (§8.7; paper Fig. 7).
+//!
 //! Units: mm on the axes; pressure in sensor units.
 
-use super::{ensure_font, ReportError};
+use super::{ensure_font, DrawError, ReportError};
+use crate::core::write_atomic;
 use crate::data::MatGeometry;
 use crate::eval::Method;
-use crate::runner::store::{write_atomic, Showcase};
+use crate::results::Showcase;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
-type DrawResult = Result<(), String>;
-
-fn e2s<E: std::fmt::Display>(e: E) -> String {
-    e.to_string()
-}
+type DrawResult = Result<(), DrawError>;
 
 /// Render with `$draw(&root)` to `<stem>.png` and `<stem>.svg`, atomically; returns the paths.
 macro_rules! render_both {
@@ -43,13 +41,15 @@ macro_rules! render_both {
         // PNG: the encoder picks the format from the extension, so the temporary keeps `.png`.
         let tmp = dir.join(format!(
             ".{}.tmp-{}.png",
-            stem.file_name().and_then(|n| n.to_str()).unwrap_or("figure"),
+            stem.file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or("figure"),
             std::process::id()
         ));
         {
             let $root = BitMapBackend::new(&tmp, size).into_drawing_area();
             let r: DrawResult = $draw;
-            r.map_err(|m| plot_err(&png, m))?;
+            r.map_err(|e| plot_err(&png, e.0))?;
             $root.present().map_err(|e| plot_err(&png, e.to_string()))?;
         }
         std::fs::rename(&tmp, &png).map_err(|e| ReportError::Write {
@@ -60,7 +60,7 @@ macro_rules! render_both {
         {
             let $root = SVGBackend::with_string(&mut text, size).into_drawing_area();
             let r: DrawResult = $draw;
-            r.map_err(|m| plot_err(&svg, m))?;
+            r.map_err(|e| plot_err(&svg, e.0))?;
             $root.present().map_err(|e| plot_err(&svg, e.to_string()))?;
         }
         write_atomic(&svg, text.as_bytes()).map_err(|e| ReportError::Write {
@@ -114,7 +114,7 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(
     legend: bool,
     fit_error_bars: bool,
 ) -> DrawResult {
-    root.fill(&WHITE).map_err(e2s)?;
+    root.fill(&WHITE)?;
     let n = series.len().max(1);
     let w = 0.78 / n as f64;
     let g = groups.len().max(1) as f64;
@@ -129,7 +129,12 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(
     if fit_error_bars {
         let top = series
             .iter()
-            .flat_map(|s| s.mean.iter().zip(&s.std).map(|(m, d)| m + if d.is_finite() { *d } else { 0.0 }))
+            .flat_map(|s| {
+                s.mean
+                    .iter()
+                    .zip(&s.std)
+                    .map(|(m, d)| m + if d.is_finite() { *d } else { 0.0 })
+            })
             .filter(|v| v.is_finite())
             .fold(0.0f64, f64::max);
         y_max = y_max.max(1.05 * top);
@@ -143,8 +148,7 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(
         .margin_right(15)
         .x_label_area_size(45)
         .y_label_area_size(70)
-        .build_cartesian_2d(-w.min(0.2)..x_max, 0.0..y_max)
-        .map_err(e2s)?;
+        .build_cartesian_2d(-w.min(0.2)..x_max, 0.0..y_max)?;
     chart
         .configure_mesh()
         .disable_x_mesh()
@@ -153,16 +157,19 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(
         .y_desc(y_desc)
         .label_style(text_style(13.0))
         .axis_desc_style(text_style(13.0))
-        .draw()
-        .map_err(e2s)?;
+        .draw()?;
     for (k, s) in series.iter().enumerate() {
         let fill = s.color.mix(0.5).filled();
-        chart
-            .draw_series(s.mean.iter().enumerate().filter(|(_, m)| m.is_finite()).map(|(gi, &m)| {
-                let x0 = gi as f64 + k as f64 * w;
-                Rectangle::new([(x0, 0.0), (x0 + w, m.min(y_max))], fill)
-            }))
-            .map_err(e2s)?;
+        chart.draw_series(
+            s.mean
+                .iter()
+                .enumerate()
+                .filter(|(_, m)| m.is_finite())
+                .map(|(gi, &m)| {
+                    let x0 = gi as f64 + k as f64 * w;
+                    Rectangle::new([(x0, 0.0), (x0 + w, m.min(y_max))], fill)
+                }),
+        )?;
         // Error bars: a vertical line from mean − std to mean + std with caps.
         for (gi, (&m, &sd)) in s.mean.iter().zip(&s.std).enumerate() {
             if !(m.is_finite() && sd.is_finite()) {
@@ -170,17 +177,16 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(
             }
             let xc = gi as f64 + (k as f64 + 0.5) * w;
             let (lo, hi) = ((m - sd).max(0.0), (m + sd).min(y_max));
-            chart
-                .draw_series(std::iter::once(PathElement::new(vec![(xc, lo), (xc, hi)], BLACK.stroke_width(1))))
-                .map_err(e2s)?;
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(xc, lo), (xc, hi)],
+                BLACK.stroke_width(1),
+            )))?;
             for y in [lo, hi] {
                 if y < y_max {
-                    chart
-                        .draw_series(std::iter::once(PathElement::new(
-                            vec![(xc - w * 0.25, y), (xc + w * 0.25, y)],
-                            BLACK.stroke_width(1),
-                        )))
-                        .map_err(e2s)?;
+                    chart.draw_series(std::iter::once(PathElement::new(
+                        vec![(xc - w * 0.25, y), (xc + w * 0.25, y)],
+                        BLACK.stroke_width(1),
+                    )))?;
                 }
             }
         }
@@ -195,8 +201,7 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(
                 plotters::style::text_anchor::HPos::Center,
                 plotters::style::text_anchor::VPos::Top,
             )),
-        ))
-        .map_err(e2s)?;
+        ))?;
     }
     if legend && !series.is_empty() {
         // One row of legend entries above the plot (the paper: loc 9, ncol 6).
@@ -204,9 +209,11 @@ pub fn draw_grouped_bars<DB: DrawingBackend>(
         for (k, s) in series.iter().enumerate() {
             let x = 80 + k as i32 * slot;
             let y = top - 45;
-            root.draw(&Rectangle::new([(x, y), (x + 18, y + 12)], s.color.mix(0.5).filled()))
-                .map_err(e2s)?;
-            root.draw(&Text::new(s.label.clone(), (x + 24, y), text_style(12.0))).map_err(e2s)?;
+            root.draw(&Rectangle::new(
+                [(x, y), (x + 18, y + 12)],
+                s.color.mix(0.5).filled(),
+            ))?;
+            root.draw(&Text::new(s.label.clone(), (x + 24, y), text_style(12.0)))?;
         }
     }
     Ok(())
@@ -258,66 +265,73 @@ pub struct Axes {
 }
 
 /// Lines on one or two y axes, legend in the lower right (§7.6: loc 4).
-pub fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, axes: &Axes, lines: &[Line]) -> DrawResult {
-    root.fill(&WHITE).map_err(e2s)?;
+pub fn draw_lines<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    axes: &Axes,
+    lines: &[Line],
+) -> DrawResult {
+    root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(root)
         .caption(&axes.title, text_style(15.0))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(60)
         .right_y_label_area_size(if axes.y2.is_some() { 60 } else { 0 })
-        .build_cartesian_2d(axes.x.0..axes.x.1, axes.y.0..axes.y.1)
-        .map_err(e2s)?
-        .set_secondary_coord(axes.x.0..axes.x.1, axes.y2.as_ref().map(|y| y.1 .0..y.1 .1).unwrap_or(0.0..1.0));
+        .build_cartesian_2d(axes.x.0..axes.x.1, axes.y.0..axes.y.1)?
+        .set_secondary_coord(
+            axes.x.0..axes.x.1,
+            axes.y2.as_ref().map(|y| y.1 .0..y.1 .1).unwrap_or(0.0..1.0),
+        );
     chart
         .configure_mesh()
         .x_desc(&axes.x_desc)
         .y_desc(&axes.y_desc)
         .label_style(text_style(13.0))
         .axis_desc_style(text_style(13.0))
-        .draw()
-        .map_err(e2s)?;
+        .draw()?;
     if let Some((desc, _)) = &axes.y2 {
         chart
             .configure_secondary_axes()
             .y_desc(desc)
             .label_style(text_style(13.0))
             .axis_desc_style(text_style(13.0))
-            .draw()
-            .map_err(e2s)?;
+            .draw()?;
     }
     for l in lines {
         let style = l.color.stroke_width(l.width);
-        let pts: Vec<(f64, f64)> = l.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+        let pts: Vec<(f64, f64)> = l
+            .points
+            .iter()
+            .copied()
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .collect();
         let color = l.color;
         let width = l.width;
-        let legend = move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width));
+        let legend = move |(x, y): (i32, i32)| {
+            PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width))
+        };
         match (l.secondary, l.dashed) {
             (false, false) => {
                 chart
-                    .draw_series(LineSeries::new(pts, style))
-                    .map_err(e2s)?
+                    .draw_series(LineSeries::new(pts, style))?
                     .label(&l.label)
                     .legend(legend);
             }
             (false, true) => {
                 chart
-                    .draw_series(DashedLineSeries::new(pts, 8, 5, style))
-                    .map_err(e2s)?
+                    .draw_series(DashedLineSeries::new(pts, 8, 5, style))?
                     .label(&l.label)
                     .legend(legend);
             }
             (true, false) => {
                 chart
-                    .draw_secondary_series(LineSeries::new(pts, style))
-                    .map_err(e2s)?
+                    .draw_secondary_series(LineSeries::new(pts, style))?
                     .label(&l.label)
                     .legend(legend);
             }
             (true, true) => {
                 chart
-                    .draw_secondary_series(DashedLineSeries::new(pts, 8, 5, style))
-                    .map_err(e2s)?
+                    .draw_secondary_series(DashedLineSeries::new(pts, 8, 5, style))?
                     .label(&l.label)
                     .legend(legend);
             }
@@ -330,13 +344,17 @@ pub fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, axes: &Axes
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(text_style(12.0))
-            .draw()
-            .map_err(e2s)?;
+            .draw()?;
     }
     Ok(())
 }
 
-pub fn lines(stem: &Path, size: (u32, u32), axes: &Axes, lines: &[Line]) -> Result<Vec<PathBuf>, ReportError> {
+pub fn lines(
+    stem: &Path,
+    size: (u32, u32),
+    axes: &Axes,
+    lines: &[Line],
+) -> Result<Vec<PathBuf>, ReportError> {
     render_both!(stem, size, |root| draw_lines(&root, axes, lines))
 }
 
@@ -352,9 +370,11 @@ pub fn showcase(stem: &Path, s: &Showcase, title: &str) -> Result<Vec<PathBuf>, 
         cols: s.cols,
         ..MatGeometry::paper()
     };
-    let img = ndarray::ArrayView2::from_shape((s.rows, s.cols), &s.pressure[..]).map_err(|e| ReportError::Plot {
-        path: stem.to_path_buf(),
-        msg: format!("showcase image: {e}"),
+    let img = ndarray::ArrayView2::from_shape((s.rows, s.cols), &s.pressure[..]).map_err(|e| {
+        ReportError::Plot {
+            path: stem.to_path_buf(),
+            msg: format!("showcase image: {e}"),
+        }
     })?;
     let m = |v: &[[f32; 3]]| {
         v.iter()
@@ -368,7 +388,10 @@ pub fn showcase(stem: &Path, s: &Showcase, title: &str) -> Result<Vec<PathBuf>, 
             points_m: pts,
             color: RGBColor(255, 140, 0),
             kind: OverlayKind::Cloud,
-            label: Some(format!("MC-dropout samples ({} passes)", mc.samples_mm.len())),
+            label: Some(format!(
+                "MC-dropout samples ({} passes)",
+                mc.samples_mm.len()
+            )),
         });
     }
     overlays.push(Overlay {
@@ -399,7 +422,7 @@ pub fn showcase(stem: &Path, s: &Showcase, title: &str) -> Result<Vec<PathBuf>, 
     let mut out = Vec::new();
     for ext in ["png", "svg"] {
         let p = stem.with_extension(ext);
-        draw_pressure_map(&p, img, &mat, &overlays, title).map_err(|msg| ReportError::Plot { path: p.clone(), msg })?;
+        draw_pressure_map(&p, img, &mat, &overlays, title)?;
         out.push(p);
     }
     Ok(out)

@@ -1,5 +1,5 @@
 //! The pressure image drawn as a heat map with markers on it, like the paper's figures
-//! (original-method.md §8.7 `visualize_pressure_map`): colormap `bwr` from 0 to the mat's
+//! (docs/original-code.md §8.7 `visualize_pressure_map`): colormap `bwr` from 0 to the mat's
 //! saturation, nearest-neighbour cells, the padded working grid (§2.1: `pad` zero taxels per
 //! side) on a cyan background, x limits [−2, padded cols + 2], y limits [padded rows + 2, −2]
 //! (row 0, the head end, at the top).
@@ -8,6 +8,7 @@
 //! padded row (padded rows − 1) − y/d; z is dropped, as in the original. Writes PNG or SVG by the
 //! output's extension.
 
+use super::{DrawError, ReportError};
 use crate::data::MatGeometry;
 use ndarray::ArrayView2;
 use plotters::coord::Shift;
@@ -39,7 +40,17 @@ pub struct Overlay {
 
 /// Marker index pairs joined by the skeleton overlay (marker order of `data::MARKER_NAMES`):
 /// head–chest, chest–elbows, elbows–wrists, chest–knees, knees–ankles.
-pub const SKELETON_EDGES: [(usize, usize); 9] = [(0, 1), (1, 2), (2, 4), (1, 3), (3, 5), (1, 6), (6, 8), (1, 7), (7, 9)];
+pub const SKELETON_EDGES: [(usize, usize); 9] = [
+    (0, 1),
+    (1, 2),
+    (2, 4),
+    (1, 3),
+    (3, 5),
+    (1, 6),
+    (6, 8),
+    (1, 7),
+    (7, 9),
+];
 
 /// Pixels per taxel of the PNG / SVG.
 const CELL_PX: u32 = 9;
@@ -56,13 +67,21 @@ fn register_font() {
 
 /// Matplotlib's `bwr` colormap at `t` in [0, 1]: blue → white → red.
 pub fn bwr(t: f64) -> RGBColor {
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     if t <= 0.5 {
         let u = t / 0.5;
         RGBColor((255.0 * u).round() as u8, (255.0 * u).round() as u8, 255)
     } else {
         let u = (t - 0.5) / 0.5;
-        RGBColor(255, (255.0 * (1.0 - u)).round() as u8, (255.0 * (1.0 - u)).round() as u8)
+        RGBColor(
+            255,
+            (255.0 * (1.0 - u)).round() as u8,
+            (255.0 * (1.0 - u)).round() as u8,
+        )
     }
 }
 
@@ -74,38 +93,68 @@ pub fn project(mat: &MatGeometry, p: [f32; 3]) -> (f64, f64) {
     (col, row)
 }
 
-/// Draw `pressure` (rows×cols of `mat`) with `overlays` and `title` to `out` (.png or .svg).
-pub fn draw_pressure_map(out: &Path, pressure: ArrayView2<f32>, mat: &MatGeometry, overlays: &[Overlay], title: &str) -> Result<(), String> {
+/// Draw `pressure` (rows×cols of `mat`) with `overlays` and `title` to `out` (.png or .svg),
+/// atomically. A drawing that fails is `ReportError::Plot`, a file that cannot be put in place
+/// `ReportError::Write`, both naming `out`.
+pub fn draw_pressure_map(
+    out: &Path,
+    pressure: ArrayView2<f32>,
+    mat: &MatGeometry,
+    overlays: &[Overlay],
+    title: &str,
+) -> Result<(), ReportError> {
+    let plot_err = |msg: String| ReportError::Plot {
+        path: out.to_path_buf(),
+        msg,
+    };
     if pressure.shape() != [mat.rows, mat.cols] {
-        return Err(format!("pressure image is {:?}, the mat is {}×{}", pressure.shape(), mat.rows, mat.cols));
+        return Err(plot_err(format!(
+            "pressure image is {:?}, the mat is {}×{}",
+            pressure.shape(),
+            mat.rows,
+            mat.cols
+        )));
     }
     register_font();
     let pr = mat.padded_rows() as u32;
     let pc = mat.padded_cols() as u32;
-    let legend_h = if overlays.iter().any(|o| o.label.is_some()) { 22 * overlays.iter().filter(|o| o.label.is_some()).count() as u32 } else { 0 };
+    let legend_h = if overlays.iter().any(|o| o.label.is_some()) {
+        22 * overlays.iter().filter(|o| o.label.is_some()).count() as u32
+    } else {
+        0
+    };
     let w = (pc + 4) * CELL_PX + 70;
     let h = (pr + 4) * CELL_PX + 40 + legend_h;
-    let ext = out.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).unwrap_or_default();
+    let ext = out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
     if ext != "png" && ext != "svg" {
-        return Err(format!("{}: the output must end in .png or .svg", out.display()));
+        return Err(plot_err("the output must end in .png or .svg".into()));
     }
     // Atomic: draw to a temporary sibling, then rename into place.
     let name = out.file_name().and_then(|n| n.to_str()).unwrap_or("map");
     let tmp = out.with_file_name(format!(".{name}.tmp-{}.{ext}", std::process::id()));
     let res = if ext == "png" {
         let root = BitMapBackend::new(&tmp, (w, h)).into_drawing_area();
-        draw(&root, pressure, mat, overlays, title, legend_h).and_then(|_| root.present().map_err(|e| format!("{}: {e}", out.display())))
+        draw(&root, pressure, mat, overlays, title, legend_h)
+            .and_then(|_| root.present().map_err(DrawError::from))
     } else {
         let root = SVGBackend::new(&tmp, (w, h)).into_drawing_area();
-        draw(&root, pressure, mat, overlays, title, legend_h).and_then(|_| root.present().map_err(|e| format!("{}: {e}", out.display())))
+        draw(&root, pressure, mat, overlays, title, legend_h)
+            .and_then(|_| root.present().map_err(DrawError::from))
     };
     if let Err(e) = res {
         let _ = std::fs::remove_file(&tmp);
-        return Err(e);
+        return Err(plot_err(e.0));
     }
     std::fs::rename(&tmp, out).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-        format!("{}: {e}", out.display())
+        ReportError::Write {
+            path: out.to_path_buf(),
+            msg: e.to_string(),
+        }
     })
 }
 
@@ -116,9 +165,8 @@ fn draw<DB: DrawingBackend>(
     overlays: &[Overlay],
     title: &str,
     legend_h: u32,
-) -> Result<(), String> {
-    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
-    root.fill(&WHITE).map_err(e)?;
+) -> Result<(), DrawError> {
+    root.fill(&WHITE)?;
     let (w, h) = root.dim_in_pixel();
     let (main, legend) = root.split_vertically(h - legend_h);
     let (map, bar) = main.split_horizontally(w - 60);
@@ -129,49 +177,63 @@ fn draw<DB: DrawingBackend>(
     let mut chart = ChartBuilder::on(&map)
         .caption(title, (FONT, 15))
         .margin(4)
-        .build_cartesian_2d(-2.0..pc + 1.0, -(pr + 1.0)..2.0)
-        .map_err(e)?;
-    chart.plotting_area().fill(&CYAN).map_err(e)?;
+        .build_cartesian_2d(-2.0..pc + 1.0, -(pr + 1.0)..2.0)?;
+    chart.plotting_area().fill(&CYAN)?;
     let pad = mat.pad as f64;
     let cells = (0..mat.padded_rows()).flat_map(|r| (0..mat.padded_cols()).map(move |c| (r, c)));
-    chart
-        .draw_series(cells.map(|(r, c)| {
-            let (ur, uc) = (r as isize - mat.pad as isize, c as isize - mat.pad as isize);
-            let v = if ur >= 0 && uc >= 0 && (ur as usize) < mat.rows && (uc as usize) < mat.cols { pressure[[ur as usize, uc as usize]] as f64 } else { 0.0 };
-            let col = bwr(v / sat);
-            let (x, y) = (c as f64, r as f64);
-            Rectangle::new([(x - 0.5, -(y - 0.5)), (x + 0.5, -(y + 0.5))], col.filled())
-        }))
-        .map_err(e)?;
+    chart.draw_series(cells.map(|(r, c)| {
+        let (ur, uc) = (r as isize - mat.pad as isize, c as isize - mat.pad as isize);
+        let v = if ur >= 0 && uc >= 0 && (ur as usize) < mat.rows && (uc as usize) < mat.cols {
+            pressure[[ur as usize, uc as usize]] as f64
+        } else {
+            0.0
+        };
+        let col = bwr(v / sat);
+        let (x, y) = (c as f64, r as f64);
+        Rectangle::new([(x - 0.5, -(y - 0.5)), (x + 0.5, -(y + 0.5))], col.filled())
+    }))?;
     // The mat's outline.
     let (x0, x1) = (pad - 0.5, pad + mat.cols as f64 - 0.5);
     let (y0, y1) = (pad - 0.5, pad + mat.rows as f64 - 0.5);
-    chart
-        .draw_series(std::iter::once(PathElement::new(vec![(x0, -y0), (x1, -y0), (x1, -y1), (x0, -y1), (x0, -y0)], BLACK.mix(0.4).stroke_width(1))))
-        .map_err(e)?;
+    chart.draw_series(std::iter::once(PathElement::new(
+        vec![(x0, -y0), (x1, -y0), (x1, -y1), (x0, -y1), (x0, -y0)],
+        BLACK.mix(0.4).stroke_width(1),
+    )))?;
     for o in overlays {
-        let pts: Vec<(f64, f64)> = o.points_m.iter().filter(|p| p.iter().all(|v| v.is_finite())).map(|p| {
-            let (c, r) = project(mat, *p);
-            (c, -r)
-        }).collect();
+        let pts: Vec<(f64, f64)> = o
+            .points_m
+            .iter()
+            .filter(|p| p.iter().all(|v| v.is_finite()))
+            .map(|p| {
+                let (c, r) = project(mat, *p);
+                (c, -r)
+            })
+            .collect();
         match o.kind {
             OverlayKind::Cloud => {
-                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, o.color.mix(0.35).filled()))).map_err(e)?;
+                chart.draw_series(
+                    pts.iter()
+                        .map(|&p| Circle::new(p, 2, o.color.mix(0.35).filled())),
+                )?;
             }
             OverlayKind::Skeleton => {
                 if o.points_m.len() == crate::data::N_MARKERS {
                     for &(a, b) in &SKELETON_EDGES {
                         let (pa, pb) = (project(mat, o.points_m[a]), project(mat, o.points_m[b]));
-                        chart
-                            .draw_series(std::iter::once(PathElement::new(vec![(pa.0, -pa.1), (pb.0, -pb.1)], o.color.stroke_width(2))))
-                            .map_err(e)?;
+                        chart.draw_series(std::iter::once(PathElement::new(
+                            vec![(pa.0, -pa.1), (pb.0, -pb.1)],
+                            o.color.stroke_width(2),
+                        )))?;
                     }
                 }
-                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, o.color.filled()))).map_err(e)?;
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, o.color.filled())))?;
             }
             OverlayKind::Markers => {
-                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, o.color.filled()))).map_err(e)?;
-                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, BLACK.stroke_width(1)))).map_err(e)?;
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, o.color.filled())))?;
+                chart.draw_series(
+                    pts.iter()
+                        .map(|&p| Circle::new(p, 5, BLACK.stroke_width(1))),
+                )?;
             }
         }
     }
@@ -183,17 +245,31 @@ fn draw<DB: DrawingBackend>(
         let t = 1.0 - k as f64 / steps as f64;
         let ya = top + (bottom - top) * k / steps;
         let yb = top + (bottom - top) * (k + 1) / steps;
-        bar.draw(&Rectangle::new([(8, ya), (24, yb.max(ya + 1))], bwr(t).filled())).map_err(e)?;
+        bar.draw(&Rectangle::new(
+            [(8, ya), (24, yb.max(ya + 1))],
+            bwr(t).filled(),
+        ))?;
     }
-    bar.draw(&Rectangle::new([(8, top), (24, bottom)], BLACK.stroke_width(1))).map_err(e)?;
+    bar.draw(&Rectangle::new(
+        [(8, top), (24, bottom)],
+        BLACK.stroke_width(1),
+    ))?;
     let style = TextStyle::from((FONT, 11).into_font()).color(&BLACK);
-    bar.draw(&Text::new(format!("{sat:.0}"), (27, top - 5), style.clone())).map_err(e)?;
-    bar.draw(&Text::new("0".to_string(), (27, bottom - 5), style.clone())).map_err(e)?;
+    bar.draw(&Text::new(
+        format!("{sat:.0}"),
+        (27, top - 5),
+        style.clone(),
+    ))?;
+    bar.draw(&Text::new("0".to_string(), (27, bottom - 5), style.clone()))?;
     // Legend.
     let mut y = 4;
     for o in overlays.iter().filter(|o| o.label.is_some()) {
-        legend.draw(&Circle::new((20, y + 8), 5, o.color.filled())).map_err(e)?;
-        legend.draw(&Text::new(o.label.clone().unwrap_or_default(), (32, y + 1), style.clone())).map_err(e)?;
+        legend.draw(&Circle::new((20, y + 8), 5, o.color.filled()))?;
+        legend.draw(&Text::new(
+            o.label.clone().unwrap_or_default(),
+            (32, y + 1),
+            style.clone(),
+        ))?;
         y += 22;
     }
     Ok(())
@@ -217,7 +293,10 @@ mod tests {
         // Centre of unpadded taxel (r, c) = (5, 3) → padded (15, 13).
         let p = [g.col_to_x(3.0) as f32, g.row_to_y(5.0) as f32, 0.2];
         let (c, r) = project(&g, p);
-        assert!((c - 13.0).abs() < 1e-4 && (r - 15.0).abs() < 1e-4, "{c} {r}");
+        assert!(
+            (c - 13.0).abs() < 1e-4 && (r - 15.0).abs() < 1e-4,
+            "{c} {r}"
+        );
     }
 
     #[test]
@@ -226,11 +305,34 @@ mod tests {
         let mut img = ndarray::Array2::<f32>::zeros((g.rows, g.cols));
         img[[30, 13]] = 100.0;
         img[[31, 13]] = 50.0;
-        let pts: Vec<[f32; 3]> = (0..10).map(|i| [g.col_to_x(13.0) as f32, g.row_to_y(5.0 + 5.0 * i as f64) as f32, 0.0]).collect();
+        let pts: Vec<[f32; 3]> = (0..10)
+            .map(|i| {
+                [
+                    g.col_to_x(13.0) as f32,
+                    g.row_to_y(5.0 + 5.0 * i as f64) as f32,
+                    0.0,
+                ]
+            })
+            .collect();
         let ov = [
-            Overlay { points_m: pts.clone(), color: RGBColor(0, 200, 0), kind: OverlayKind::Markers, label: Some("truth".into()) },
-            Overlay { points_m: pts.clone(), color: RGBColor(255, 255, 0), kind: OverlayKind::Skeleton, label: None },
-            Overlay { points_m: pts, color: RGBColor(0, 0, 0), kind: OverlayKind::Cloud, label: None },
+            Overlay {
+                points_m: pts.clone(),
+                color: RGBColor(0, 200, 0),
+                kind: OverlayKind::Markers,
+                label: Some("truth".into()),
+            },
+            Overlay {
+                points_m: pts.clone(),
+                color: RGBColor(255, 255, 0),
+                kind: OverlayKind::Skeleton,
+                label: None,
+            },
+            Overlay {
+                points_m: pts,
+                color: RGBColor(0, 0, 0),
+                kind: OverlayKind::Cloud,
+                label: None,
+            },
         ];
         let dir = tempfile::tempdir().unwrap();
         let png = dir.path().join("a.png");
@@ -242,6 +344,13 @@ mod tests {
         let text = std::fs::read_to_string(&svg).unwrap();
         assert!(text.contains("<svg") && text.contains("frame 3"));
         assert!(draw_pressure_map(&dir.path().join("a.jpg"), img.view(), &g, &ov, "x").is_err());
-        assert!(draw_pressure_map(&png, ndarray::Array2::<f32>::zeros((3, 3)).view(), &g, &[], "x").is_err());
+        assert!(draw_pressure_map(
+            &png,
+            ndarray::Array2::<f32>::zeros((3, 3)).view(),
+            &g,
+            &[],
+            "x"
+        )
+        .is_err());
     }
 }

@@ -1,4 +1,4 @@
-//! Execution (issue 4): runs the planned units that are not cached. Units run in parallel
+//! Execution: runs the planned units that are not cached. Units run in parallel
 //! (`min(jobs, pending)` at once, each in its own rayon pool of `max(1, cores / running)` threads
 //! so that a model's nested rayon stays inside its share); one unit's failure (error or panic) is
 //! reported and the others go on. Each unit is locked ([`super::lock`]), computes in its
@@ -15,10 +15,10 @@
 
 use super::lock::{lock_wait, Holder};
 use super::plan::{plan_specs, sibling, DataRef, DataSource, PlannedStage, PlannedUnit};
-use super::store::{PredictionTable, Showcase, UnitRecord};
 use super::RunnerError;
 use crate::data::{Dataset, FrameFilter, Frames, Posture, Subset, N_MARKERS};
 use crate::models::{FoldInput, FoldOutput, ModelContext, Progress};
+use crate::results::{PredictionTable, Showcase, UnitRecord};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
@@ -41,7 +41,12 @@ pub struct RunOptions {
 
 impl Default for RunOptions {
     fn default() -> Self {
-        Self { jobs: 0, results_root: PathBuf::from("results"), only_unit: None, quiet: false }
+        Self {
+            jobs: 0,
+            results_root: PathBuf::from("results"),
+            only_unit: None,
+            quiet: false,
+        }
     }
 }
 
@@ -146,7 +151,9 @@ impl Reporter {
     fn bar(&self, label: &str) -> Option<ProgressBar> {
         let m = self.multi.as_ref()?;
         let b = m.add(ProgressBar::new(1));
-        let style = ProgressStyle::with_template("{prefix} {msg:>12} [{bar:30}] {pos}/{len} {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar());
+        let style =
+            ProgressStyle::with_template("{prefix} {msg:>12} [{bar:30}] {pos}/{len} {elapsed}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar());
         b.set_style(style.progress_chars("=> "));
         b.set_prefix(label.to_string());
         Some(b)
@@ -182,31 +189,56 @@ impl Progress for UnitProgress<'_> {
 }
 
 fn unit_label(u: &PlannedUnit) -> String {
-    let point = if u.point_label.is_empty() { String::new() } else { format!(" [{}]", u.point_label) };
+    let point = if u.point_label.is_empty() {
+        String::new()
+    } else {
+        format!(" [{}]", u.point_label)
+    };
     format!("{}{} fold {} ({})", u.spec_name, point, u.fold_id, u.hash)
 }
 
 fn holder_msg(what: &str, h: &Holder) -> String {
-    format!("{what}: locked by pid {} on {}; waiting", h.pid, if h.host.is_empty() { "?" } else { &h.host })
+    format!(
+        "{what}: locked by pid {} on {}; waiting",
+        h.pid,
+        if h.host.is_empty() { "?" } else { &h.host }
+    )
 }
 
 /// Make sure a unit's dataset is on disk (simulating it once, under a lock) and load it.
-pub fn ensure_dataset(d: &DataRef, rep: &Reporter) -> Result<Dataset, String> {
+pub fn ensure_dataset(d: &DataRef, rep: &Reporter) -> Result<Dataset, UnitError> {
     match &d.source {
         DataSource::Simulated(params) => {
             // One simulating process per dataset; the others wait and then load it.
-            let _lock = lock_wait(&sibling(&d.dir, ".lock"), &|h| rep.log(&holder_msg(&d.dir.display().to_string(), h)), &interrupted)
-                .map_err(|e| format!("{}: {e}", d.dir.display()))?
-                .ok_or("interrupted")?;
+            let _lock = lock_wait(
+                &sibling(&d.dir, ".lock"),
+                &|h| rep.log(&holder_msg(&d.dir.display().to_string(), h)),
+                &interrupted,
+            )
+            .map_err(|source| UnitError::Lock {
+                path: d.dir.clone(),
+                source,
+            })?
+            .ok_or(UnitError::Interrupted)?;
             if !d.dir.join("manifest.toml").is_file() {
-                rep.log(&format!("simulating preset {} ({}) into {}", params.preset, &d.hash[..16.min(d.hash.len())], d.dir.display()));
+                rep.log(&format!(
+                    "simulating preset {} ({}) into {}",
+                    params.preset,
+                    &d.hash[..16.min(d.hash.len())],
+                    d.dir.display()
+                ));
             }
-            crate::sim::materialise(params, &d.dir).map_err(|e| format!("{}: {e}", d.dir.display()))
+            crate::sim::materialise(params, &d.dir).map_err(|source| UnitError::Sim {
+                path: d.dir.clone(),
+                source,
+            })
         }
         DataSource::Folder => {
-            let ds = Dataset::load(&d.dir).map_err(|e| e.to_string())?;
+            let ds = Dataset::load(&d.dir)?;
             if ds.manifest.content_hash() != d.hash {
-                return Err(format!("{}: the dataset changed since it was planned", d.dir.display()));
+                return Err(UnitError::DatasetChanged {
+                    path: d.dir.clone(),
+                });
             }
             Ok(ds)
         }
@@ -217,8 +249,14 @@ pub fn ensure_dataset(d: &DataRef, rep: &Reporter) -> Result<Dataset, String> {
 pub fn pick_showcase(test: &Frames) -> Vec<usize> {
     let mut out = Vec::new();
     let cats: [(&dyn Fn(usize) -> bool, usize); 3] = [
-        (&|i| test.subset[i] == Subset::Main as u8 && test.posture[i] == Posture::Supine as u8, 2),
-        (&|i| test.subset[i] == Subset::Main as u8 && test.posture[i] == Posture::Seated as u8, 2),
+        (
+            &|i| test.subset[i] == Subset::Main as u8 && test.posture[i] == Posture::Supine as u8,
+            2,
+        ),
+        (
+            &|i| test.subset[i] == Subset::Main as u8 && test.posture[i] == Posture::Seated as u8,
+            2,
+        ),
         (&|i| test.subset[i] == Subset::LegAir as u8, 1),
     ];
     for (pred, n) in cats {
@@ -238,20 +276,39 @@ fn showcases(test: &Frames, out: &FoldOutput, picks: &[usize], ds: &Dataset) -> 
     picks
         .iter()
         .map(|&i| {
-            let xyz = |a: &ndarray::Array3<f32>, j: usize, scale: f32| [a[[i, j, 0]] * scale, a[[i, j, 1]] * scale, a[[i, j, 2]] * scale];
+            let xyz = |a: &ndarray::Array3<f32>, j: usize, scale: f32| {
+                [
+                    a[[i, j, 0]] * scale,
+                    a[[i, j, 1]] * scale,
+                    a[[i, j, 2]] * scale,
+                ]
+            };
             let (extra_joint_names, extra_pred_mm) = match &out.extra_joints {
-                Some((names, a)) => (names.clone(), (0..a.shape()[1]).map(|j| xyz(a, j, 1.0)).collect()),
+                Some((names, a)) => (
+                    names.clone(),
+                    (0..a.shape()[1]).map(|j| xyz(a, j, 1.0)).collect(),
+                ),
                 None => (Vec::new(), Vec::new()),
             };
             Showcase {
                 participant: test.participant[i],
                 frame: test.frame_index[i],
-                posture: Posture::from_code(test.posture[i]).map(|p| p.name()).unwrap_or("unknown").to_string(),
+                posture: Posture::from_code(test.posture[i])
+                    .map(|p| p.name())
+                    .unwrap_or("unknown")
+                    .to_string(),
                 motion: ds.manifest.motion_name(test.motion[i]).to_string(),
-                pressure: test.pressure.index_axis(ndarray::Axis(0), i).iter().copied().collect(),
+                pressure: test
+                    .pressure
+                    .index_axis(ndarray::Axis(0), i)
+                    .iter()
+                    .copied()
+                    .collect(),
                 rows,
                 cols,
-                gt_mm: (0..N_MARKERS).map(|j| xyz(&test.markers_m, j, 1000.0)).collect(),
+                gt_mm: (0..N_MARKERS)
+                    .map(|j| xyz(&test.markers_m, j, 1000.0))
+                    .collect(),
                 pred_mm: (0..N_MARKERS).map(|j| xyz(&out.pred_mm, j, 1.0)).collect(),
                 extra_joint_names,
                 extra_pred_mm,
@@ -261,64 +318,145 @@ fn showcases(test: &Frames, out: &FoldOutput, picks: &[usize], ds: &Dataset) -> 
         .collect()
 }
 
-fn check_output(out: &FoldOutput, n: usize) -> Result<(), String> {
+fn check_output(out: &FoldOutput, n: usize) -> Result<(), UnitError> {
     if out.pred_mm.shape() != [n, N_MARKERS, 3] {
-        return Err(format!("the model returned predictions of shape {:?}, expected [{n}, {N_MARKERS}, 3]", out.pred_mm.shape()));
+        return Err(UnitError::BadOutput(format!(
+            "predictions of shape {:?}, expected [{n}, {N_MARKERS}, 3]",
+            out.pred_mm.shape()
+        )));
     }
     if let Some(s) = &out.std_mm {
         if s.shape() != [n, N_MARKERS] {
-            return Err(format!("the model returned std_mm of shape {:?}, expected [{n}, {N_MARKERS}]", s.shape()));
+            return Err(UnitError::BadOutput(format!(
+                "std_mm of shape {:?}, expected [{n}, {N_MARKERS}]",
+                s.shape()
+            )));
         }
     }
     if let Some((names, a)) = &out.extra_joints {
         if a.shape() != [n, names.len(), 3] {
-            return Err(format!("the model returned extra joints of shape {:?}, expected [{n}, {}, 3]", a.shape(), names.len()));
+            return Err(UnitError::BadOutput(format!(
+                "extra joints of shape {:?}, expected [{n}, {}, 3]",
+                a.shape(),
+                names.len()
+            )));
         }
     }
     if out.pred_mm.iter().any(|v| !v.is_finite()) {
-        return Err("the model returned non-finite predictions".into());
+        return Err(UnitError::BadOutput("non-finite predictions".into()));
     }
     Ok(())
 }
 
 fn panic_msg(p: Box<dyn std::any::Any + Send>) -> String {
-    p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned()).unwrap_or_else(|| "panic".into())
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "panic".into())
 }
 
 /// Move a finished work folder into place: `dir` appears whole.
-fn publish(partial: &Path, dir: &Path) -> Result<(), String> {
+fn publish(partial: &Path, dir: &Path) -> Result<(), UnitError> {
     if dir.exists() {
-        std::fs::remove_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::remove_dir_all(dir).map_err(io_err(dir))?;
     }
-    std::fs::rename(partial, dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    std::fs::rename(partial, dir).map_err(io_err(dir))?;
     if let Some(parent) = dir.parent() {
-        if let Ok(f) = std::fs::File::open(parent) {
-            let _ = f.sync_all();
-        }
+        crate::core::fs::sync_dir(parent);
     }
     Ok(())
 }
 
-fn pool(threads: usize) -> Result<rayon::ThreadPool, String> {
-    rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| format!("cannot start a thread pool: {e}"))
+/// Why a unit or a stage did not finish.
+#[derive(Debug, thiserror::Error)]
+pub enum UnitError {
+    #[error(transparent)]
+    Model(#[from] crate::models::ModelError),
+    #[error(transparent)]
+    Data(#[from] crate::data::DataError),
+    #[error("{path}: {source}")]
+    Sim {
+        path: PathBuf,
+        source: crate::sim::SimError,
+    },
+    #[error(transparent)]
+    Store(#[from] crate::results::StoreError),
+    #[error(transparent)]
+    Pool(#[from] crate::core::pool::PoolError),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Lock {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: the dataset changed since it was planned")]
+    DatasetChanged { path: PathBuf },
+    #[error("the model panicked: {0}")]
+    Panic(String),
+    #[error("the model returned {0}")]
+    BadOutput(String),
+    #[error("empty fold: {train} training and {test} test frames")]
+    EmptyFold { train: usize, test: usize },
+    #[error("encoding the stage record: {0}")]
+    Encode(#[from] serde_json::Error),
+    #[error("interrupted")]
+    Interrupted,
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> UnitError + '_ {
+    move |source| UnitError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// Run a stage once (locked, atomic); Ok when its folder is complete.
-fn run_stage(st: &PlannedStage, u: &PlannedUnit, ds: &Dataset, threads: usize, rep: &Reporter) -> Result<(), String> {
+fn run_stage(
+    st: &PlannedStage,
+    u: &PlannedUnit,
+    ds: &Dataset,
+    threads: usize,
+    rep: &Reporter,
+) -> Result<(), UnitError> {
     let label = format!("stage {} ({})", st.spec.name, st.hash);
-    let Some(_lock) = lock_wait(&sibling(&st.dir, ".lock"), &|h| rep.log(&holder_msg(&label, h)), &interrupted).map_err(|e| e.to_string())? else {
-        return Err("interrupted".into());
+    let Some(_lock) = lock_wait(
+        &sibling(&st.dir, ".lock"),
+        &|h| rep.log(&holder_msg(&label, h)),
+        &interrupted,
+    )
+    .map_err(|source| UnitError::Lock {
+        path: st.dir.clone(),
+        source,
+    })?
+    else {
+        return Err(UnitError::Interrupted);
     };
     if st.dir.join("stage.json").is_file() {
         return Ok(());
     }
     let partial = sibling(&st.dir, ".partial");
-    std::fs::create_dir_all(&partial).map_err(|e| format!("{}: {e}", partial.display()))?;
+    std::fs::create_dir_all(&partial).map_err(io_err(&partial))?;
     // Every main-set frame of the design participants: the model's own stage parameters (e.g.
     // `pretrain.stride`) subsample them; `data.train_stride` applies to the folds only.
-    let frames = Frames::gather(ds, &st.participants, FrameFilter { stride: 1, main: true, uncertainty_sets: false })?;
+    let frames = Frames::gather(
+        ds,
+        &st.participants,
+        FrameFilter {
+            stride: 1,
+            main: true,
+            uncertainty_sets: false,
+        },
+    )?;
     let model = u.spec.model.build();
-    let progress = UnitProgress { bar: rep.bar(&label), label: label.clone(), rep };
+    let progress = UnitProgress {
+        bar: rep.bar(&label),
+        label: label.clone(),
+        rep,
+    };
     let ctx = ModelContext {
         seed: u.spec.seed,
         mat: &ds.manifest.mat,
@@ -330,18 +468,26 @@ fn run_stage(st: &PlannedStage, u: &PlannedUnit, ds: &Dataset, threads: usize, r
         stage_dir: None,
         showcase: &[],
     };
-    rep.log(&format!("{label}: start on participants {:?} ({} frames)", st.participants, frames.len()));
+    rep.log(&format!(
+        "{label}: start on participants {:?} ({} frames)",
+        st.participants,
+        frames.len()
+    ));
     let t0 = Instant::now();
     let started = super::provenance::utc_now();
-    let pool = pool(threads)?;
-    let res = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| pool.install(|| model.run_stage(&frames, &ctx)))).map_err(panic_msg)?;
+    let res = crate::core::pool::install(threads, || {
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            model.run_stage(&frames, &ctx)
+        }))
+    })?
+    .map_err(|p| UnitError::Panic(panic_msg(p)))?;
     if let Some(b) = &progress.bar {
         b.finish_and_clear();
     }
     if interrupted() {
-        return Err("interrupted".into());
+        return Err(UnitError::Interrupted);
     }
-    let info = res.map_err(|e| e.to_string())?;
+    let info = res?;
     let rec = serde_json::json!({
         "name": st.spec.name,
         "hash": st.hash,
@@ -351,20 +497,34 @@ fn run_stage(st: &PlannedStage, u: &PlannedUnit, ds: &Dataset, threads: usize, r
         "info": info,
         "provenance": super::provenance::collect(threads, started, t0.elapsed().as_secs_f64()),
     });
-    let text = serde_json::to_string_pretty(&rec).map_err(|e| e.to_string())?;
-    super::store::write_atomic(&partial.join("stage.json"), text.as_bytes()).map_err(|e| e.to_string())?;
+    let text = serde_json::to_string_pretty(&rec)?;
+    let stage_json = partial.join("stage.json");
+    crate::core::write_atomic(&stage_json, text.as_bytes()).map_err(io_err(&stage_json))?;
     publish(&partial, &st.dir)?;
-    rep.log(&format!("{label}: done in {:.1} s", t0.elapsed().as_secs_f64()));
+    rep.log(&format!(
+        "{label}: done in {:.1} s",
+        t0.elapsed().as_secs_f64()
+    ));
     Ok(())
 }
 
 /// Run one unit (locked, atomic).
-fn run_unit(u: &PlannedUnit, ds: &Dataset, stage_dir: Option<&Path>, threads: usize, rep: &Reporter) -> UnitStatus {
+fn run_unit(
+    u: &PlannedUnit,
+    ds: &Dataset,
+    stage_dir: Option<&Path>,
+    threads: usize,
+    rep: &Reporter,
+) -> UnitStatus {
     let label = unit_label(u);
     if interrupted() {
         return UnitStatus::Interrupted;
     }
-    let lock = match lock_wait(&u.lock_path(), &|h| rep.log(&holder_msg(&label, h)), &interrupted) {
+    let lock = match lock_wait(
+        &u.lock_path(),
+        &|h| rep.log(&holder_msg(&label, h)),
+        &interrupted,
+    ) {
         Ok(Some(g)) => g,
         Ok(None) => return UnitStatus::Interrupted,
         Err(e) => return UnitStatus::Failed(format!("{}: {e}", u.lock_path().display())),
@@ -375,23 +535,53 @@ fn run_unit(u: &PlannedUnit, ds: &Dataset, stage_dir: Option<&Path>, threads: us
     let status = match compute_unit(u, ds, stage_dir, threads, rep, &label) {
         Ok(()) => UnitStatus::Done,
         Err(_) if interrupted() => UnitStatus::Interrupted,
-        Err(e) => UnitStatus::Failed(e),
+        Err(e) => UnitStatus::Failed(e.to_string()),
     };
     drop(lock);
     status
 }
 
-fn compute_unit(u: &PlannedUnit, ds: &Dataset, stage_dir: Option<&Path>, threads: usize, rep: &Reporter, label: &str) -> Result<(), String> {
+fn compute_unit(
+    u: &PlannedUnit,
+    ds: &Dataset,
+    stage_dir: Option<&Path>,
+    threads: usize,
+    rep: &Reporter,
+    label: &str,
+) -> Result<(), UnitError> {
     let partial = u.partial_dir();
-    std::fs::create_dir_all(&partial).map_err(|e| format!("{}: {e}", partial.display()))?;
-    let train = Frames::gather(ds, &u.train, FrameFilter { stride: u.spec.data.train_stride, main: true, uncertainty_sets: false })?;
-    let test = Frames::gather(ds, &u.test, FrameFilter { stride: u.spec.data.test_stride, main: true, uncertainty_sets: true })?;
+    std::fs::create_dir_all(&partial).map_err(io_err(&partial))?;
+    let train = Frames::gather(
+        ds,
+        &u.train,
+        FrameFilter {
+            stride: u.spec.data.train_stride,
+            main: true,
+            uncertainty_sets: false,
+        },
+    )?;
+    let test = Frames::gather(
+        ds,
+        &u.test,
+        FrameFilter {
+            stride: u.spec.data.test_stride,
+            main: true,
+            uncertainty_sets: true,
+        },
+    )?;
     if train.is_empty() || test.is_empty() {
-        return Err(format!("empty fold: {} training and {} test frames", train.len(), test.len()));
+        return Err(UnitError::EmptyFold {
+            train: train.len(),
+            test: test.len(),
+        });
     }
     let picks = pick_showcase(&test);
     let model = u.spec.model.build();
-    let progress = UnitProgress { bar: rep.bar(label), label: label.to_string(), rep };
+    let progress = UnitProgress {
+        bar: rep.bar(label),
+        label: label.to_string(),
+        rep,
+    };
     let ctx = ModelContext {
         seed: u.spec.seed,
         mat: &ds.manifest.mat,
@@ -404,23 +594,36 @@ fn compute_unit(u: &PlannedUnit, ds: &Dataset, stage_dir: Option<&Path>, threads
         showcase: &picks,
     };
     if progress.bar.is_none() {
-        rep.log(&format!("{label}: start ({} train, {} test frames, {threads} threads)", train.len(), test.len()));
+        rep.log(&format!(
+            "{label}: start ({} train, {} test frames, {threads} threads)",
+            train.len(),
+            test.len()
+        ));
     }
     let started = super::provenance::utc_now();
     let t0 = Instant::now();
-    let pool = pool(threads)?;
-    let res = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| pool.install(|| model.run_fold(&FoldInput { train: &train, test: &test }, &ctx))));
+    let res = crate::core::pool::install(threads, || {
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            model.run_fold(
+                &FoldInput {
+                    train: &train,
+                    test: &test,
+                },
+                &ctx,
+            )
+        }))
+    })?;
     if let Some(b) = &progress.bar {
         b.finish_and_clear();
     }
-    let out = res.map_err(|p| format!("the model panicked: {}", panic_msg(p)))?.map_err(|e| e.to_string())?;
+    let out = res.map_err(|p| UnitError::Panic(panic_msg(p)))??;
     test_delay();
     if interrupted() {
-        return Err("interrupted".into());
+        return Err(UnitError::Interrupted);
     }
     check_output(&out, test.len())?;
     let wall = t0.elapsed().as_secs_f64();
-    let table = PredictionTable::from_output(&test, &out, &ds.manifest);
+    let table = PredictionTable::from_output(&test, &out, &ds.manifest)?;
     let record = UnitRecord {
         hash: u.hash.clone(),
         spec_name: u.spec_name.clone(),
@@ -442,21 +645,33 @@ fn compute_unit(u: &PlannedUnit, ds: &Dataset, stage_dir: Option<&Path>, threads
         spec: u.spec.to_json(),
         provenance: super::provenance::collect(threads, started, wall),
         loss_curve: out.loss_curve.clone(),
+        timings: out.timings,
         info: out.info.clone(),
         showcase: showcases(&test, &out, &picks, ds),
     };
-    table.write_parquet(&partial.join(format!("fold-{}.parquet", u.fold_id))).map_err(|e| e.to_string())?;
-    record.write(&partial.join(format!("fold-{}.json", u.fold_id))).map_err(|e| e.to_string())?;
+    table.write_parquet(&partial.join(format!("fold-{}.parquet", u.fold_id)))?;
+    record.write(&partial.join(format!("fold-{}.json", u.fold_id)))?;
     publish(&partial, &u.dir)?;
-    let mpjpe = if table.is_empty() { f64::NAN } else { table.error_mm.iter().sum::<f64>() / table.len() as f64 };
-    rep.log(&format!("{label}: done in {wall:.1} s, MPJPE {mpjpe:.1} mm"));
+    let mpjpe = if table.is_empty() {
+        f64::NAN
+    } else {
+        table.error_mm.iter().sum::<f64>() / table.len() as f64
+    };
+    rep.log(&format!(
+        "{label}: done in {wall:.1} s, MPJPE {mpjpe:.1} mm"
+    ));
     Ok(())
 }
 
 /// Testing hook: `BEDPOSE_TEST_DELAY_MS` makes each unit wait that long (watching for SIGINT)
 /// between computing and writing, so the end-to-end tests can interrupt or kill a run mid-unit.
 fn test_delay() {
-    let Some(ms) = std::env::var("BEDPOSE_TEST_DELAY_MS").ok().and_then(|v| v.parse::<u64>().ok()) else { return };
+    let Some(ms) = std::env::var("BEDPOSE_TEST_DELAY_MS")
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+    else {
+        return;
+    };
     let t0 = Instant::now();
     while t0.elapsed().as_millis() < ms as u128 && !interrupted() {
         std::thread::sleep(std::time::Duration::from_millis(20));
@@ -464,7 +679,15 @@ fn test_delay() {
 }
 
 fn outcome(u: &PlannedUnit, status: UnitStatus, seconds: f64) -> UnitOutcome {
-    UnitOutcome { hash: u.hash.clone(), spec_name: u.spec_name.clone(), point_label: u.point_label.clone(), fold_id: u.fold_id.clone(), dir: u.dir.clone(), status, seconds }
+    UnitOutcome {
+        hash: u.hash.clone(),
+        spec_name: u.spec_name.clone(),
+        point_label: u.point_label.clone(),
+        fold_id: u.fold_id.clone(),
+        dir: u.dir.clone(),
+        status,
+        seconds,
+    }
 }
 
 /// Plan `spec_paths` and run every unit that is not cached (or exactly `opts.only_unit`).
@@ -481,7 +704,11 @@ pub fn run_specs(spec_paths: &[PathBuf], opts: &RunOptions) -> Result<RunSummary
 }
 
 /// Run planned units (see [`run_specs`]).
-pub fn run_units(units: &[PlannedUnit], opts: &RunOptions, rep: &Reporter) -> Result<RunSummary, RunnerError> {
+pub fn run_units(
+    units: &[PlannedUnit],
+    opts: &RunOptions,
+    rep: &Reporter,
+) -> Result<RunSummary, RunnerError> {
     install_signal_handler();
     let mut slots: Vec<Option<UnitOutcome>> = vec![None; units.len()];
     let mut pending: Vec<usize> = Vec::new();
@@ -493,17 +720,19 @@ pub fn run_units(units: &[PlannedUnit], opts: &RunOptions, rep: &Reporter) -> Re
             pending.push(i);
         }
     }
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let jobs = if opts.jobs == 0 { cores } else { opts.jobs };
     let running = jobs.min(pending.len()).max(1);
     let threads = (cores / running).max(1);
 
     // Datasets, once each (BTreeMap: deterministic order).
-    let mut datasets: BTreeMap<PathBuf, Result<Arc<Dataset>, String>> = BTreeMap::new();
+    let mut datasets: BTreeMap<PathBuf, Result<Arc<Dataset>, Arc<UnitError>>> = BTreeMap::new();
     for &i in &pending {
         let d = &units[i].data;
         if !datasets.contains_key(&d.dir) {
-            let r = ensure_dataset(d, rep).map(Arc::new);
+            let r = ensure_dataset(d, rep).map(Arc::new).map_err(Arc::new);
             if let Err(e) = &r {
                 rep.log(&format!("dataset {}: {e}", d.dir.display()));
             }
@@ -511,7 +740,7 @@ pub fn run_units(units: &[PlannedUnit], opts: &RunOptions, rep: &Reporter) -> Re
         }
     }
     // Stages, once each, before the folds that need them.
-    let mut stages: BTreeMap<PathBuf, Result<(), String>> = BTreeMap::new();
+    let mut stages: BTreeMap<PathBuf, Result<(), Arc<UnitError>>> = BTreeMap::new();
     for &i in &pending {
         let u = &units[i];
         let Some(st) = &u.stage else { continue };
@@ -519,12 +748,15 @@ pub fn run_units(units: &[PlannedUnit], opts: &RunOptions, rep: &Reporter) -> Re
             continue;
         }
         let r = match datasets.get(&u.data.dir) {
-            Some(Ok(ds)) => run_stage(st, u, ds, cores, rep),
+            Some(Ok(ds)) => run_stage(st, u, ds, cores, rep).map_err(Arc::new),
             Some(Err(e)) => Err(e.clone()),
-            None => Err("dataset missing".into()),
+            None => continue,
         };
         if let Err(e) = &r {
-            rep.log(&format!("stage {} ({}): failed: {e}", st.spec.name, st.hash));
+            rep.log(&format!(
+                "stage {} ({}): failed: {e}",
+                st.spec.name, st.hash
+            ));
         }
         stages.insert(st.dir.clone(), r);
     }
@@ -538,17 +770,32 @@ pub fn run_units(units: &[PlannedUnit], opts: &RunOptions, rep: &Reporter) -> Re
                 let Some(&i) = pending.get(k) else { break };
                 let u = &units[i];
                 let t0 = Instant::now();
-                let status = match (datasets.get(&u.data.dir), u.stage.as_ref().map(|st| (st, stages.get(&st.dir)))) {
+                let status = match (
+                    datasets.get(&u.data.dir),
+                    u.stage.as_ref().map(|st| (st, stages.get(&st.dir))),
+                ) {
                     (Some(Err(e)), _) => UnitStatus::Failed(format!("dataset: {e}")),
-                    (_, Some((_, Some(Err(e))))) if e == "interrupted" => UnitStatus::Interrupted,
+                    (_, Some((_, Some(Err(e))))) if matches!(**e, UnitError::Interrupted) => {
+                        UnitStatus::Interrupted
+                    }
                     (_, Some((_, Some(Err(e))))) => UnitStatus::Failed(format!("stage: {e}")),
-                    (Some(Ok(ds)), st) => run_unit(u, ds, st.map(|(st, _)| st.dir.as_path()), threads, rep),
-                    (None, _) => UnitStatus::Failed("dataset missing".into()),
+                    (Some(Ok(ds)), st) => {
+                        run_unit(u, ds, st.map(|(st, _)| st.dir.as_path()), threads, rep)
+                    }
+                    (None, _) => UnitStatus::Failed(format!(
+                        "dataset {}: not prepared",
+                        u.data.dir.display()
+                    )),
                 };
                 match &status {
                     UnitStatus::Failed(e) => rep.log(&format!("{}: FAILED: {e}", unit_label(u))),
-                    UnitStatus::Interrupted => rep.log(&format!("{}: interrupted (nothing written)", unit_label(u))),
-                    UnitStatus::Cached => rep.log(&format!("{}: cached (finished by another run)", unit_label(u))),
+                    UnitStatus::Interrupted => {
+                        rep.log(&format!("{}: interrupted (nothing written)", unit_label(u)))
+                    }
+                    UnitStatus::Cached => rep.log(&format!(
+                        "{}: cached (finished by another run)",
+                        unit_label(u)
+                    )),
                     UnitStatus::Done => {}
                 }
                 if let Ok(mut r) = results.lock() {
@@ -560,8 +807,15 @@ pub fn run_units(units: &[PlannedUnit], opts: &RunOptions, rep: &Reporter) -> Re
     for (i, status, secs) in results.into_inner().unwrap_or_default() {
         slots[i] = Some(outcome(&units[i], status, secs));
     }
-    let outcomes: Vec<UnitOutcome> = slots.into_iter().enumerate().map(|(i, o)| o.unwrap_or_else(|| outcome(&units[i], UnitStatus::Interrupted, 0.0))).collect();
-    Ok(RunSummary { outcomes, interrupted: interrupted() })
+    let outcomes: Vec<UnitOutcome> = slots
+        .into_iter()
+        .enumerate()
+        .map(|(i, o)| o.unwrap_or_else(|| outcome(&units[i], UnitStatus::Interrupted, 0.0)))
+        .collect();
+    Ok(RunSummary {
+        outcomes,
+        interrupted: interrupted(),
+    })
 }
 
 #[cfg(test)]
@@ -572,14 +826,28 @@ mod tests {
     #[test]
     fn showcase_picks_are_deterministic_and_per_posture() {
         let n = 20;
-        let mut f = Frames { pressure: Array3::zeros((n, 2, 2)), markers_m: Array3::zeros((n, N_MARKERS, 3)), ..Default::default() };
+        let mut f = Frames {
+            pressure: Array3::zeros((n, 2, 2)),
+            markers_m: Array3::zeros((n, N_MARKERS, 3)),
+            ..Default::default()
+        };
         f.posture = Array1::from_shape_fn(n, |i| if i < 10 { 0 } else { 1 });
         f.subset = Array1::from_shape_fn(n, |i| if i >= 18 { 1 } else { 0 });
         let p = pick_showcase(&f);
         assert_eq!(p, pick_showcase(&f));
         assert_eq!(p.len(), 5);
-        assert_eq!(p.iter().filter(|&&i| f.posture[i] == 0 && f.subset[i] == 0).count(), 2);
-        assert_eq!(p.iter().filter(|&&i| f.posture[i] == 1 && f.subset[i] == 0).count(), 2);
+        assert_eq!(
+            p.iter()
+                .filter(|&&i| f.posture[i] == 0 && f.subset[i] == 0)
+                .count(),
+            2
+        );
+        assert_eq!(
+            p.iter()
+                .filter(|&&i| f.posture[i] == 1 && f.subset[i] == 0)
+                .count(),
+            2
+        );
         assert_eq!(p.iter().filter(|&&i| f.subset[i] == 1).count(), 1);
         f.subset.fill(0);
         f.posture.fill(0);
@@ -588,10 +856,19 @@ mod tests {
 
     #[test]
     fn output_shapes_are_checked() {
-        let mut out = FoldOutput { pred_mm: Array3::zeros((3, N_MARKERS, 3)), ..Default::default() };
+        let mut out = FoldOutput {
+            pred_mm: Array3::zeros((3, N_MARKERS, 3)),
+            ..Default::default()
+        };
         assert!(check_output(&out, 3).is_ok());
-        assert!(check_output(&out, 4).unwrap_err().contains("[4, 10, 3]"));
+        assert!(check_output(&out, 4)
+            .unwrap_err()
+            .to_string()
+            .contains("[4, 10, 3]"));
         out.pred_mm[[0, 0, 0]] = f32::NAN;
-        assert!(check_output(&out, 3).unwrap_err().contains("non-finite"));
+        assert!(check_output(&out, 3)
+            .unwrap_err()
+            .to_string()
+            .contains("non-finite"));
     }
 }

@@ -1,4 +1,4 @@
-//! Lock files (issue 4): one writer per unit (and per simulated dataset, per stage). A lock is a
+//! Lock files: one writer per unit (and per simulated dataset, per stage). A lock is a
 //! file created with `O_EXCL` holding `pid host`; it is stale — and taken over — when its pid is
 //! no longer alive on this host (a killed run). Dropping the guard removes the file.
 
@@ -64,11 +64,17 @@ pub fn try_lock(path: &Path) -> std::io::Result<Result<LockGuard, Holder>> {
     }
     let me = hostname();
     for _ in 0..3 {
-        match std::fs::OpenOptions::new().write(true).create_new(true).open(path) {
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+        {
             Ok(mut f) => {
                 writeln!(f, "{} {}", std::process::id(), me)?;
                 f.sync_all()?;
-                return Ok(Ok(LockGuard { path: path.to_path_buf() }));
+                return Ok(Ok(LockGuard {
+                    path: path.to_path_buf(),
+                }));
             }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                 match read_holder(path) {
@@ -81,7 +87,10 @@ pub fn try_lock(path: &Path) -> std::io::Result<Result<LockGuard, Holder>> {
                         // Being written right now, or garbage: give the writer a moment.
                         std::thread::sleep(Duration::from_millis(50));
                         if read_holder(path).is_none() && path.exists() {
-                            let age = std::fs::metadata(path).and_then(|m| m.modified()).ok().and_then(|t| t.elapsed().ok());
+                            let age = std::fs::metadata(path)
+                                .and_then(|m| m.modified())
+                                .ok()
+                                .and_then(|t| t.elapsed().ok());
                             if age.is_some_and(|a| a > Duration::from_secs(5)) {
                                 let _ = std::fs::remove_file(path);
                             }
@@ -92,12 +101,19 @@ pub fn try_lock(path: &Path) -> std::io::Result<Result<LockGuard, Holder>> {
             Err(e) => return Err(e),
         }
     }
-    Ok(Err(read_holder(path).unwrap_or(Holder { pid: 0, host: String::new() })))
+    Ok(Err(read_holder(path).unwrap_or(Holder {
+        pid: 0,
+        host: String::new(),
+    })))
 }
 
 /// Take the lock, waiting while a live process holds it. `on_wait` is called once with the
 /// holder when waiting starts; `give_up` is polled while waiting (e.g. SIGINT).
-pub fn lock_wait(path: &Path, on_wait: &dyn Fn(&Holder), give_up: &dyn Fn() -> bool) -> std::io::Result<Option<LockGuard>> {
+pub fn lock_wait(
+    path: &Path,
+    on_wait: &dyn Fn(&Holder),
+    give_up: &dyn Fn() -> bool,
+) -> std::io::Result<Option<LockGuard>> {
     let mut told = false;
     loop {
         match try_lock(path)? {

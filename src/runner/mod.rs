@@ -1,4 +1,4 @@
-//! The fold runner (issue 4; design.md "One picture"): planning, hashing, the results cache,
+//! The fold runner (docs/cache.md): planning, hashing, the results cache,
 //! parallel execution and provenance.
 //!
 //! - [`plan`]: a spec file's points × folds become *units*, each with a content hash; nothing runs.
@@ -7,22 +7,22 @@
 //!   resumable (an interrupted unit's work folder, `<hash>.partial/`, is reused).
 //! - [`lock`]: per-unit lock files (`O_EXCL`, pid + host, stale when the pid is dead on this host).
 //! - [`provenance`]: git revision and dirty flag, crate versions, host, threads, peak memory.
-//! - [`store`]: the results format (Parquet predictions + JSON record per fold).
+//! - [`collect`]: the stored folds of specs or results folders, loaded for a report.
 //!
 //! The code version in a unit's hash is `CARGO_PKG_VERSION` plus [`RESULTS_EPOCH`], *not* the git
 //! revision: a docs commit must not invalidate the cache. Bump `RESULTS_EPOCH` in a change that
 //! alters results (it also re-keys the simulated datasets in `data/sim-<hash>/`). The git revision and dirty flag are recorded in each unit's provenance only.
 //!
-//! Folds follow original-method.md §7.1: leave-one-participant-out over the cross-validation
+//! Folds follow docs/original-code.md §7.1: leave-one-participant-out over the cross-validation
 //! participants, training on the *other cross-validation participants only* (the design
 //! participants are not in the training set of any fold); the `design` scheme trains on the
 //! design participants except `design_test` and tests on it ("leave_out 4").
 
+pub mod collect;
 pub mod exec;
 pub mod lock;
 pub mod plan;
 pub mod provenance;
-pub mod store;
 
 pub use exec::{run_specs, RunOptions, RunSummary, UnitOutcome, UnitStatus};
 pub use plan::{plan_specs, PlannedStage, PlannedUnit};
@@ -50,16 +50,27 @@ pub enum RunnerError {
     NoSuchUnit(String),
     #[error("unit hash prefix `{0}` is ambiguous: {1}")]
     AmbiguousUnit(String, String),
-    #[error("{0}")]
-    Other(String),
+    #[error(transparent)]
+    Store(#[from] crate::results::StoreError),
+    #[error(transparent)]
+    Pool(#[from] crate::core::pool::PoolError),
 }
 
 impl RunnerError {
     pub fn io(path: impl Into<PathBuf>, e: impl std::fmt::Display) -> Self {
-        Self::Io { path: path.into(), msg: e.to_string() }
+        Self::Io {
+            path: path.into(),
+            msg: e.to_string(),
+        }
     }
     /// Bad input (a spec, a dataset, a unit hash) rather than a failure while running.
     pub fn is_input(&self) -> bool {
-        matches!(self, Self::Spec(_) | Self::Data { .. } | Self::NoSuchUnit(_) | Self::AmbiguousUnit(..))
+        match self {
+            Self::Store(e) => e.is_input(),
+            other => matches!(
+                other,
+                Self::Spec(_) | Self::Data { .. } | Self::NoSuchUnit(_) | Self::AmbiguousUnit(..)
+            ),
+        }
     }
 }

@@ -1,4 +1,4 @@
-//! Planning (issue 4): spec files → sweep points × folds → units, each with a content hash and a
+//! Planning: spec files → sweep points × folds → units, each with a content hash and a
 //! results folder `results/<spec-name>/<hash>/`; a unit is cached when that folder holds its
 //! `fold-<id>.json` and `fold-<id>.parquet`. Nothing runs and nothing is simulated: the dataset's
 //! identity is the manifest's content hash for a folder and the `SimParams` hash for a simulated
@@ -7,7 +7,7 @@
 //! The unit hash is sha256 (first 16 hex digits) of the canonical JSON of: the code version
 //! ([`super::code_version`], not the git revision), the dataset hash, the resolved spec without
 //! its cosmetic keys and fold scheme (`ExperimentSpec::identity_json`, which holds the seed), and
-//! the concrete fold (id, train and test participants). Folds follow original-method.md §7.1.
+//! the concrete fold (id, train and test participants). Folds follow docs/original-code.md §7.1.
 
 use super::RunnerError;
 use crate::data::{Manifest, Role};
@@ -107,7 +107,8 @@ pub fn sibling(dir: &Path, suffix: &str) -> PathBuf {
 }
 
 pub fn unit_complete(dir: &Path, fold_id: &str) -> bool {
-    dir.join(format!("fold-{fold_id}.json")).is_file() && dir.join(format!("fold-{fold_id}.parquet")).is_file()
+    dir.join(format!("fold-{fold_id}.json")).is_file()
+        && dir.join(format!("fold-{fold_id}.parquet")).is_file()
 }
 
 /// sha256 of the canonical JSON of `v`, first [`HASH_LEN`] hex digits.
@@ -120,7 +121,9 @@ pub fn short_hash(v: &serde_json::Value) -> String {
 /// Where simulated studies are materialised: `$BEDPOSE_DATA_DIR`, else `data/` under the
 /// working directory.
 pub fn data_root() -> PathBuf {
-    std::env::var_os("BEDPOSE_DATA_DIR").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("data"))
+    std::env::var_os("BEDPOSE_DATA_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("data"))
 }
 
 /// Resolve a point's `[data]` without simulating anything.
@@ -128,20 +131,45 @@ pub fn resolve_data(spec: &ExperimentSpec, spec_path: &Path) -> Result<DataRef, 
     if let Some(t) = &spec.data.simulate {
         let params = SimParams::from_table(t).map_err(|e| match e {
             crate::sim::SimError::Param { key, msg } => {
-                let key = if key.is_empty() { "data.simulate".to_string() } else { format!("data.simulate.{key}") };
+                let key = if key.is_empty() {
+                    "data.simulate".to_string()
+                } else {
+                    format!("data.simulate.{key}")
+                };
                 RunnerError::Spec(SpecError::key(spec_path, key, msg))
             }
-            other => RunnerError::Spec(SpecError::key(spec_path, "data.simulate", other.to_string())),
+            other => RunnerError::Spec(SpecError::key(
+                spec_path,
+                "data.simulate",
+                other.to_string(),
+            )),
         })?;
         let hash = params.hash();
         let who = crate::sim::study::draw_participants(&params);
-        let ids = |r: Role| who.iter().filter(|w| w.role == r).map(|w| w.id).collect::<Vec<u32>>();
+        let ids = |r: Role| {
+            who.iter()
+                .filter(|w| w.role == r)
+                .map(|w| w.id)
+                .collect::<Vec<u32>>()
+        };
         let (design, cv) = (ids(Role::Design), ids(Role::Cv));
         // The folder also keys on the code version, so that bumping RESULTS_EPOCH re-simulates.
-        let dir = data_root().join(format!("sim-{}", short_hash(&json!({ "sim": hash, "code": super::code_version() }))));
-        Ok(DataRef { dir, hash, source: DataSource::Simulated(Box::new(params)), design, cv })
+        let dir = data_root().join(format!(
+            "sim-{}",
+            short_hash(&json!({ "sim": hash, "code": super::code_version() }))
+        ));
+        Ok(DataRef {
+            dir,
+            hash,
+            source: DataSource::Simulated(Box::new(params)),
+            design,
+            cv,
+        })
     } else if let Some(dir) = &spec.data.dataset {
-        let manifest = Manifest::read(dir).map_err(|e| RunnerError::Data { path: spec_path.to_path_buf(), msg: format!("key `data.dataset`: {e}") })?;
+        let manifest = Manifest::read(dir).map_err(|e| RunnerError::Data {
+            path: spec_path.to_path_buf(),
+            msg: format!("key `data.dataset`: {e}"),
+        })?;
         Ok(DataRef {
             dir: dir.clone(),
             hash: manifest.content_hash(),
@@ -150,7 +178,11 @@ pub fn resolve_data(spec: &ExperimentSpec, spec_path: &Path) -> Result<DataRef, 
             cv: manifest.ids_with_role(Role::Cv),
         })
     } else {
-        Err(RunnerError::Spec(SpecError::key(spec_path, "data", "give one of `simulate` and `dataset`")))
+        Err(RunnerError::Spec(SpecError::key(
+            spec_path,
+            "data",
+            "give one of `simulate` and `dataset`",
+        )))
     }
 }
 
@@ -162,15 +194,25 @@ pub struct Fold {
     pub test: Vec<u32>,
 }
 
-/// The folds of a point on its dataset (original-method.md §7.1), checked against the dataset.
-pub fn folds_of(spec: &ExperimentSpec, data: &DataRef, spec_path: &Path) -> Result<Vec<Fold>, RunnerError> {
+/// The folds of a point on its dataset (docs/original-code.md §7.1), checked against the dataset.
+pub fn folds_of(
+    spec: &ExperimentSpec,
+    data: &DataRef,
+    spec_path: &Path,
+) -> Result<Vec<Fold>, RunnerError> {
     let bad = |key: &str, reason: String| RunnerError::Spec(SpecError::key(spec_path, key, reason));
     let all: Vec<u32> = data.design.iter().chain(&data.cv).copied().collect();
     let f = &spec.folds;
     match f.scheme {
         FoldScheme::Loso => {
             if data.cv.len() < 2 {
-                return Err(bad("folds.scheme", format!("loso needs at least 2 cross-validation participants; the dataset has {}", data.cv.len())));
+                return Err(bad(
+                    "folds.scheme",
+                    format!(
+                        "loso needs at least 2 cross-validation participants; the dataset has {}",
+                        data.cv.len()
+                    ),
+                ));
             }
             let holdout = match &f.holdout {
                 Some(h) => {
@@ -183,28 +225,51 @@ pub fn folds_of(spec: &ExperimentSpec, data: &DataRef, spec_path: &Path) -> Resu
             };
             Ok(holdout
                 .iter()
-                .map(|&t| Fold { id: format!("p{t}"), train: data.cv.iter().copied().filter(|&p| p != t).collect(), test: vec![t] })
+                .map(|&t| Fold {
+                    id: format!("p{t}"),
+                    train: data.cv.iter().copied().filter(|&p| p != t).collect(),
+                    test: vec![t],
+                })
                 .collect())
         }
         FoldScheme::Design => {
             if !data.design.contains(&f.design_test) {
                 return Err(bad("folds.design_test", format!("participant {} is not a design participant of the dataset (those are {:?})", f.design_test, data.design)));
             }
-            let train: Vec<u32> = data.design.iter().copied().filter(|&p| p != f.design_test).collect();
+            let train: Vec<u32> = data
+                .design
+                .iter()
+                .copied()
+                .filter(|&p| p != f.design_test)
+                .collect();
             if train.is_empty() {
-                return Err(bad("folds.scheme", "design needs at least 2 design participants".into()));
+                return Err(bad(
+                    "folds.scheme",
+                    "design needs at least 2 design participants".into(),
+                ));
             }
-            Ok(vec![Fold { id: format!("design-p{}", f.design_test), train, test: vec![f.design_test] }])
+            Ok(vec![Fold {
+                id: format!("design-p{}", f.design_test),
+                train,
+                test: vec![f.design_test],
+            }])
         }
         FoldScheme::List => {
             let mut out = Vec::new();
             for (i, d) in f.folds.iter().enumerate() {
                 for (what, ids) in [("train", &d.train), ("test", &d.test)] {
                     if let Some(p) = ids.iter().find(|p| !all.contains(p)) {
-                        return Err(bad(&format!("folds.folds[{i}].{what}"), format!("participant {p} is not in the dataset (it has {all:?})")));
+                        return Err(bad(
+                            &format!("folds.folds[{i}].{what}"),
+                            format!("participant {p} is not in the dataset (it has {all:?})"),
+                        ));
                     }
                 }
-                out.push(Fold { id: d.id.clone(), train: d.train.clone(), test: d.test.clone() });
+                out.push(Fold {
+                    id: d.id.clone(),
+                    train: d.train.clone(),
+                    test: d.test.clone(),
+                });
             }
             Ok(out)
         }
@@ -226,11 +291,26 @@ pub fn unit_identity(spec: &ExperimentSpec, data: &DataRef, fold: &Fold) -> serd
 }
 
 /// The stage a point's model needs, if any.
-pub fn plan_stage(spec: &ExperimentSpec, data: &DataRef, results_root: &Path, spec_path: &Path) -> Result<Option<PlannedStage>, RunnerError> {
+pub fn plan_stage(
+    spec: &ExperimentSpec,
+    data: &DataRef,
+    results_root: &Path,
+    spec_path: &Path,
+) -> Result<Option<PlannedStage>, RunnerError> {
     let model = spec.model.build();
-    let Some(stage) = model.stage(&spec.train) else { return Ok(None) };
+    let Some(stage) = model.stage(&spec.train) else {
+        return Ok(None);
+    };
     if data.design.is_empty() {
-        return Err(RunnerError::Spec(SpecError::key(spec_path, "model.kind", format!("`{}` needs a stage (`{}`) on the design participants, and the dataset has none", spec.model.kind(), stage.name))));
+        return Err(RunnerError::Spec(SpecError::key(
+            spec_path,
+            "model.kind",
+            format!(
+                "`{}` needs a stage (`{}`) on the design participants, and the dataset has none",
+                spec.model.kind(),
+                stage.name
+            ),
+        )));
     }
     let id = json!({
         "code": super::code_version(),
@@ -243,15 +323,34 @@ pub fn plan_stage(spec: &ExperimentSpec, data: &DataRef, results_root: &Path, sp
         "augment": spec.augment,
     });
     let hash = short_hash(&id);
-    let safe: String = stage.name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
+    let safe: String = stage
+        .name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
     let dir = results_root.join("_stages").join(format!("{safe}-{hash}"));
     let cached = dir.join("stage.json").is_file();
-    Ok(Some(PlannedStage { spec: stage, hash, dir, participants: data.design.clone(), cached }))
+    Ok(Some(PlannedStage {
+        spec: stage,
+        hash,
+        dir,
+        participants: data.design.clone(),
+        cached,
+    }))
 }
 
 /// Every unit of `spec_paths` (in file, point, fold order), with hash and cache state.
 /// Everything is checked before anything is returned; nothing runs.
-pub fn plan_specs(spec_paths: &[PathBuf], results_root: &Path) -> Result<Vec<PlannedUnit>, RunnerError> {
+pub fn plan_specs(
+    spec_paths: &[PathBuf],
+    results_root: &Path,
+) -> Result<Vec<PlannedUnit>, RunnerError> {
     let mut units: Vec<PlannedUnit> = Vec::new();
     for path in spec_paths {
         let file = crate::spec::load(path)?;
@@ -290,17 +389,29 @@ pub fn plan_specs(spec_paths: &[PathBuf], results_root: &Path) -> Result<Vec<Pla
 
 /// The unit whose hash is `hash` or starts with it.
 pub fn find_unit<'a>(units: &'a [PlannedUnit], hash: &str) -> Result<&'a PlannedUnit, RunnerError> {
-    let hits: Vec<&PlannedUnit> = units.iter().filter(|u| !hash.is_empty() && u.hash.starts_with(hash)).collect();
+    let hits: Vec<&PlannedUnit> = units
+        .iter()
+        .filter(|u| !hash.is_empty() && u.hash.starts_with(hash))
+        .collect();
     match hits.as_slice() {
         [one] => Ok(one),
         [] => Err(RunnerError::NoSuchUnit(hash.to_string())),
-        many => Err(RunnerError::AmbiguousUnit(hash.to_string(), many.iter().map(|u| u.hash.as_str()).collect::<Vec<_>>().join(", "))),
+        many => Err(RunnerError::AmbiguousUnit(
+            hash.to_string(),
+            many.iter()
+                .map(|u| u.hash.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        )),
     }
 }
 
 /// Single-quote `s` for a POSIX shell.
 pub fn shell_quote(s: &str) -> String {
-    if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:+,@".contains(c)) {
+    if !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./=:+,@".contains(c))
+    {
         return s.to_string();
     }
     format!("'{}'", s.replace('\'', "'\\''"))
@@ -310,7 +421,9 @@ fn abs(p: &Path) -> PathBuf {
     if p.is_absolute() {
         p.to_path_buf()
     } else {
-        std::env::current_dir().map(|d| d.join(p)).unwrap_or_else(|_| p.to_path_buf())
+        std::env::current_dir()
+            .map(|d| d.join(p))
+            .unwrap_or_else(|_| p.to_path_buf())
     }
 }
 
@@ -349,7 +462,11 @@ impl EmitContext {
 
 /// One self-contained `bedpose run --unit <hash> <spec>` line per pending unit (for GNU parallel).
 pub fn emit_shell(units: &[PlannedUnit], ctx: &EmitContext) -> String {
-    units.iter().filter(|u| !u.cached).map(|u| ctx.command(u) + "\n").collect()
+    units
+        .iter()
+        .filter(|u| !u.cached)
+        .map(|u| ctx.command(u) + "\n")
+        .collect()
 }
 
 /// An sbatch job-array script running each pending unit as one array task.
@@ -363,18 +480,26 @@ pub fn emit_slurm(units: &[PlannedUnit], ctx: &EmitContext) -> String {
         return s;
     }
     s.push_str(&format!("#SBATCH --array=0-{}\n", pending.len() - 1));
-    s.push_str("#SBATCH --cpus-per-task=4\n#SBATCH --output=bedpose-%A_%a.log\nset -euo pipefail\n");
+    s.push_str(
+        "#SBATCH --cpus-per-task=4\n#SBATCH --output=bedpose-%A_%a.log\nset -euo pipefail\n",
+    );
     s.push_str("UNITS=(\n");
     for u in &pending {
         s.push_str(&format!("  {}\n", u.hash));
     }
     s.push_str(")\nSPECS=(\n");
     for u in &pending {
-        s.push_str(&format!("  {}\n", shell_quote(&abs(&u.spec_path).to_string_lossy())));
+        s.push_str(&format!(
+            "  {}\n",
+            shell_quote(&abs(&u.spec_path).to_string_lossy())
+        ));
     }
     s.push_str(")\n");
     s.push_str(&format!("cd {}\n", shell_quote(&ctx.cwd.to_string_lossy())));
-    s.push_str(&format!("export BEDPOSE_DATA_DIR={}\n", shell_quote(&ctx.data_root.to_string_lossy())));
+    s.push_str(&format!(
+        "export BEDPOSE_DATA_DIR={}\n",
+        shell_quote(&ctx.data_root.to_string_lossy())
+    ));
     s.push_str(&format!(
         "exec {} run --jobs 1 --results {} --unit \"${{UNITS[$SLURM_ARRAY_TASK_ID]}}\" \"${{SPECS[$SLURM_ARRAY_TASK_ID]}}\"\n",
         shell_quote(&ctx.exe.to_string_lossy()),
@@ -394,7 +519,13 @@ mod tests {
     }
 
     fn data(design: Vec<u32>, cv: Vec<u32>) -> DataRef {
-        DataRef { dir: PathBuf::from("d"), hash: "h".into(), source: DataSource::Folder, design, cv }
+        DataRef {
+            dir: PathBuf::from("d"),
+            hash: "h".into(),
+            source: DataSource::Folder,
+            design,
+            cv,
+        }
     }
 
     fn point(p: &Path) -> ExperimentSpec {
@@ -407,24 +538,63 @@ mod tests {
         let s = point(&spec_file(d.path(), "a.toml", ""));
         let folds = folds_of(&s, &data(vec![2, 3], vec![9, 10, 11]), Path::new("a.toml")).unwrap();
         assert_eq!(folds.len(), 3);
-        assert_eq!(folds[0], Fold { id: "p9".into(), train: vec![10, 11], test: vec![9] });
+        assert_eq!(
+            folds[0],
+            Fold {
+                id: "p9".into(),
+                train: vec![10, 11],
+                test: vec![9]
+            }
+        );
         let s = point(&spec_file(d.path(), "b.toml", "[folds]\nholdout = [10]\n"));
         let folds = folds_of(&s, &data(vec![2], vec![9, 10, 11]), Path::new("b.toml")).unwrap();
-        assert_eq!(folds, vec![Fold { id: "p10".into(), train: vec![9, 11], test: vec![10] }]);
-        let e = folds_of(&s, &data(vec![10], vec![9, 11]), Path::new("b.toml")).unwrap_err().to_string();
-        assert!(e.contains("b.toml") && e.contains("folds.holdout") && e.contains("participant 10"), "{e}");
+        assert_eq!(
+            folds,
+            vec![Fold {
+                id: "p10".into(),
+                train: vec![9, 11],
+                test: vec![10]
+            }]
+        );
+        let e = folds_of(&s, &data(vec![10], vec![9, 11]), Path::new("b.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("b.toml") && e.contains("folds.holdout") && e.contains("participant 10"),
+            "{e}"
+        );
     }
 
     #[test]
     fn design_and_list_schemes() {
         let d = tempfile::tempdir().unwrap();
-        let s = point(&spec_file(d.path(), "a.toml", "[folds]\nscheme = \"design\"\n"));
-        let folds = folds_of(&s, &data(vec![2, 3, 4, 5], vec![9, 10]), Path::new("a.toml")).unwrap();
-        assert_eq!(folds, vec![Fold { id: "design-p4".into(), train: vec![2, 3, 5], test: vec![4] }]);
-        let e = folds_of(&s, &data(vec![2, 3], vec![9, 10]), Path::new("a.toml")).unwrap_err().to_string();
+        let s = point(&spec_file(
+            d.path(),
+            "a.toml",
+            "[folds]\nscheme = \"design\"\n",
+        ));
+        let folds = folds_of(
+            &s,
+            &data(vec![2, 3, 4, 5], vec![9, 10]),
+            Path::new("a.toml"),
+        )
+        .unwrap();
+        assert_eq!(
+            folds,
+            vec![Fold {
+                id: "design-p4".into(),
+                train: vec![2, 3, 5],
+                test: vec![4]
+            }]
+        );
+        let e = folds_of(&s, &data(vec![2, 3], vec![9, 10]), Path::new("a.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("folds.design_test"), "{e}");
         let s = point(&spec_file(d.path(), "b.toml", "[folds]\nscheme = \"list\"\nfolds = [{ id = \"x\", train = [9], test = [10] }, { id = \"y\", train = [9], test = [12] }]\n"));
-        let e = folds_of(&s, &data(vec![2], vec![9, 10]), Path::new("b.toml")).unwrap_err().to_string();
+        let e = folds_of(&s, &data(vec![2], vec![9, 10]), Path::new("b.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("folds.folds[1].test") && e.contains("12"), "{e}");
     }
 
@@ -432,12 +602,18 @@ mod tests {
     fn hashes_are_stable_and_cover_what_decides_the_result() {
         let d = tempfile::tempdir().unwrap();
         let a = spec_file(d.path(), "a.toml", "");
-        let units = plan_specs(&[a.clone()], &d.path().join("results")).unwrap();
+        let units = plan_specs(std::slice::from_ref(&a), &d.path().join("results")).unwrap();
         assert_eq!(units.len(), 3);
-        assert!(units.iter().all(|u| !u.cached && u.hash.len() == HASH_LEN && u.dir.ends_with(format!("results/a/{}", u.hash))));
-        let again = plan_specs(&[a.clone()], &d.path().join("results")).unwrap();
+        assert!(units.iter().all(|u| !u.cached
+            && u.hash.len() == HASH_LEN
+            && u.dir.ends_with(format!("results/a/{}", u.hash))));
+        let again = plan_specs(std::slice::from_ref(&a), &d.path().join("results")).unwrap();
         assert_eq!(units, again);
-        let fold = Fold { id: "p9".into(), train: vec![10], test: vec![9] };
+        let fold = Fold {
+            id: "p9".into(),
+            train: vec![10],
+            test: vec![9],
+        };
         let s = point(&a);
         let base = short_hash(&unit_identity(&s, &data(vec![], vec![9, 10]), &fold));
         let mut other_data = data(vec![], vec![9, 10]);
@@ -446,18 +622,42 @@ mod tests {
         let mut s2 = s.clone();
         s2.description = "words".into();
         s2.name = "renamed".into();
-        assert_eq!(base, short_hash(&unit_identity(&s2, &data(vec![], vec![9, 10]), &fold)), "cosmetic keys are not hashed");
+        assert_eq!(
+            base,
+            short_hash(&unit_identity(&s2, &data(vec![], vec![9, 10]), &fold)),
+            "cosmetic keys are not hashed"
+        );
         s2.seed = 4;
-        assert_ne!(base, short_hash(&unit_identity(&s2, &data(vec![], vec![9, 10]), &fold)));
-        let fold2 = Fold { train: vec![10, 11], ..fold.clone() };
-        assert_ne!(base, short_hash(&unit_identity(&s, &data(vec![], vec![9, 10]), &fold2)));
+        assert_ne!(
+            base,
+            short_hash(&unit_identity(&s2, &data(vec![], vec![9, 10]), &fold))
+        );
+        let fold2 = Fold {
+            train: vec![10, 11],
+            ..fold.clone()
+        };
+        assert_ne!(
+            base,
+            short_hash(&unit_identity(&s, &data(vec![], vec![9, 10]), &fold2))
+        );
         // A simulation override changes the dataset hash and so every unit hash.
         let b = d.path().join("b.toml");
-        std::fs::write(&b, std::fs::read_to_string(&a).unwrap().replace("preset = \"tiny\"", "preset = \"tiny\", seed = 99")).unwrap();
+        std::fs::write(
+            &b,
+            std::fs::read_to_string(&a)
+                .unwrap()
+                .replace("preset = \"tiny\"", "preset = \"tiny\", seed = 99"),
+        )
+        .unwrap();
         let ub = plan_specs(&[b], &d.path().join("results")).unwrap();
         assert!(ub.iter().all(|u| units.iter().all(|v| v.hash != u.hash)));
         // The same spec twice is planned once.
-        assert_eq!(plan_specs(&[a.clone(), a], &d.path().join("results")).unwrap().len(), 3);
+        assert_eq!(
+            plan_specs(&[a.clone(), a], &d.path().join("results"))
+                .unwrap()
+                .len(),
+            3
+        );
     }
 
     #[test]
@@ -465,16 +665,42 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let a = spec_file(d.path(), "a.toml", "");
         let units = plan_specs(&[a], &d.path().join("results")).unwrap();
-        assert_eq!(find_unit(&units, &units[1].hash).unwrap().hash, units[1].hash);
-        assert_eq!(find_unit(&units, &units[1].hash[..10]).unwrap().hash, units[1].hash);
-        assert!(matches!(find_unit(&units, "zz"), Err(RunnerError::NoSuchUnit(_))));
-        assert!(matches!(find_unit(&units, ""), Err(RunnerError::NoSuchUnit(_))));
-        let ctx = EmitContext { exe: "/x/bedpose".into(), cwd: "/w d".into(), results_root: "/r".into(), data_root: "/d".into() };
+        assert_eq!(
+            find_unit(&units, &units[1].hash).unwrap().hash,
+            units[1].hash
+        );
+        assert_eq!(
+            find_unit(&units, &units[1].hash[..10]).unwrap().hash,
+            units[1].hash
+        );
+        assert!(matches!(
+            find_unit(&units, "zz"),
+            Err(RunnerError::NoSuchUnit(_))
+        ));
+        assert!(matches!(
+            find_unit(&units, ""),
+            Err(RunnerError::NoSuchUnit(_))
+        ));
+        let ctx = EmitContext {
+            exe: "/x/bedpose".into(),
+            cwd: "/w d".into(),
+            results_root: "/r".into(),
+            data_root: "/d".into(),
+        };
         let sh = emit_shell(&units, &ctx);
         assert_eq!(sh.lines().count(), 3);
-        assert!(sh.starts_with(&format!("cd '/w d' && BEDPOSE_DATA_DIR=/d /x/bedpose run --results /r --unit {} ", units[0].hash)), "{sh}");
+        assert!(
+            sh.starts_with(&format!(
+                "cd '/w d' && BEDPOSE_DATA_DIR=/d /x/bedpose run --results /r --unit {} ",
+                units[0].hash
+            )),
+            "{sh}"
+        );
         let sl = emit_slurm(&units, &ctx);
-        assert!(sl.contains("#SBATCH --array=0-2") && sl.contains("SLURM_ARRAY_TASK_ID"), "{sl}");
+        assert!(
+            sl.contains("#SBATCH --array=0-2") && sl.contains("SLURM_ARRAY_TASK_ID"),
+            "{sl}"
+        );
         assert_eq!(shell_quote("it's"), "'it'\\''s'");
     }
 }

@@ -1,29 +1,48 @@
-//! Provenance of a unit (issue 4): git revision and dirty flag (recorded, never hashed), the
+//! Provenance of a unit: git revision and dirty flag (recorded, never hashed), the
 //! versions of the crates that decide results (from the Cargo.lock the binary was built with),
 //! host, threads, wall time and peak memory (getrusage `ru_maxrss`, of the whole process, MB).
 
-use super::store::Provenance;
+use crate::results::Provenance;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 const CARGO_LOCK: &str = include_str!("../../Cargo.lock");
 /// Crates whose versions are recorded.
-pub const TRACKED_CRATES: [&str; 9] = ["burn", "faer", "linfa", "linfa-nn", "ndarray", "polars", "rand", "rand_chacha", "statrs"];
+pub const TRACKED_CRATES: [&str; 9] = [
+    "burn",
+    "faer",
+    "linfa",
+    "linfa-nn",
+    "ndarray",
+    "polars",
+    "rand",
+    "rand_chacha",
+    "statrs",
+];
 
 /// name → version of [`TRACKED_CRATES`] as locked at build time.
 pub fn crate_versions() -> BTreeMap<String, String> {
     let mut out = BTreeMap::new();
-    let Ok(lock) = CARGO_LOCK.parse::<toml::Table>() else { return out };
+    let Ok(lock) = CARGO_LOCK.parse::<toml::Table>() else {
+        return out;
+    };
     if let Some(pkgs) = lock.get("package").and_then(|p| p.as_array()) {
         for p in pkgs {
-            let (Some(name), Some(ver)) = (p.get("name").and_then(|v| v.as_str()), p.get("version").and_then(|v| v.as_str())) else { continue };
+            let (Some(name), Some(ver)) = (
+                p.get("name").and_then(|v| v.as_str()),
+                p.get("version").and_then(|v| v.as_str()),
+            ) else {
+                continue;
+            };
             if TRACKED_CRATES.contains(&name) {
-                out.entry(name.to_string()).and_modify(|v: &mut String| {
-                    if !v.split(", ").any(|x| x == ver) {
-                        v.push_str(", ");
-                        v.push_str(ver);
-                    }
-                }).or_insert_with(|| ver.to_string());
+                out.entry(name.to_string())
+                    .and_modify(|v: &mut String| {
+                        if !v.split(", ").any(|x| x == ver) {
+                            v.push_str(", ");
+                            v.push_str(ver);
+                        }
+                    })
+                    .or_insert_with(|| ver.to_string());
             }
         }
     }
@@ -53,12 +72,16 @@ fn git_revision(root: &Path) -> Option<String> {
     let git = root.join(".git");
     let head = std::fs::read_to_string(git.join("HEAD")).ok()?;
     let head = head.trim();
-    let Some(r) = head.strip_prefix("ref: ") else { return Some(head.to_string()) };
+    let Some(r) = head.strip_prefix("ref: ") else {
+        return Some(head.to_string());
+    };
     if let Ok(s) = std::fs::read_to_string(git.join(r)) {
         return Some(s.trim().to_string());
     }
     let packed = std::fs::read_to_string(git.join("packed-refs")).ok()?;
-    packed.lines().find_map(|l| l.strip_suffix(r).map(|h| h.trim().to_string()))
+    packed
+        .lines()
+        .find_map(|l| l.strip_suffix(r).map(|h| h.trim().to_string()))
 }
 
 /// (revision, dirty) of the source tree, once per process. The dirty flag asks
@@ -67,7 +90,9 @@ pub fn git_state() -> (String, bool) {
     static STATE: std::sync::OnceLock<(String, bool)> = std::sync::OnceLock::new();
     STATE
         .get_or_init(|| {
-            let Some(root) = find_git_dir() else { return ("unknown".into(), false) };
+            let Some(root) = find_git_dir() else {
+                return ("unknown".into(), false);
+            };
             let rev = git_revision(&root).unwrap_or_else(|| "unknown".into());
             let dirty = std::process::Command::new("git")
                 .args(["--no-optional-locks", "status", "--porcelain", "-uno"])
@@ -97,7 +122,10 @@ pub fn peak_rss_mb() -> f64 {
 
 /// Seconds since the Unix epoch as `YYYY-MM-DDTHH:MM:SSZ`.
 pub fn utc_now() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs() as i64).unwrap_or(0);
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs() as i64)
+        .unwrap_or(0);
     let (days, rem) = (secs.div_euclid(86400), secs.rem_euclid(86400));
     // Civil from days (Howard Hinnant's algorithm).
     let z = days + 719468;
@@ -110,7 +138,12 @@ pub fn utc_now() -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = if m <= 2 { y + 1 } else { y };
-    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
 }
 
 /// Provenance of a unit that started at `started_utc`, ran `wall_seconds` on `threads` threads.
@@ -135,7 +168,10 @@ mod tests {
     #[test]
     fn versions_and_memory_are_known() {
         let v = crate_versions();
-        assert!(v.get("burn").is_some_and(|s| s.starts_with("0.22")), "{v:?}");
+        assert!(
+            v.get("burn").is_some_and(|s| s.starts_with("0.22")),
+            "{v:?}"
+        );
         assert!(peak_rss_mb() > 1.0);
         let t = utc_now();
         assert_eq!(t.len(), 20, "{t}");

@@ -1,4 +1,4 @@
-//! The two-plane configurable bed (simulator.md "Frame and bed") and small vector helpers.
+//! The two-plane configurable bed (docs/simulator.md "Frame and bed") and small vector helpers.
 //!
 //! World frame = the original dataset's padded mat frame, metres: x toward the participant's
 //! left (column 0 is on the right), y toward the head (row 0 at the head end), z up from the flat
@@ -33,7 +33,11 @@ pub fn dot(a: V3, b: V3) -> f64 {
 }
 #[inline]
 pub fn cross(a: V3, b: V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 #[inline]
 pub fn norm(a: V3) -> f64 {
@@ -138,7 +142,11 @@ impl Bed {
         let q = [p[0], p[1] - self.hinge_y_m, p[2]];
         match plane {
             Plane::Flat => q,
-            Plane::HeadRest => [q[0], q[1] * self.u_hr[1] + q[2] * self.u_hr[2], q[1] * self.n_hr[1] + q[2] * self.n_hr[2]],
+            Plane::HeadRest => [
+                q[0],
+                q[1] * self.u_hr[1] + q[2] * self.u_hr[2],
+                q[1] * self.n_hr[1] + q[2] * self.n_hr[2],
+            ],
         }
     }
 
@@ -146,7 +154,11 @@ impl Bed {
     pub fn world(&self, l: V3, plane: Plane) -> V3 {
         match plane {
             Plane::Flat => [l[0], l[1] + self.hinge_y_m, l[2]],
-            Plane::HeadRest => [l[0], self.hinge_y_m + l[1] * self.u_hr[1] + l[2] * self.n_hr[1], l[1] * self.u_hr[2] + l[2] * self.n_hr[2]],
+            Plane::HeadRest => [
+                l[0],
+                self.hinge_y_m + l[1] * self.u_hr[1] + l[2] * self.n_hr[1],
+                l[1] * self.u_hr[2] + l[2] * self.n_hr[2],
+            ],
         }
     }
 
@@ -247,7 +259,11 @@ pub fn capsule_floor(qx: f64, qs: f64, a: V3, b: V3, r: f64) -> f64 {
         if y > 0.0 && y < baba {
             return W0 + t;
         }
-        let oc = if y <= 0.0 { oa } else { [qx - b[0], qs - b[1], W0 - b[2]] };
+        let oc = if y <= 0.0 {
+            oa
+        } else {
+            [qx - b[0], qs - b[1], W0 - b[2]]
+        };
         let b2 = oc[2];
         let c2 = dot(oc, oc) - rr;
         let h2 = b2 * b2 - c2;
@@ -293,7 +309,13 @@ mod tests {
         let a = [0.1, 0.2, 0.05];
         let b = [0.3, 0.25, 0.4];
         let r = 0.04;
-        for &(qx, qs) in &[(0.12, 0.2), (0.2, 0.22), (0.29, 0.26), (0.1, 0.17), (0.1, 0.155)] {
+        for &(qx, qs) in &[
+            (0.12, 0.2),
+            (0.2, 0.22),
+            (0.29, 0.26),
+            (0.1, 0.17),
+            (0.1, 0.155),
+        ] {
             let exact = capsule_floor(qx, qs, a, b, r);
             let mut best = f64::INFINITY;
             for k in 0..=20000 {
@@ -304,7 +326,10 @@ mod tests {
                     best = best.min(p[2] - (r * r - d2).sqrt());
                 }
             }
-            assert!(exact.is_infinite() == best.is_infinite(), "{exact} vs {best}");
+            assert!(
+                exact.is_infinite() == best.is_infinite(),
+                "{exact} vs {best}"
+            );
             if exact.is_finite() {
                 assert!((exact - best).abs() < 1e-4, "{exact} vs {best}");
             }

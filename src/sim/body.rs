@@ -1,8 +1,8 @@
-//! The simulated body (simulator.md "Body"): segment lengths from fractions of height and masses
+//! The simulated body (docs/simulator.md "Body"): segment lengths from fractions of height and masses
 //! from fractions of body mass (Winter's tables), each segment one or more capsules whose radius
 //! is solved from its mass at the tissue density, posed in the bed's frame.
 //!
-//! The skeleton is deliberately richer than the estimator's 20-DOF model (original-method.md
+//! The skeleton is deliberately richer than the estimator's 20-DOF model (docs/original-code.md
 //! §5): the upper and lower trunk segments roll a little about the spine, the wrist and ankle
 //! flex, the head nods and turns on its own, and the markers sit on the body surface (plus the
 //! marker ball's radius), not at joint centres.
@@ -17,8 +17,22 @@ use super::params::BodyParams;
 
 /// Body segments, in the order of the `contact` array (parents before children).
 pub const SEGMENT_NAMES: [&str; 16] = [
-    "pelvis", "abdomen", "thorax", "head", "r_upper_arm", "l_upper_arm", "r_forearm", "l_forearm", "r_hand", "l_hand",
-    "r_thigh", "l_thigh", "r_shank", "l_shank", "r_foot", "l_foot",
+    "pelvis",
+    "abdomen",
+    "thorax",
+    "head",
+    "r_upper_arm",
+    "l_upper_arm",
+    "r_forearm",
+    "l_forearm",
+    "r_hand",
+    "l_hand",
+    "r_thigh",
+    "l_thigh",
+    "r_shank",
+    "l_shank",
+    "r_foot",
+    "l_foot",
 ];
 pub const N_SEG: usize = 16;
 pub const PELVIS: usize = 0;
@@ -79,7 +93,9 @@ pub struct Body {
 
 /// Radius of a capsule of axis length `len` and volume `vol`: π r² len + 4/3 π r³ = vol.
 fn capsule_radius(vol: f64, len: f64) -> f64 {
-    let f = |r: f64| std::f64::consts::PI * r * r * len + 4.0 / 3.0 * std::f64::consts::PI * r * r * r - vol;
+    let f = |r: f64| {
+        std::f64::consts::PI * r * r * len + 4.0 / 3.0 * std::f64::consts::PI * r * r * r - vol
+    };
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
@@ -257,7 +273,10 @@ struct Frame {
 impl Frame {
     /// Direction of azimuth `az`, elevation `el` for side `side`.
     fn dir(&self, side: usize, az: f64, el: f64) -> V3 {
-        let planar = add(scale(self.y, -az.cos()), scale(self.x, SIDE_SIGN[side] * az.sin()));
+        let planar = add(
+            scale(self.y, -az.cos()),
+            scale(self.x, SIDE_SIGN[side] * az.sin()),
+        );
         add(scale(planar, el.cos()), scale(self.z, el.sin()))
     }
 }
@@ -265,7 +284,10 @@ impl Frame {
 /// Rotate `v` about the unit axis `k` by `a` (Rodrigues).
 fn rotate(v: V3, k: V3, a: f64) -> V3 {
     let (s, c) = a.sin_cos();
-    add(add(scale(v, c), scale(cross(k, v), s)), scale(k, dot(k, v) * (1.0 - c)))
+    add(
+        add(scale(v, c), scale(cross(k, v), s)),
+        scale(k, dot(k, v) * (1.0 - c)),
+    )
 }
 
 /// Elevation in [lo, hi] at which `clear(el)` (increasing in el) is 0, by bisection; the nearer
@@ -308,10 +330,31 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
     let base_x = [cy, sy, 0.0];
     let base_y = [-sy, cy, 0.0];
     let base_z = [0.0, 0.0, 1.0];
-    let roll = |f: Frame, a: f64| Frame { x: rotate(f.x, f.y, a), y: f.y, z: rotate(f.z, f.y, a) };
-    let fp = roll(Frame { x: base_x, y: base_y, z: base_z }, pose.pelvis_roll);
-    let rx = |v: V3| [v[0], v[1] * beta.cos() - v[2] * beta.sin(), v[1] * beta.sin() + v[2] * beta.cos()];
-    let ft0 = Frame { x: rx(base_x), y: rx(base_y), z: rx(base_z) };
+    let roll = |f: Frame, a: f64| Frame {
+        x: rotate(f.x, f.y, a),
+        y: f.y,
+        z: rotate(f.z, f.y, a),
+    };
+    let fp = roll(
+        Frame {
+            x: base_x,
+            y: base_y,
+            z: base_z,
+        },
+        pose.pelvis_roll,
+    );
+    let rx = |v: V3| {
+        [
+            v[0],
+            v[1] * beta.cos() - v[2] * beta.sin(),
+            v[1] * beta.sin() + v[2] * beta.cos(),
+        ]
+    };
+    let ft0 = Frame {
+        x: rx(base_x),
+        y: rx(base_y),
+        z: rx(base_z),
+    };
     let ft = roll(ft0, pose.thorax_roll);
 
     // Side-by-side capsule offsets, and the axis height that rests the lowest capsule on the bed.
@@ -321,15 +364,25 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
             return vec![0.0];
         }
         let span = (width - 2.0 * rad).max(0.0);
-        (0..n).map(|k| (k as f64 / (n as f64 - 1.0) - 0.5) * span).collect()
+        (0..n)
+            .map(|k| (k as f64 / (n as f64 - 1.0) - 0.5) * span)
+            .collect()
     };
     let off_p = offsets(body.pelvis_width_m, r[PELVIS]);
     let off_t = offsets(body.thorax_width_m, r[THORAX]);
     let lift = |f: &Frame, offs: &[f64], normal: V3, rad: f64| -> f64 {
-        rad + offs.iter().map(|o| -o * dot(f.x, normal)).fold(f64::NEG_INFINITY, f64::max)
+        rad + offs
+            .iter()
+            .map(|o| -o * dot(f.x, normal))
+            .fold(f64::NEG_INFINITY, f64::max)
     };
     let w_p = lift(&fp, &off_p, [0.0, 0.0, 1.0], r[PELVIS]);
-    let w_t = lift(&ft, &off_t, bed.normal(super::bed::Plane::HeadRest), r[THORAX]);
+    let w_t = lift(
+        &ft,
+        &off_t,
+        bed.normal(super::bed::Plane::HeadRest),
+        r[THORAX],
+    );
 
     // Lumbar joint L on the flat section; the thorax axis on the head rest's line.
     let y_l = match placement {
@@ -359,14 +412,35 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
         caps.push((PELVIS, Capsule { a, b, r: r[PELVIS] }));
     }
     for o in &off_t {
-        caps.push((THORAX, Capsule { a: axpy(tb, *o, ft.x), b: axpy(neck, *o, ft.x), r: r[THORAX] }));
+        caps.push((
+            THORAX,
+            Capsule {
+                a: axpy(tb, *o, ft.x),
+                b: axpy(neck, *o, ft.x),
+                r: r[THORAX],
+            },
+        ));
     }
     // Abdomen: between the pelvis and the thorax, raised by the lordosis.
     {
         let fx = unit_or(add(fp.x, ft.x), fp.x);
-        let offs_a: Vec<f64> = off_p.iter().zip(&off_t).map(|(a, b)| 0.5 * (a + b)).collect();
-        let mut ab: Vec<Capsule> = offs_a.iter().map(|o| Capsule { a: axpy(l, *o, fx), b: axpy(tb, *o, fx), r: r[ABDOMEN] }).collect();
-        let min_clear = ab.iter().map(|c| cap_clear(bed, c)).fold(f64::INFINITY, f64::min);
+        let offs_a: Vec<f64> = off_p
+            .iter()
+            .zip(&off_t)
+            .map(|(a, b)| 0.5 * (a + b))
+            .collect();
+        let mut ab: Vec<Capsule> = offs_a
+            .iter()
+            .map(|o| Capsule {
+                a: axpy(l, *o, fx),
+                b: axpy(tb, *o, fx),
+                r: r[ABDOMEN],
+            })
+            .collect();
+        let min_clear = ab
+            .iter()
+            .map(|c| cap_clear(bed, c))
+            .fold(f64::INFINITY, f64::min);
         let nrm = unit_or(add(fp.z, ft.z), fp.z);
         let up = body.lordosis_m - min_clear;
         for c in &mut ab {
@@ -384,7 +458,11 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
     let head_cap = |nod: f64| -> Capsule {
         let d = head_dir(nod);
         let c = axpy(neck, body.neck_m, d);
-        Capsule { a: axpy(c, -0.5 * body.head_m, d), b: axpy(c, 0.5 * body.head_m, d), r: r[HEAD] }
+        Capsule {
+            a: axpy(c, -0.5 * body.head_m, d),
+            b: axpy(c, 0.5 * body.head_m, d),
+            r: r[HEAD],
+        }
     };
     // A positive nod lifts the head off the bed (clearance increases with it).
     let nod_rest = drape(-0.9, 0.9, |a| cap_clear(bed, &head_cap(a)));
@@ -397,7 +475,11 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
 
     let mut markers = [[0.0; 3]; 10];
     let mr = body.marker_radius_m;
-    markers[0] = axpy(head_centre, r[HEAD] + mr, unit_or(add(head_front, scale(hd, 0.45)), head_front));
+    markers[0] = axpy(
+        head_centre,
+        r[HEAD] + mr,
+        unit_or(add(head_front, scale(hd, 0.45)), head_front),
+    );
     let chest_axis = axpy(tb, 0.6 * body.thorax_m, ft.y);
     // The sternum: one thorax radius in front of the spine's axis.
     markers[1] = axpy(chest_axis, r[THORAX] + mr, ft.z);
@@ -408,39 +490,74 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
     // Arms.
     for side in 0..2 {
         let sg = SIDE_SIGN[side];
-        let sh = axpy(axpy(neck, -0.025 * body.height_m, ft.y), sg * 0.425 * body.shoulder_width_m, ft.x);
+        let sh = axpy(
+            axpy(neck, -0.025 * body.height_m, ft.y),
+            sg * 0.425 * body.shoulder_width_m,
+            ft.x,
+        );
         joints[1 + side] = sh;
         let ap = &pose.arms[side];
         let seg_dir = |d: &Dir, from: V3, len: f64, rad: f64| -> V3 {
             match d.el {
                 Elev::Rad(e) => ft.dir(side, d.az, e),
                 Elev::Rest => {
-                    let e = drape(REST_LO, REST_HI, |e| bed.clearance(axpy(from, len, ft.dir(side, d.az, e))) - rad);
+                    let e = drape(REST_LO, REST_HI, |e| {
+                        bed.clearance(axpy(from, len, ft.dir(side, d.az, e))) - rad
+                    });
                     ft.dir(side, d.az, e)
                 }
             }
         };
         let u = seg_dir(&ap.upper, sh, body.upper_arm_m, r[UPPER_ARM[side]]);
         let e = axpy(sh, body.upper_arm_m, u);
-        caps.push((UPPER_ARM[side], Capsule { a: sh, b: e, r: r[UPPER_ARM[side]] }));
+        caps.push((
+            UPPER_ARM[side],
+            Capsule {
+                a: sh,
+                b: e,
+                r: r[UPPER_ARM[side]],
+            },
+        ));
         let f = seg_dir(&ap.fore, e, body.forearm_m, r[FOREARM[side]]);
         let w = axpy(e, body.forearm_m, f);
-        caps.push((FOREARM[side], Capsule { a: e, b: w, r: r[FOREARM[side]] }));
+        caps.push((
+            FOREARM[side],
+            Capsule {
+                a: e,
+                b: w,
+                r: r[FOREARM[side]],
+            },
+        ));
         // Hand: wrist flexion toward the palm (the back of the forearm faces the front).
         let palm = unit_or(ortho(scale(ft.z, -1.0), f), scale(ft.y, -1.0));
         let hl = 0.8 * body.hand_m;
         let hand_at = |flex: f64| -> V3 { add(scale(f, flex.cos()), scale(palm, flex.sin())) };
         let hflex = if matches!(ap.fore.el, Elev::Rest) {
             // A resting hand lies on the bed.
-            -drape(-1.2, 1.2, |a| bed.clearance(axpy(w, hl, hand_at(-a))) - r[HAND[side]])
+            -drape(-1.2, 1.2, |a| {
+                bed.clearance(axpy(w, hl, hand_at(-a))) - r[HAND[side]]
+            })
         } else {
             ap.wrist_flex
         };
         let hdir = hand_at(hflex);
-        caps.push((HAND[side], Capsule { a: w, b: axpy(w, hl, hdir), r: r[HAND[side]] }));
-        let lat = unit_or(add(ortho(scale(ft.x, sg), u), scale(ortho(ft.z, u), 0.3)), ft.z);
+        caps.push((
+            HAND[side],
+            Capsule {
+                a: w,
+                b: axpy(w, hl, hdir),
+                r: r[HAND[side]],
+            },
+        ));
+        let lat = unit_or(
+            add(ortho(scale(ft.x, sg), u), scale(ortho(ft.z, u), 0.3)),
+            ft.z,
+        );
         markers[2 + side] = axpy(e, r[UPPER_ARM[side]] + mr, lat);
-        let dors = unit_or(add(ortho(ft.z, f), scale(ortho(scale(ft.x, sg), f), 0.3)), ft.z);
+        let dors = unit_or(
+            add(ortho(ft.z, f), scale(ortho(scale(ft.x, sg), f), 0.3)),
+            ft.z,
+        );
         markers[4 + side] = axpy(w, r[FOREARM[side]] + mr, dors);
     }
 
@@ -454,17 +571,31 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
             let front = unit_or(ortho(fp.z, sd), fp.z);
             let fd = add(scale(front, ankle.cos()), scale(sd, ankle.sin()));
             let fl = 0.85 * body.foot_m;
-            Capsule { a: axpy(a, -0.22 * fl, fd), b: axpy(a, 0.78 * fl, fd), r: r[FOOT[side]] }
+            Capsule {
+                a: axpy(a, -0.22 * fl, fd),
+                b: axpy(a, 0.78 * fl, fd),
+                r: r[FOOT[side]],
+            }
         };
         let th = match lp.thigh.el {
             Elev::Rad(e) => fp.dir(side, lp.thigh.az, e),
             Elev::Rest => {
-                let e = drape(REST_LO, REST_HI, |e| bed.clearance(axpy(hip, body.thigh_m, fp.dir(side, lp.thigh.az, e))) - r[THIGH[side]]);
+                let e = drape(REST_LO, REST_HI, |e| {
+                    bed.clearance(axpy(hip, body.thigh_m, fp.dir(side, lp.thigh.az, e)))
+                        - r[THIGH[side]]
+                });
                 fp.dir(side, lp.thigh.az, e)
             }
         };
         let k = axpy(hip, body.thigh_m, th);
-        caps.push((THIGH[side], Capsule { a: hip, b: k, r: r[THIGH[side]] }));
+        caps.push((
+            THIGH[side],
+            Capsule {
+                a: hip,
+                b: k,
+                r: r[THIGH[side]],
+            },
+        ));
         let sd = match lp.shank.el {
             Elev::Rad(e) => fp.dir(side, lp.shank.az, e),
             Elev::Rest => {
@@ -478,7 +609,14 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
             }
         };
         let a = axpy(k, body.shank_m, sd);
-        caps.push((SHANK[side], Capsule { a: k, b: a, r: r[SHANK[side]] }));
+        caps.push((
+            SHANK[side],
+            Capsule {
+                a: k,
+                b: a,
+                r: r[SHANK[side]],
+            },
+        ));
         caps.push((FOOT[side], foot_caps(a, sd, lp.ankle_flex)));
         let front = unit_or(add(ortho(fp.z, th), ortho(fp.z, sd)), fp.z);
         markers[6 + side] = axpy(k, r[THIGH[side]] + mr, front);
@@ -486,17 +624,37 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
         markers[8 + side] = axpy(a, r[SHANK[side]] + mr, lat);
     }
     let _ = norm;
-    Posed { capsules: caps, markers, joints_true: joints }
+    Posed {
+        capsules: caps,
+        markers,
+        joints_true: joints,
+    }
 }
 
 /// A neutral pose: arms at the sides on the bed, legs straight, feet relaxed.
 pub fn neutral_pose(bed_angle_deg: f64) -> Pose {
     let arm = ArmPose {
-        upper: Dir { az: 0.2, el: Elev::Rest },
-        fore: Dir { az: 0.15, el: Elev::Rest },
+        upper: Dir {
+            az: 0.2,
+            el: Elev::Rest,
+        },
+        fore: Dir {
+            az: 0.15,
+            el: Elev::Rest,
+        },
         wrist_flex: 0.15,
     };
-    let leg = LegPose { thigh: Dir { az: 0.06, el: Elev::Rest }, shank: Dir { az: 0.04, el: Elev::Rest }, ankle_flex: 0.5 };
+    let leg = LegPose {
+        thigh: Dir {
+            az: 0.06,
+            el: Elev::Rest,
+        },
+        shank: Dir {
+            az: 0.04,
+            el: Elev::Rest,
+        },
+        ankle_flex: 0.5,
+    };
     Pose {
         bed_angle_deg,
         arms: [arm; 2],
@@ -526,7 +684,8 @@ mod tests {
         }
         // Volume check for one capsule.
         let r = b.radius_m[THIGH[0]];
-        let v = std::f64::consts::PI * r * r * b.thigh_m + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        let v =
+            std::f64::consts::PI * r * r * b.thigh_m + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
         assert!((v * 1050.0 - b.seg_mass_kg[THIGH[0]]).abs() < 1e-6);
     }
 
@@ -535,13 +694,26 @@ mod tests {
         let body = Body::new(1.7, 70.0, &BodyParams::default());
         for beta in [0.0, 60.0] {
             let bed = Bed::new(MatGeometry::paper(), beta, 10, 2);
-            let place = if beta == 0.0 { Placement::HeadClearance(0.04) } else { Placement::LumbarBeforeHinge(0.06) };
+            let place = if beta == 0.0 {
+                Placement::HeadClearance(0.04)
+            } else {
+                Placement::LumbarBeforeHinge(0.06)
+            };
             let posed = pose_body(&body, &neutral_pose(beta), &bed, place);
             for (s, c) in &posed.capsules {
                 let cl = cap_clear(&bed, c);
-                assert!(cl > -0.02, "β={beta} {} penetrates by {cl}", SEGMENT_NAMES[*s]);
+                assert!(
+                    cl > -0.02,
+                    "β={beta} {} penetrates by {cl}",
+                    SEGMENT_NAMES[*s]
+                );
             }
-            let pelvis_clear = posed.capsules.iter().filter(|(s, _)| *s == PELVIS).map(|(_, c)| cap_clear(&bed, c)).fold(f64::INFINITY, f64::min);
+            let pelvis_clear = posed
+                .capsules
+                .iter()
+                .filter(|(s, _)| *s == PELVIS)
+                .map(|(_, c)| cap_clear(&bed, c))
+                .fold(f64::INFINITY, f64::min);
             assert!(pelvis_clear.abs() < 1e-9);
             // Markers are off the joints, on the surface.
             for m in posed.markers {

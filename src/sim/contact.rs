@@ -1,4 +1,4 @@
-//! Mattress contact (simulator.md "Contact and pressure").
+//! Mattress contact (docs/simulator.md "Contact and pressure").
 //!
 //! Physical model, stated:
 //! - The mattress is a Winkler foundation: the pressure at a point of the bed is
@@ -25,8 +25,8 @@
 
 use super::bed::{Bed, Plane};
 use super::body::{Body, Capsule, Posed, N_SEG, PARENT, PELVIS};
-use super::params::ContactParams;
 use super::body::{FOOT, HEAD};
+use super::params::ContactParams;
 
 /// Share of a limb capsule's axis, from its proximal joint, that does not count as touching.
 const PROXIMAL_SKIP: f64 = 0.3;
@@ -71,7 +71,14 @@ impl ContactSolver {
     }
 
     /// Solve the contact of `posed` on `bed`, leaving the pressure field in `pressure_pa`.
-    pub fn solve(&mut self, bed: &Bed, body: &Body, posed: &Posed, p: &ContactParams, k_pa_per_m: f64) -> ContactSummary {
+    pub fn solve(
+        &mut self,
+        bed: &Bed,
+        body: &Body,
+        posed: &Posed,
+        p: &ContactParams,
+        k_pa_per_m: f64,
+    ) -> ContactSummary {
         for &i in &self.touched {
             self.pressure_pa[i as usize] = 0.0;
         }
@@ -81,7 +88,12 @@ impl ContactSolver {
         let mut local: Vec<Vec<Capsule>> = vec![Vec::new(); N_SEG];
         // Plane of each segment: where its centroid lies.
         for s in 0..N_SEG {
-            let caps: Vec<&Capsule> = posed.capsules.iter().filter(|(k, _)| *k == s).map(|(_, c)| c).collect();
+            let caps: Vec<&Capsule> = posed
+                .capsules
+                .iter()
+                .filter(|(k, _)| *k == s)
+                .map(|(_, c)| c)
+                .collect();
             if caps.is_empty() {
                 continue;
             }
@@ -92,7 +104,14 @@ impl ContactSolver {
                 }
             }
             planes[s] = bed.plane_of(c);
-            local[s] = caps.iter().map(|cap| Capsule { a: bed.local(cap.a, planes[s]), b: bed.local(cap.b, planes[s]), r: cap.r }).collect();
+            local[s] = caps
+                .iter()
+                .map(|cap| Capsule {
+                    a: bed.local(cap.a, planes[s]),
+                    b: bed.local(cap.b, planes[s]),
+                    r: cap.r,
+                })
+                .collect();
         }
         // Footprints of the segments that reach the bed.
         for s in 0..N_SEG {
@@ -100,13 +119,19 @@ impl ContactSolver {
             if local[s].is_empty() {
                 continue;
             }
-            let h_min = local[s].iter().map(|c| c.a[2].min(c.b[2]) - c.r).fold(f64::INFINITY, f64::min);
+            let h_min = local[s]
+                .iter()
+                .map(|c| c.a[2].min(c.b[2]) - c.r)
+                .fold(f64::INFINITY, f64::min);
             // A limb touches the bed only when more than its proximal end does: a forearm raised
             // from a resting elbow meets the bed with its elbow cap alone, which is the upper
             // arm's contact, so it carries nothing and loads its parent. (Not for the feet, whose
             // capsule starts at the heel.)
             let h_touch = if s > HEAD && !FOOT.contains(&s) {
-                local[s].iter().map(|c| (c.a[2] + PROXIMAL_SKIP * (c.b[2] - c.a[2])).min(c.b[2]) - c.r).fold(f64::INFINITY, f64::min)
+                local[s]
+                    .iter()
+                    .map(|c| (c.a[2] + PROXIMAL_SKIP * (c.b[2] - c.a[2])).min(c.b[2]) - c.r)
+                    .fold(f64::INFINITY, f64::min)
             } else {
                 h_min
             };
@@ -114,7 +139,12 @@ impl ContactSolver {
                 continue;
             }
             let reach = h_min + p.max_sink_m;
-            let (mut xmin, mut xmax, mut smin, mut smax) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+            let (mut xmin, mut xmax, mut smin, mut smax) = (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            );
             for c in &local[s] {
                 // Only the part of a capsule below `reach` can press; bound its footprint.
                 let rr = c.r;
@@ -127,7 +157,8 @@ impl ContactSolver {
             let j0 = bed.x_to_col(xmin).ceil().max(0.0) as usize;
             let j1 = (bed.x_to_col(xmax).floor() + 1.0).clamp(0.0, bed.grid_cols as f64) as usize;
             let i0 = (bed.s_to_row(smax).ceil().max(rows.start as f64)) as usize;
-            let i1 = ((bed.s_to_row(smin).floor() + 1.0).clamp(rows.start as f64, rows.end as f64)) as usize;
+            let i1 = ((bed.s_to_row(smin).floor() + 1.0).clamp(rows.start as f64, rows.end as f64))
+                as usize;
             let fp = &mut self.footprints[s];
             for i in i0..i1.max(i0) {
                 let qs = bed.row_s_m[i];
@@ -195,7 +226,11 @@ impl ContactSolver {
                         }
                     }
                     if !self.scratch.is_empty() {
-                        let beta = if planes[s] == Plane::HeadRest { bed.beta_rad } else { 0.0 };
+                        let beta = if planes[s] == Plane::HeadRest {
+                            bed.beta_rad
+                        } else {
+                            0.0
+                        };
                         let normal = load * beta.cos();
                         let (d, f) = solve_sink(&self.scratch, ka, normal, p.max_sink_m);
                         sink[s] = d;
@@ -279,7 +314,13 @@ impl ContactSolver {
         for s in 0..N_SEG {
             contact[s] = force[s] > 0.0;
         }
-        ContactSummary { force_n: force, contact, plane: planes, sink_m: sink, unsupported_n: unsupported }
+        ContactSummary {
+            force_n: force,
+            contact,
+            plane: planes,
+            sink_m: sink,
+            unsupported_n: unsupported,
+        }
     }
 }
 

@@ -1,4 +1,4 @@
-//! The simulated pressure-mat study (simulator.md): a dataset of the original study's layout,
+//! The simulated pressure-mat study (docs/simulator.md): a dataset of the original study's layout,
 //! size and difficulty, made from physics rather than from noise.
 //!
 //! - [`params`]: every quantity as a documented parameter with its unit (`[simulate]` TOML).
@@ -21,7 +21,6 @@
 //! (x toward the participant's left, y toward the head, z up; see [`bed`]).
 
 pub mod bed;
-pub mod bench;
 pub mod body;
 pub mod contact;
 pub mod motion;
@@ -49,6 +48,15 @@ pub enum SimError {
     Data(#[from] crate::data::DataError),
 }
 
+impl SimError {
+    pub fn is_input(&self) -> bool {
+        match self {
+            Self::Param { .. } => true,
+            Self::Data(e) => e.is_input(),
+        }
+    }
+}
+
 impl SimParams {
     /// The simulator's parameters back from a manifest's `params` table (the extra keys the
     /// simulator adds there are dropped).
@@ -57,7 +65,12 @@ impl SimParams {
         for k in ["joints_true_names", "segment_names", "params_hash"] {
             t.remove(k);
         }
-        let p: SimParams = toml::Value::Table(t).try_into().map_err(|e: toml::de::Error| SimError::Param { key: String::new(), msg: e.message().to_string() })?;
+        let p: SimParams = toml::Value::Table(t)
+            .try_into()
+            .map_err(|e: toml::de::Error| SimError::Param {
+                key: String::new(),
+                msg: e.message().to_string(),
+            })?;
         Ok(p)
     }
 }
@@ -70,7 +83,10 @@ pub fn simulate(p: &SimParams) -> Result<(Manifest, Vec<ParticipantData>), SimEr
 
 /// [`simulate`] with a progress callback (called with the number of frames finished since its
 /// last call, from any thread).
-pub fn simulate_with_progress(p: &SimParams, progress: &(dyn Fn(usize) + Sync)) -> Result<(Manifest, Vec<ParticipantData>), SimError> {
+pub fn simulate_with_progress(
+    p: &SimParams,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<(Manifest, Vec<ParticipantData>), SimError> {
     let (who, data) = study::simulate_study(p, progress)?;
     let mut m = study::manifest(p, &who, &format!("preset {}", p.preset))?;
     for (info, d) in m.participants.iter_mut().zip(&data) {

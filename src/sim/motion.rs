@@ -1,6 +1,6 @@
-//! Motion patterns (simulator.md "Motion patterns"): what the original participants did, at
+//! Motion patterns (docs/simulator.md "Motion patterns"): what the original participants did, at
 //! `rate_hz` (7 Hz), each pattern for the right and then the left limb, with the frame counts
-//! of the original study's files (original-method.md §1.2). The limbs that do not move stay
+//! of the original study's files (docs/original-code.md §1.2). The limbs that do not move stay
 //! nearly still with a small, smooth sway; the trunk sways and rolls a little.
 //!
 //! Motion ids are `2·pattern + side` (side 0 = right, 1 = left); their names are in
@@ -123,7 +123,11 @@ pub fn script(role: Role, m: &MotionParams) -> Vec<Run> {
     for (pattern, frames) in plan {
         for side in 0..2 {
             if frames > 0 {
-                runs.push(Run { pattern, side, frames });
+                runs.push(Run {
+                    pattern,
+                    side,
+                    frames,
+                });
             }
         }
     }
@@ -169,7 +173,10 @@ struct Sway {
 }
 impl Sway {
     fn draw(rng: &mut impl Rng) -> Sway {
-        let mut s = Sway { freq: [[0.0; 2]; 12], phase: [[0.0; 2]; 12] };
+        let mut s = Sway {
+            freq: [[0.0; 2]; 12],
+            phase: [[0.0; 2]; 12],
+        };
         for k in 0..12 {
             for j in 0..2 {
                 s.freq[k][j] = rng.gen_range(0.05..0.35);
@@ -180,12 +187,19 @@ impl Sway {
     }
     /// Value in about [−1, 1] of degree of freedom `k` at time `t`.
     fn at(&self, k: usize, t: f64) -> f64 {
-        0.6 * (TAU * self.freq[k][0] * t + self.phase[k][0]).sin() + 0.4 * (TAU * self.freq[k][1] * t + self.phase[k][1]).sin()
+        0.6 * (TAU * self.freq[k][0] * t + self.phase[k][0]).sin()
+            + 0.4 * (TAU * self.freq[k][1] * t + self.phase[k][1]).sin()
     }
 }
 
 /// The poses of one run.
-pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &mut impl Rng) -> Vec<Pose> {
+pub fn run_poses(
+    run: &Run,
+    p: &SimParams,
+    habits: &Habits,
+    base: &Pose,
+    rng: &mut impl Rng,
+) -> Vec<Pose> {
     let m = &p.motion;
     let sway = Sway::draw(rng);
     let sway_a = m.sway_deg.to_radians();
@@ -193,7 +207,11 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
     let wrist_sd = p.body.wrist_sd_deg.to_radians();
     let ankle_sd = p.body.ankle_sd_deg.to_radians();
     let cycle = m.cycle_s * habits.tempo;
-    let phase0: [f64; 3] = [rng.gen_range(0.0..0.3), rng.gen_range(0.0..TAU), rng.gen_range(0.0..TAU)];
+    let phase0: [f64; 3] = [
+        rng.gen_range(0.0..0.3),
+        rng.gen_range(0.0..TAU),
+        rng.gen_range(0.0..TAU),
+    ];
     let beta = match run.pattern.posture() {
         Posture::Supine => p.bed.supine_angle_deg,
         Posture::Seated => p.bed.seated_angle_deg,
@@ -203,7 +221,11 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
     for i in 0..run.frames {
         let t = i as f64 / m.rate_hz;
         // Progress through the motion's range, 0 → 1 → 0 once per cycle.
-        let prog = |k: usize, speed: f64| 0.5 - 0.5 * (TAU * speed * t / cycle + TAU * phase0[0] + if k == 0 { 0.0 } else { phase0[k] }).cos();
+        let prog = |k: usize, speed: f64| {
+            0.5 - 0.5
+                * (TAU * speed * t / cycle + TAU * phase0[0] + if k == 0 { 0.0 } else { phase0[k] })
+                    .cos()
+        };
         let mut pose = *base;
         pose.bed_angle_deg = beta;
         // Sway of everything (the moving limb's sway is overwritten below).
@@ -230,7 +252,10 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
                 let bend = 0.05 + 0.2 * prog(1, 0.7);
                 pose.arms[side] = ArmPose {
                     upper: Dir { az, el: Elev::Rest },
-                    fore: Dir { az: az - bend, el: Elev::Rest },
+                    fore: Dir {
+                        az: az - bend,
+                        el: Elev::Rest,
+                    },
                     wrist_flex: pose.arms[side].wrist_flex,
                 };
             }
@@ -239,7 +264,10 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
                 let az = habits.arm_rest_az + 0.05 * sway.at(0, t);
                 pose.arms[side] = ArmPose {
                     upper: Dir { az, el: Elev::Rest },
-                    fore: Dir { az: az + 0.1 * sway.at(1, t), el: Elev::Rad(0.08 + u * habits.elbow_max) },
+                    fore: Dir {
+                        az: az + 0.1 * sway.at(1, t),
+                        el: Elev::Rad(0.08 + u * habits.elbow_max),
+                    },
                     wrist_flex: pose.arms[side].wrist_flex,
                 };
             }
@@ -248,8 +276,14 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
                 let up_el = 1.32 + 0.18 * sway.at(2, t) + 0.08;
                 let flex = 0.15 + u * (habits.elbow_max - 0.3);
                 pose.arms[side] = ArmPose {
-                    upper: Dir { az: 0.25 + 0.15 * sway.at(3, t), el: Elev::Rad(up_el) },
-                    fore: Dir { az: PI - 0.2 * sway.at(4, t), el: Elev::Rad(up_el - flex) },
+                    upper: Dir {
+                        az: 0.25 + 0.15 * sway.at(3, t),
+                        el: Elev::Rad(up_el),
+                    },
+                    fore: Dir {
+                        az: PI - 0.2 * sway.at(4, t),
+                        el: Elev::Rad(up_el - flex),
+                    },
                     wrist_flex: pose.arms[side].wrist_flex,
                 };
             }
@@ -258,8 +292,14 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
                 let az = habits.leg_rest_az + prog(1, 0.8) * habits.leg_abd_max * 0.7;
                 let knee = 0.05 + 0.3 * prog(2, 1.4);
                 pose.legs[side] = LegPose {
-                    thigh: Dir { az, el: Elev::Rad(el) },
-                    shank: Dir { az, el: Elev::Rad(el - knee) },
+                    thigh: Dir {
+                        az,
+                        el: Elev::Rad(el),
+                    },
+                    shank: Dir {
+                        az,
+                        el: Elev::Rad(el - knee),
+                    },
                     ankle_flex: pose.legs[side].ankle_flex,
                 };
             }
@@ -267,7 +307,10 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
                 let az = habits.leg_rest_az + prog(0, 1.0) * habits.leg_abd_max;
                 pose.legs[side] = LegPose {
                     thigh: Dir { az, el: Elev::Rest },
-                    shank: Dir { az: az - 0.03, el: Elev::Rest },
+                    shank: Dir {
+                        az: az - 0.03,
+                        el: Elev::Rest,
+                    },
                     ankle_flex: pose.legs[side].ankle_flex,
                 };
             }
@@ -276,8 +319,14 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
                 let el = 0.35 + 1.0 * prog(0, 1.0);
                 let bend = 0.1 + 0.5 * prog(2, 1.3);
                 pose.arms[side] = ArmPose {
-                    upper: Dir { az, el: Elev::Rad(el) },
-                    fore: Dir { az: az - 0.2 * bend, el: Elev::Rad(el - bend) },
+                    upper: Dir {
+                        az,
+                        el: Elev::Rad(el),
+                    },
+                    fore: Dir {
+                        az: az - 0.2 * bend,
+                        el: Elev::Rad(el - bend),
+                    },
                     wrist_flex: pose.arms[side].wrist_flex,
                 };
             }
@@ -285,7 +334,10 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
                 let el = 0.03 + prog(0, 1.0) * habits.knee_max_el;
                 let az = habits.leg_rest_az + 0.05 * sway.at(3, t);
                 pose.legs[side] = LegPose {
-                    thigh: Dir { az, el: Elev::Rad(el) },
+                    thigh: Dir {
+                        az,
+                        el: Elev::Rad(el),
+                    },
                     shank: Dir { az, el: Elev::Rest },
                     ankle_flex: pose.legs[side].ankle_flex,
                 };
@@ -296,8 +348,14 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
                 let az = habits.leg_rest_az + rng.gen_range(0.0..0.45);
                 let knee = rng.gen_range(0.0..0.3);
                 pose.legs[side] = LegPose {
-                    thigh: Dir { az, el: Elev::Rad(el) },
-                    shank: Dir { az, el: Elev::Rad(el - knee) },
+                    thigh: Dir {
+                        az,
+                        el: Elev::Rad(el),
+                    },
+                    shank: Dir {
+                        az,
+                        el: Elev::Rad(el - knee),
+                    },
                     ankle_flex: pose.legs[side].ankle_flex,
                 };
             }
@@ -305,7 +363,10 @@ pub fn run_poses(run: &Run, p: &SimParams, habits: &Habits, base: &Pose, rng: &m
                 let az = habits.leg_rest_az + rng.gen_range(0.05..habits.leg_abd_max);
                 pose.legs[side] = LegPose {
                     thigh: Dir { az, el: Elev::Rest },
-                    shank: Dir { az: az - 0.03, el: Elev::Rest },
+                    shank: Dir {
+                        az: az - 0.03,
+                        el: Elev::Rest,
+                    },
                     ankle_flex: pose.legs[side].ankle_flex,
                 };
             }
@@ -336,13 +397,25 @@ mod tests {
     #[test]
     fn paper_frame_counts() {
         let m = MotionParams::default();
-        let count = |role, sub: Subset| -> usize { script(role, &m).iter().filter(|r| r.pattern.subset() == sub).map(|r| r.frames).sum() };
+        let count = |role, sub: Subset| -> usize {
+            script(role, &m)
+                .iter()
+                .filter(|r| r.pattern.subset() == sub)
+                .map(|r| r.frames)
+                .sum()
+        };
         assert_eq!(count(Role::Cv, Subset::Main), 1720);
         assert_eq!(count(Role::Design, Subset::Main), 1670);
         assert_eq!(count(Role::Cv, Subset::LegAir), 50);
         assert_eq!(count(Role::Cv, Subset::LegMat), 50);
         assert_eq!(count(Role::Design, Subset::LegAir), 0);
-        let supine: usize = script(Role::Cv, &m).iter().filter(|r| r.pattern.posture() == Posture::Supine && r.pattern.subset() == Subset::Main).map(|r| r.frames).sum();
+        let supine: usize = script(Role::Cv, &m)
+            .iter()
+            .filter(|r| {
+                r.pattern.posture() == Posture::Supine && r.pattern.subset() == Subset::Main
+            })
+            .map(|r| r.frames)
+            .sum();
         assert_eq!(supine, 1130);
         let names = motion_names();
         assert_eq!(names.len(), 18);

@@ -1,4 +1,4 @@
-//! `SimParams`: every quantity of simulator.md as a typed, documented parameter (units in the
+//! `SimParams`: every quantity of docs/simulator.md as a typed, documented parameter (units in the
 //! names), the `paper` and `tiny` presets, the `[simulate]` TOML table (preset + overrides, merged
 //! table by table, unknown keys named with a did-you-mean), validation and the cache hash.
 
@@ -22,7 +22,7 @@ pub struct SimParams {
     pub motion: MotionParams,
 }
 
-/// The pressure mat (simulator.md "Frame and bed"; original-method.md §2.1).
+/// The pressure mat (docs/simulator.md "Frame and bed"; docs/original-code.md §2.1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MatParams {
@@ -58,7 +58,7 @@ pub struct BedParams {
     pub seated_lumbar_before_hinge_m: f64,
 }
 
-/// The simulated participants (simulator.md "Participants").
+/// The simulated participants (docs/simulator.md "Participants").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ParticipantParams {
@@ -94,7 +94,7 @@ pub struct ParticipantParams {
     pub soft_tissue_max: f64,
 }
 
-/// Anthropometry (simulator.md "Body"; Winter's tables). Lengths are fractions of height,
+/// Anthropometry (docs/simulator.md "Body"; Winter's tables). Lengths are fractions of height,
 /// masses fractions of body mass.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -149,7 +149,7 @@ pub struct BodyParams {
     pub marker_radius_m: f64,
 }
 
-/// Mattress and equilibrium (simulator.md "Contact and pressure").
+/// Mattress and equilibrium (docs/simulator.md "Contact and pressure").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ContactParams {
@@ -166,7 +166,7 @@ pub struct ContactParams {
     pub overlap_iterations: usize,
 }
 
-/// The pressure sensor (simulator.md "Sensor").
+/// The pressure sensor (docs/simulator.md "Sensor").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorParams {
@@ -184,7 +184,7 @@ pub struct SensorParams {
     pub quantise: bool,
 }
 
-/// The motion patterns and their frame counts (simulator.md "Motion patterns").
+/// The motion patterns and their frame counts (docs/simulator.md "Motion patterns").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MotionParams {
@@ -213,7 +213,14 @@ pub struct MotionParams {
 impl Default for MatParams {
     fn default() -> Self {
         let g = crate::data::MatGeometry::paper();
-        Self { rows: g.rows, cols: g.cols, pitch_m: g.pitch_m, pad: g.pad, head_rest_rows: g.head_rest_rows, saturation: g.saturation }
+        Self {
+            rows: g.rows,
+            cols: g.cols,
+            pitch_m: g.pitch_m,
+            pad: g.pad,
+            head_rest_rows: g.head_rest_rows,
+            saturation: g.saturation,
+        }
     }
 }
 impl MatParams {
@@ -230,7 +237,13 @@ impl MatParams {
 }
 impl Default for BedParams {
     fn default() -> Self {
-        Self { supine_angle_deg: 0.0, seated_angle_deg: 60.0, margin_taxels: 12, head_clearance_m: 0.04, seated_lumbar_before_hinge_m: 0.06 }
+        Self {
+            supine_angle_deg: 0.0,
+            seated_angle_deg: 60.0,
+            margin_taxels: 12,
+            head_clearance_m: 0.04,
+            seated_lumbar_before_hinge_m: 0.06,
+        }
     }
 }
 impl Default for ParticipantParams {
@@ -299,12 +312,25 @@ impl Default for BodyParams {
 }
 impl Default for ContactParams {
     fn default() -> Self {
-        Self { stiffness_pa_per_m: 1.2e5, contact_gap_m: 0.025, max_sink_m: 0.10, gravity_m_s2: 9.81, overlap_iterations: 3 }
+        Self {
+            stiffness_pa_per_m: 1.2e5,
+            contact_gap_m: 0.025,
+            max_sink_m: 0.10,
+            gravity_m_s2: 9.81,
+            overlap_iterations: 3,
+        }
     }
 }
 impl Default for SensorParams {
     fn default() -> Self {
-        Self { subsamples: 3, units_per_mmhg: 1.0, crosstalk: 0.04, noise_sd: 0.6, dead_band: 1.5, quantise: true }
+        Self {
+            subsamples: 3,
+            units_per_mmhg: 1.0,
+            crosstalk: 0.04,
+            noise_sd: 0.6,
+            dead_band: 1.5,
+            quantise: true,
+        }
     }
 }
 impl Default for MotionParams {
@@ -352,7 +378,10 @@ impl SimParams {
         match name {
             "paper" => Ok(SimParams::default()),
             "tiny" => {
-                let mut p = SimParams { preset: "tiny".into(), ..SimParams::default() };
+                let mut p = SimParams {
+                    preset: "tiny".into(),
+                    ..SimParams::default()
+                };
                 p.participants.n_design = 2;
                 p.participants.n_cv = 3;
                 p.participants.n_female = 2;
@@ -368,7 +397,13 @@ impl SimParams {
                 m.cycle_s = 1.0;
                 Ok(p)
             }
-            other => Err(SimError::Param { key: "preset".into(), msg: format!("unknown preset `{other}`{}", did_you_mean(other, &PRESETS)) }),
+            other => Err(SimError::Param {
+                key: "preset".into(),
+                msg: format!(
+                    "unknown preset `{other}`{}",
+                    crate::core::names::suggestion(other, &PRESETS)
+                ),
+            }),
         }
     }
 
@@ -378,21 +413,36 @@ impl SimParams {
         let preset = match t.get("preset") {
             None => "paper".to_string(),
             Some(toml::Value::String(s)) => s.clone(),
-            Some(v) => return Err(SimError::Param { key: "preset".into(), msg: format!("must be a string, got {v}") }),
+            Some(v) => {
+                return Err(SimError::Param {
+                    key: "preset".into(),
+                    msg: format!("must be a string, got {v}"),
+                })
+            }
         };
         let base = SimParams::preset(&preset)?;
         let mut merged = base.to_table()?;
-        merge(&mut merged, t, "")?;
-        let p: SimParams = toml::Value::Table(merged)
-            .try_into()
-            .map_err(|e: toml::de::Error| SimError::Param { key: String::new(), msg: e.message().to_string() })?;
+        crate::core::toml_ext::merge_known(&mut merged, t, "").map_err(|e| SimError::Param {
+            key: e.key,
+            msg: e.reason,
+        })?;
+        let p: SimParams =
+            toml::Value::Table(merged)
+                .try_into()
+                .map_err(|e: toml::de::Error| SimError::Param {
+                    key: String::new(),
+                    msg: e.message().to_string(),
+                })?;
         p.validate()?;
         Ok(p)
     }
 
     /// The canonical table of all fields (what the manifest's `params` holds).
     pub fn to_table(&self) -> Result<toml::Table, SimError> {
-        toml::Table::try_from(self).map_err(|e| SimError::Param { key: String::new(), msg: e.to_string() })
+        toml::Table::try_from(self).map_err(|e| SimError::Param {
+            key: String::new(),
+            msg: e.to_string(),
+        })
     }
 
     /// sha256 hex of the generator version and the canonical serialisation of every resolved
@@ -409,7 +459,12 @@ impl SimParams {
 
     /// Check every field once, before any work: names the key and the reason.
     pub fn validate(&self) -> Result<(), SimError> {
-        let bad = |key: &str, msg: String| Err(SimError::Param { key: key.to_string(), msg });
+        let bad = |key: &str, msg: String| {
+            Err(SimError::Param {
+                key: key.to_string(),
+                msg,
+            })
+        };
         macro_rules! pos {
             ($key:literal, $v:expr) => {
                 if !($v.is_finite() && $v > 0.0) {
@@ -429,29 +484,53 @@ impl SimParams {
             return bad("mat.rows", "the mat needs at least one row (got 0)".into());
         }
         if m.cols == 0 {
-            return bad("mat.cols", "the mat needs at least one column (got 0)".into());
+            return bad(
+                "mat.cols",
+                "the mat needs at least one column (got 0)".into(),
+            );
         }
         if m.rows * m.cols > 1_000_000 {
-            return bad("mat.rows", format!("{}×{} taxels is more than this simulator handles (10⁶)", m.rows, m.cols));
+            return bad(
+                "mat.rows",
+                format!(
+                    "{}×{} taxels is more than this simulator handles (10⁶)",
+                    m.rows, m.cols
+                ),
+            );
         }
         pos!("mat.pitch_m", m.pitch_m);
         if m.pitch_m > 0.2 {
-            return bad("mat.pitch_m", format!("{} m is not a plausible taxel pitch (≤ 0.2 m)", m.pitch_m));
+            return bad(
+                "mat.pitch_m",
+                format!("{} m is not a plausible taxel pitch (≤ 0.2 m)", m.pitch_m),
+            );
         }
         if m.head_rest_rows > m.rows {
-            return bad("mat.head_rest_rows", format!("{} exceeds mat.rows = {}", m.head_rest_rows, m.rows));
+            return bad(
+                "mat.head_rest_rows",
+                format!("{} exceeds mat.rows = {}", m.head_rest_rows, m.rows),
+            );
         }
         if !(m.saturation.is_finite() && m.saturation > 0.0) {
-            return bad("mat.saturation", format!("must be positive, got {}", m.saturation));
+            return bad(
+                "mat.saturation",
+                format!("must be positive, got {}", m.saturation),
+            );
         }
         let b = &self.bed;
-        for (k, v) in [("bed.supine_angle_deg", b.supine_angle_deg), ("bed.seated_angle_deg", b.seated_angle_deg)] {
+        for (k, v) in [
+            ("bed.supine_angle_deg", b.supine_angle_deg),
+            ("bed.seated_angle_deg", b.seated_angle_deg),
+        ] {
             if !(v.is_finite() && (0.0..=80.0).contains(&v)) {
                 return bad(k, format!("must be within 0–80 degrees, got {v}"));
             }
         }
         if b.margin_taxels > 200 {
-            return bad("bed.margin_taxels", format!("{} is too large (≤ 200)", b.margin_taxels));
+            return bad(
+                "bed.margin_taxels",
+                format!("{} is too large (≤ 200)", b.margin_taxels),
+            );
         }
         nonneg!("bed.head_clearance_m", b.head_clearance_m);
         if !b.seated_lumbar_before_hinge_m.is_finite() {
@@ -459,7 +538,10 @@ impl SimParams {
         }
         let p = &self.participants;
         if p.n_design + p.n_cv == 0 {
-            return bad("participants.n_cv", "the study needs at least one participant".into());
+            return bad(
+                "participants.n_cv",
+                "the study needs at least one participant".into(),
+            );
         }
         if p.n_design + p.n_cv > 200 {
             return bad("participants.n_cv", "at most 200 participants".into());
@@ -468,20 +550,39 @@ impl SimParams {
             return bad("participants.first_id", "ids must stay below 250".into());
         }
         if p.n_female > p.n_design + p.n_cv {
-            return bad("participants.n_female", format!("{} exceeds the {} participants", p.n_female, p.n_design + p.n_cv));
+            return bad(
+                "participants.n_female",
+                format!(
+                    "{} exceeds the {} participants",
+                    p.n_female,
+                    p.n_design + p.n_cv
+                ),
+            );
         }
         pos!("participants.height_min_m", p.height_min_m);
         pos!("participants.height_max_m", p.height_max_m);
         if p.height_min_m > p.height_max_m {
-            return bad("participants.height_min_m", format!("{} exceeds height_max_m {}", p.height_min_m, p.height_max_m));
+            return bad(
+                "participants.height_min_m",
+                format!("{} exceeds height_max_m {}", p.height_min_m, p.height_max_m),
+            );
         }
         if p.height_min_m < 0.8 || p.height_max_m > 2.3 {
-            return bad("participants.height_max_m", "heights must lie within 0.8–2.3 m".into());
+            return bad(
+                "participants.height_max_m",
+                "heights must lie within 0.8–2.3 m".into(),
+            );
         }
         pos!("participants.weight_min_kg", p.weight_min_kg);
         pos!("participants.weight_max_kg", p.weight_max_kg);
         if p.weight_min_kg > p.weight_max_kg {
-            return bad("participants.weight_min_kg", format!("{} exceeds weight_max_kg {}", p.weight_min_kg, p.weight_max_kg));
+            return bad(
+                "participants.weight_min_kg",
+                format!(
+                    "{} exceeds weight_max_kg {}",
+                    p.weight_min_kg, p.weight_max_kg
+                ),
+            );
         }
         if p.weight_max_kg > 300.0 {
             return bad("participants.weight_max_kg", "at most 300 kg".into());
@@ -496,7 +597,10 @@ impl SimParams {
         pos!("participants.soft_tissue_min", p.soft_tissue_min);
         pos!("participants.soft_tissue_max", p.soft_tissue_max);
         if p.soft_tissue_min > p.soft_tissue_max {
-            return bad("participants.soft_tissue_min", "exceeds soft_tissue_max".into());
+            return bad(
+                "participants.soft_tissue_min",
+                "exceeds soft_tissue_max".into(),
+            );
         }
         let y = &self.body;
         pos!("body.tissue_density_kg_m3", y.tissue_density_kg_m3);
@@ -534,21 +638,39 @@ impl SimParams {
         }
         let shares = y.thorax_share + y.abdomen_share + y.pelvis_share;
         if (shares - 1.0).abs() > 1e-3 {
-            return bad("body.thorax_share", format!("thorax_share + abdomen_share + pelvis_share must be 1, got {shares}"));
+            return bad(
+                "body.thorax_share",
+                format!("thorax_share + abdomen_share + pelvis_share must be 1, got {shares}"),
+            );
         }
         let total = y.head_neck_mass_frac
             + y.trunk_mass_frac
-            + 2.0 * (y.upper_arm_mass_frac + y.forearm_mass_frac + y.hand_mass_frac + y.thigh_mass_frac + y.shank_mass_frac + y.foot_mass_frac);
+            + 2.0
+                * (y.upper_arm_mass_frac
+                    + y.forearm_mass_frac
+                    + y.hand_mass_frac
+                    + y.thigh_mass_frac
+                    + y.shank_mass_frac
+                    + y.foot_mass_frac);
         if (total - 1.0).abs() > 0.02 {
-            return bad("body.trunk_mass_frac", format!("segment mass fractions must sum to 1 (±0.02), got {total:.4}"));
+            return bad(
+                "body.trunk_mass_frac",
+                format!("segment mass fractions must sum to 1 (±0.02), got {total:.4}"),
+            );
         }
         if !(1..=9).contains(&y.trunk_capsules) {
-            return bad("body.trunk_capsules", format!("must be 1–9, got {}", y.trunk_capsules));
+            return bad(
+                "body.trunk_capsules",
+                format!("must be 1–9, got {}", y.trunk_capsules),
+            );
         }
         nonneg!("body.lordosis_m", y.lordosis_m);
         nonneg!("body.spine_roll_sd_deg", y.spine_roll_sd_deg);
         if !y.ankle_plantarflex_deg.is_finite() || y.ankle_plantarflex_deg.abs() > 80.0 {
-            return bad("body.ankle_plantarflex_deg", "must be within ±80 degrees".into());
+            return bad(
+                "body.ankle_plantarflex_deg",
+                "must be within ±80 degrees".into(),
+            );
         }
         nonneg!("body.ankle_sd_deg", y.ankle_sd_deg);
         if !y.wrist_flex_deg.is_finite() || y.wrist_flex_deg.abs() > 80.0 {
@@ -566,11 +688,17 @@ impl SimParams {
         }
         let s = &self.sensor;
         if !(1..=16).contains(&s.subsamples) {
-            return bad("sensor.subsamples", format!("must be 1–16, got {}", s.subsamples));
+            return bad(
+                "sensor.subsamples",
+                format!("must be 1–16, got {}", s.subsamples),
+            );
         }
         pos!("sensor.units_per_mmhg", s.units_per_mmhg);
         if !(s.crosstalk.is_finite() && (0.0..0.25).contains(&s.crosstalk)) {
-            return bad("sensor.crosstalk", format!("must be within [0, 0.25), got {}", s.crosstalk));
+            return bad(
+                "sensor.crosstalk",
+                format!("must be within [0, 0.25), got {}", s.crosstalk),
+            );
         }
         nonneg!("sensor.noise_sd", s.noise_sd);
         nonneg!("sensor.dead_band", s.dead_band);
@@ -579,58 +707,26 @@ impl SimParams {
         pos!("motion.cycle_s", mo.cycle_s);
         nonneg!("motion.sway_deg", mo.sway_deg);
         nonneg!("motion.sway_m", mo.sway_m);
-        let per_side = mo.arm_sweep_frames + mo.elbow_flex_frames + mo.arm_raised_frames + mo.leg_air_frames.max(mo.leg_mat_frames) + mo.seated_reach_frames + mo.seated_knee_frames + 2 * mo.uncertainty_frames_per_side;
+        let per_side = mo.arm_sweep_frames
+            + mo.elbow_flex_frames
+            + mo.arm_raised_frames
+            + mo.leg_air_frames.max(mo.leg_mat_frames)
+            + mo.seated_reach_frames
+            + mo.seated_knee_frames
+            + 2 * mo.uncertainty_frames_per_side;
         if per_side == 0 {
-            return bad("motion.arm_sweep_frames", "every frame count is 0: the study would be empty".into());
+            return bad(
+                "motion.arm_sweep_frames",
+                "every frame count is 0: the study would be empty".into(),
+            );
         }
         if per_side > 100_000 {
-            return bad("motion.arm_sweep_frames", "more than 200,000 frames per participant".into());
+            return bad(
+                "motion.arm_sweep_frames",
+                "more than 200,000 frames per participant".into(),
+            );
         }
         Ok(())
-    }
-}
-
-/// Merge `over` into `base`: tables recursively, values replaced; a key `base` does not have is
-/// an error that names it (with a did-you-mean).
-fn merge(base: &mut toml::Table, over: &toml::Table, prefix: &str) -> Result<(), SimError> {
-    for (k, v) in over {
-        let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
-        if !base.contains_key(k) {
-            let known: Vec<&str> = base.keys().map(|s| s.as_str()).collect();
-            return Err(SimError::Param { key, msg: format!("unknown key{}", did_you_mean(k, &known)) });
-        }
-        match base.get_mut(k) {
-            None => {}
-            Some(toml::Value::Table(bt)) => match v {
-                toml::Value::Table(ot) => merge(bt, ot, &key)?,
-                other => return Err(SimError::Param { key, msg: format!("must be a table, got {other}") }),
-            },
-            Some(slot) => {
-                // Integers where the field is a float are fine (`pitch_m = 1`).
-                let v2 = match (&*slot, v) {
-                    (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(*i as f64),
-                    (a, b) if std::mem::discriminant(a) != std::mem::discriminant(b) => {
-                        return Err(SimError::Param { key, msg: format!("expected {}, got {}", a.type_str(), b.type_str()) })
-                    }
-                    _ => v.clone(),
-                };
-                *slot = v2;
-            }
-        }
-    }
-    Ok(())
-}
-
-/// " (did you mean `x`?)" for the closest candidate, or "".
-pub(crate) fn did_you_mean(word: &str, candidates: &[&str]) -> String {
-    let best = candidates
-        .iter()
-        .map(|c| (strsim::jaro_winkler(word, c), *c))
-        .filter(|(s, _)| *s > 0.75)
-        .max_by(|a, b| a.0.total_cmp(&b.0));
-    match best {
-        Some((_, c)) => format!(" (did you mean `{c}`?)"),
-        None => String::new(),
     }
 }
 
@@ -651,7 +747,8 @@ mod tests {
 
     #[test]
     fn table_overrides_merge_and_unknown_keys_are_named() {
-        let t: toml::Table = toml::from_str("preset = \"tiny\"\nseed = 5\n[sensor]\nnoise_sd = 0\n").unwrap();
+        let t: toml::Table =
+            toml::from_str("preset = \"tiny\"\nseed = 5\n[sensor]\nnoise_sd = 0\n").unwrap();
         let p = SimParams::from_table(&t).unwrap();
         assert_eq!(p.seed, 5);
         assert_eq!(p.sensor.noise_sd, 0.0);
@@ -660,11 +757,17 @@ mod tests {
 
         let t: toml::Table = toml::from_str("[sensor]\nnoize_sd = 1.0\n").unwrap();
         let e = SimParams::from_table(&t).unwrap_err().to_string();
-        assert!(e.contains("sensor.noize_sd") && e.contains("did you mean `noise_sd`"), "{e}");
+        assert!(
+            e.contains("sensor.noize_sd") && e.contains("did you mean `noise_sd`"),
+            "{e}"
+        );
 
         let t: toml::Table = toml::from_str("[participants]\nweight_min_kg = -3.0\n").unwrap();
         let e = SimParams::from_table(&t).unwrap_err().to_string();
-        assert!(e.contains("participants.weight_min_kg") && e.contains("positive"), "{e}");
+        assert!(
+            e.contains("participants.weight_min_kg") && e.contains("positive"),
+            "{e}"
+        );
 
         let t: toml::Table = toml::from_str("[mat]\nrows = 0\n").unwrap();
         let e = SimParams::from_table(&t).unwrap_err().to_string();

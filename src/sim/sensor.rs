@@ -1,4 +1,4 @@
-//! The pressure sensor (simulator.md "Sensor"): each taxel reports the mean pressure over its
+//! The pressure sensor (docs/simulator.md "Sensor"): each taxel reports the mean pressure over its
 //! area (the mean of its `subsamples`² sub-grid points), converted to sensor units
 //! (`units_per_mmhg` per mmHg, 1 mmHg = 133.322 Pa), then a crosstalk blur (a share of each
 //! taxel's value leaks to each of its four neighbours; what leaks past the mat's edge is lost),
@@ -27,17 +27,38 @@ pub struct SensorModel {
 
 impl SensorModel {
     pub fn new(p: &SensorParams, saturation: f32) -> Self {
-        Self { units_per_mmhg: p.units_per_mmhg, crosstalk: p.crosstalk, noise_sd: p.noise_sd, dead_band: p.dead_band, quantise: p.quantise, saturation }
+        Self {
+            units_per_mmhg: p.units_per_mmhg,
+            crosstalk: p.crosstalk,
+            noise_sd: p.noise_sd,
+            dead_band: p.dead_band,
+            quantise: p.quantise,
+            saturation,
+        }
     }
     /// No blur, noise, dead band, rounding or ceiling: the taxel-mean pressure itself.
     pub fn ideal(units_per_mmhg: f64) -> Self {
-        Self { units_per_mmhg, crosstalk: 0.0, noise_sd: 0.0, dead_band: 0.0, quantise: false, saturation: f32::INFINITY }
+        Self {
+            units_per_mmhg,
+            crosstalk: 0.0,
+            noise_sd: 0.0,
+            dead_band: 0.0,
+            quantise: false,
+            saturation: f32::INFINITY,
+        }
     }
 }
 
 /// Read the mat from the bed's pressure field (Pa) into `out` (rows×cols, row-major).
 /// `scratch` must have the same length as `out`.
-pub fn read_mat(bed: &Bed, pressure_pa: &[f64], model: &SensorModel, rng: &mut impl Rng, out: &mut [f32], scratch: &mut [f64]) {
+pub fn read_mat(
+    bed: &Bed,
+    pressure_pa: &[f64],
+    model: &SensorModel,
+    rng: &mut impl Rng,
+    out: &mut [f32],
+    scratch: &mut [f64],
+) {
     let (rows, cols, ns) = (bed.mat.rows, bed.mat.cols, bed.ns);
     let to_units = model.units_per_mmhg / PA_PER_MMHG / (ns * ns) as f64;
     for r in 0..rows {

@@ -1,4 +1,4 @@
-//! The whole simulated study (simulator.md "Participants", "What each frame records"):
+//! The whole simulated study (docs/simulator.md "Participants", "What each frame records"):
 //! participants drawn from the seed, their recordings generated in parallel over participants
 //! (each participant's frames depend only on the seed and its id, so the result does not
 //! depend on the number of threads), and the dataset manifest.
@@ -39,24 +39,39 @@ pub struct Participant {
 pub fn draw_participants(p: &SimParams) -> Vec<Participant> {
     let q = &p.participants;
     let n = q.n_design + q.n_cv;
-    let mut rng = crate::seed::rng(p.seed, "sim-participants");
-    let mut sexes: Vec<&str> = (0..n).map(|i| if i < q.n_female { "F" } else { "M" }).collect();
+    let mut rng = crate::core::seed::rng(p.seed, "sim-participants");
+    let mut sexes: Vec<&str> = (0..n)
+        .map(|i| if i < q.n_female { "F" } else { "M" })
+        .collect();
     sexes.shuffle(&mut rng);
     let z = Normal::new(0.0, 1.0).expect("unit normal");
     (0..n)
         .map(|i| {
             let sex = sexes[i];
-            let mean = if sex == "F" { q.female_height_mean_m } else { q.male_height_mean_m };
-            let h = (mean + q.height_sd_m * z.sample(&mut rng)).clamp(q.height_min_m, q.height_max_m);
+            let mean = if sex == "F" {
+                q.female_height_mean_m
+            } else {
+                q.male_height_mean_m
+            };
+            let h =
+                (mean + q.height_sd_m * z.sample(&mut rng)).clamp(q.height_min_m, q.height_max_m);
             let bmi = (q.bmi_mean_kg_m2 + q.bmi_sd_kg_m2 * z.sample(&mut rng)).max(10.0);
             let w = (bmi * h * h).clamp(q.weight_min_kg, q.weight_max_kg);
             let dx = q.offset_sd_m * z.sample(&mut rng);
             let dy = q.offset_sd_m * z.sample(&mut rng);
             let yaw = q.yaw_sd_deg.to_radians() * z.sample(&mut rng);
-            let soft = if q.soft_tissue_max > q.soft_tissue_min { rng.gen_range(q.soft_tissue_min..q.soft_tissue_max) } else { q.soft_tissue_min };
+            let soft = if q.soft_tissue_max > q.soft_tissue_min {
+                rng.gen_range(q.soft_tissue_min..q.soft_tissue_max)
+            } else {
+                q.soft_tissue_min
+            };
             Participant {
                 id: q.first_id + i as u32,
-                role: if i < q.n_design { Role::Design } else { Role::Cv },
+                role: if i < q.n_design {
+                    Role::Design
+                } else {
+                    Role::Cv
+                },
                 sex: sex.to_string(),
                 height_m: (h * 1000.0).round() / 1000.0,
                 weight_kg: (w * 10.0).round() / 10.0,
@@ -94,27 +109,53 @@ pub fn simulate_frame(
     let beta = pose.bed_angle_deg;
     let rebuild = !matches!(solver_cache, Some((b, _, _)) if *b == beta);
     if rebuild {
-        let bed = Bed::new(p.mat.geometry(), beta, p.bed.margin_taxels, p.sensor.subsamples);
+        let bed = Bed::new(
+            p.mat.geometry(),
+            beta,
+            p.bed.margin_taxels,
+            p.sensor.subsamples,
+        );
         let solver = ContactSolver::new(&bed);
         *solver_cache = Some((beta, bed, solver));
     }
     let (_, bed, solver) = solver_cache.as_mut().expect("built above");
-    let placement = if seated { Placement::LumbarBeforeHinge(p.bed.seated_lumbar_before_hinge_m) } else { Placement::HeadClearance(p.bed.head_clearance_m) };
+    let placement = if seated {
+        Placement::LumbarBeforeHinge(p.bed.seated_lumbar_before_hinge_m)
+    } else {
+        Placement::HeadClearance(p.bed.head_clearance_m)
+    };
     let posed = pose_body(body, pose, bed, placement);
     let k = p.contact.stiffness_pa_per_m / soft_tissue;
     let summary = solver.solve(bed, body, &posed, &p.contact, k);
     let cells = p.mat.rows * p.mat.cols;
     let mut image = vec![0.0f32; cells];
     let mut scratch = vec![0.0f64; cells];
-    read_mat(bed, &solver.pressure_pa, sensor, rng, &mut image, &mut scratch);
-    FrameOut { image, markers: posed.markers, joints_true: posed.joints_true, contact: summary.contact, summary }
+    read_mat(
+        bed,
+        &solver.pressure_pa,
+        sensor,
+        rng,
+        &mut image,
+        &mut scratch,
+    );
+    FrameOut {
+        image,
+        markers: posed.markers,
+        joints_true: posed.joints_true,
+        contact: summary.contact,
+        summary,
+    }
 }
 
 /// All frames of one participant.
-pub fn simulate_participant(p: &SimParams, who: &Participant, progress: &(dyn Fn(usize) + Sync)) -> ParticipantData {
+pub fn simulate_participant(
+    p: &SimParams,
+    who: &Participant,
+    progress: &(dyn Fn(usize) + Sync),
+) -> ParticipantData {
     let body = Body::new(who.height_m, who.weight_kg, &p.body);
-    let mut motion_rng = crate::seed::rng(p.seed, &format!("sim-motion-p{}", who.id));
-    let mut sensor_rng = crate::seed::rng(p.seed, &format!("sim-sensor-p{}", who.id));
+    let mut motion_rng = crate::core::seed::rng(p.seed, &format!("sim-motion-p{}", who.id));
+    let mut sensor_rng = crate::core::seed::rng(p.seed, &format!("sim-sensor-p{}", who.id));
     let habits = Habits::draw(p, &mut motion_rng);
     let mut base = base_pose(&habits);
     base.dx_m = who.dx_m;
@@ -139,7 +180,16 @@ pub fn simulate_participant(p: &SimParams, who: &Participant, progress: &(dyn Fn
         let poses = run_poses(run, p, &habits, &base, &mut motion_rng);
         let seated = run.pattern.posture() == Posture::Seated;
         for pose in &poses {
-            let out = simulate_frame(p, &body, who.soft_tissue, pose, seated, &sensor, &mut cache, &mut sensor_rng);
+            let out = simulate_frame(
+                p,
+                &body,
+                who.soft_tissue,
+                pose,
+                seated,
+                &sensor,
+                &mut cache,
+                &mut sensor_rng,
+            );
             if let Some(slice) = pressure.index_axis_mut(ndarray::Axis(0), f).as_slice_mut() {
                 slice.copy_from_slice(&out.image);
             }
@@ -184,15 +234,36 @@ pub fn simulate_participant(p: &SimParams, who: &Participant, progress: &(dyn Fn
 
 /// Total frames the study will have (for a progress bar).
 pub fn total_frames(p: &SimParams) -> usize {
-    let per = |role| script(role, &p.motion).iter().map(|r| r.frames).sum::<usize>();
+    let per = |role| {
+        script(role, &p.motion)
+            .iter()
+            .map(|r| r.frames)
+            .sum::<usize>()
+    };
     p.participants.n_design * per(Role::Design) + p.participants.n_cv * per(Role::Cv)
 }
 
 /// The manifest of a study (frame counts and checksums are filled in by `Dataset::write`).
 pub fn manifest(p: &SimParams, who: &[Participant], source: &str) -> Result<Manifest, SimError> {
     let mut params = p.to_table()?;
-    params.insert("joints_true_names".into(), toml::Value::Array(JOINTS_TRUE_NAMES.iter().map(|s| toml::Value::String(s.to_string())).collect()));
-    params.insert("segment_names".into(), toml::Value::Array(SEGMENT_NAMES.iter().map(|s| toml::Value::String(s.to_string())).collect()));
+    params.insert(
+        "joints_true_names".into(),
+        toml::Value::Array(
+            JOINTS_TRUE_NAMES
+                .iter()
+                .map(|s| toml::Value::String(s.to_string()))
+                .collect(),
+        ),
+    );
+    params.insert(
+        "segment_names".into(),
+        toml::Value::Array(
+            SEGMENT_NAMES
+                .iter()
+                .map(|s| toml::Value::String(s.to_string()))
+                .collect(),
+        ),
+    );
     params.insert("params_hash".into(), toml::Value::String(p.hash()));
     Ok(Manifest {
         format_version: crate::data::manifest::FORMAT_VERSION,
@@ -200,17 +271,31 @@ pub fn manifest(p: &SimParams, who: &[Participant], source: &str) -> Result<Mani
         source: source.to_string(),
         seed: Some(p.seed),
         mat: p.mat.geometry(),
-        motions: motion_names().into_iter().map(|(id, name)| MotionInfo { id, name }).collect(),
+        motions: motion_names()
+            .into_iter()
+            .map(|(id, name)| MotionInfo { id, name })
+            .collect(),
         participants: who
             .iter()
-            .map(|w| ParticipantInfo { id: w.id, role: w.role, sex: w.sex.clone(), height_m: w.height_m, weight_kg: w.weight_kg, frames: 0, sha256: String::new() })
+            .map(|w| ParticipantInfo {
+                id: w.id,
+                role: w.role,
+                sex: w.sex.clone(),
+                height_m: w.height_m,
+                weight_kg: w.weight_kg,
+                frames: 0,
+                sha256: String::new(),
+            })
             .collect(),
         params,
     })
 }
 
 /// Simulate the whole study, calling `progress(frames_done_since_last_call)` as it goes.
-pub fn simulate_study(p: &SimParams, progress: &(dyn Fn(usize) + Sync)) -> Result<(Vec<Participant>, Vec<ParticipantData>), SimError> {
+pub fn simulate_study(
+    p: &SimParams,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<(Vec<Participant>, Vec<ParticipantData>), SimError> {
     p.validate()?;
     let who = draw_participants(p);
     let done = AtomicUsize::new(0);

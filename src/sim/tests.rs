@@ -1,8 +1,10 @@
-//! Physics checks of simulator.md "Checks a simulator must pass", on single frames with an ideal
+//! Physics checks of docs/simulator.md "Checks a simulator must pass", on single frames with an ideal
 //! sensor (no blur, noise, dead band, rounding or ceiling), and determinism of the study.
 
 use super::bed::Bed;
-use super::body::{neutral_pose, pose_body, Body, Dir, Elev, Placement, Pose, FOREARM, HAND, THORAX, UPPER_ARM};
+use super::body::{
+    neutral_pose, pose_body, Body, Dir, Elev, Placement, Pose, FOREARM, HAND, THORAX, UPPER_ARM,
+};
 use super::contact::ContactSolver;
 use super::sensor::{image_force_n, read_mat, SensorModel};
 use super::study::{draw_participants, simulate_frame, FrameOut};
@@ -20,7 +22,8 @@ fn frame(p: &SimParams, body: &Body, pose: &Pose, seated: bool) -> FrameOut {
 }
 
 fn sum_rows(img: &[f32], cols: usize, rows: std::ops::Range<usize>) -> f32 {
-    rows.map(|r| img[r * cols..(r + 1) * cols].iter().sum::<f32>()).sum()
+    rows.map(|r| img[r * cols..(r + 1) * cols].iter().sum::<f32>())
+        .sum()
 }
 
 #[test]
@@ -31,10 +34,14 @@ fn supine_force_equals_body_weight() {
         let out = frame(&p, &body, &neutral_pose(0.0), false);
         let weight = body.weight_n(p.contact.gravity_m_s2);
         let f = image_force_n(&out.image, p.mat.pitch_m, 1.0);
-        assert!((f / weight - 1.0).abs() < 0.03, "{h} m {w} kg: mat force {f:.1} N, weight {weight:.1} N");
+        assert!(
+            (f / weight - 1.0).abs() < 0.03,
+            "{h} m {w} kg: mat force {f:.1} N, weight {weight:.1} N"
+        );
         assert!(out.summary.unsupported_n < 1e-6 * weight);
         // The contact area of a supine adult is a few tenths of a square metre.
-        let area = out.image.iter().filter(|v| **v > 0.0).count() as f64 * p.mat.pitch_m * p.mat.pitch_m;
+        let area =
+            out.image.iter().filter(|v| **v > 0.0).count() as f64 * p.mat.pitch_m * p.mat.pitch_m;
         assert!((0.15..0.6).contains(&area), "contact area {area} m²");
     }
 }
@@ -54,13 +61,22 @@ fn seated_head_rest_carries_the_normal_share() {
     // The head rest presses with L·cos β of the load L resting on it; the flat section carries
     // the rest of the weight plus the slope's push L·sin²β.
     let l_hr = f_hr / beta.cos();
-    assert!(l_hr > 0.25 * weight && l_hr < 0.75 * weight, "load on the head rest {l_hr:.1} N of {weight:.1} N");
+    assert!(
+        l_hr > 0.25 * weight && l_hr < 0.75 * weight,
+        "load on the head rest {l_hr:.1} N of {weight:.1} N"
+    );
     let expect_flat = weight - l_hr + l_hr * beta.sin().powi(2);
-    assert!((f_flat / expect_flat - 1.0).abs() < 0.03, "flat {f_flat:.1} N, expected {expect_flat:.1} N");
+    assert!(
+        (f_flat / expect_flat - 1.0).abs() < 0.03,
+        "flat {f_flat:.1} N, expected {expect_flat:.1} N"
+    );
     // And the sensed total differs from the weight: the mat senses normal forces.
     let total = f_hr + f_flat;
     let expect_total = weight - l_hr + l_hr * (beta.cos() + beta.sin().powi(2));
-    assert!((total / expect_total - 1.0).abs() < 0.03, "total {total:.1} vs {expect_total:.1}");
+    assert!(
+        (total / expect_total - 1.0).abs() < 0.03,
+        "total {total:.1} vs {expect_total:.1}"
+    );
 }
 
 #[test]
@@ -69,16 +85,39 @@ fn raised_forearm_leaves_no_pressure_and_loads_the_upper_arm() {
     let body = Body::new(1.72, 72.0, &p.body);
     let rest = neutral_pose(0.0);
     let mut raised = rest;
-    raised.arms[0].fore = Dir { az: 0.15, el: Elev::Rad(1.45) };
+    raised.arms[0].fore = Dir {
+        az: 0.15,
+        el: Elev::Rad(1.45),
+    };
     let a = frame(&p, &body, &rest, false);
     let b = frame(&p, &body, &raised, false);
     assert!(a.contact[FOREARM[0]] && a.contact[HAND[0]]);
     assert!(!b.contact[FOREARM[0]] && !b.contact[HAND[0]]);
     // No pressure where the resting forearm and hand lay (taxels beyond the elbow).
-    let bed = Bed::new(p.mat.geometry(), 0.0, p.bed.margin_taxels, p.sensor.subsamples);
-    let posed = pose_body(&body, &rest, &bed, Placement::HeadClearance(p.bed.head_clearance_m));
-    let hand = posed.capsules.iter().find(|(s, _)| *s == HAND[0]).map(|(_, c)| c.b).expect("hand");
-    let wrist = posed.capsules.iter().find(|(s, _)| *s == FOREARM[0]).map(|(_, c)| c.b).expect("wrist");
+    let bed = Bed::new(
+        p.mat.geometry(),
+        0.0,
+        p.bed.margin_taxels,
+        p.sensor.subsamples,
+    );
+    let posed = pose_body(
+        &body,
+        &rest,
+        &bed,
+        Placement::HeadClearance(p.bed.head_clearance_m),
+    );
+    let hand = posed
+        .capsules
+        .iter()
+        .find(|(s, _)| *s == HAND[0])
+        .map(|(_, c)| c.b)
+        .expect("hand");
+    let wrist = posed
+        .capsules
+        .iter()
+        .find(|(s, _)| *s == FOREARM[0])
+        .map(|(_, c)| c.b)
+        .expect("wrist");
     let g = p.mat.geometry();
     for q in [hand, wrist] {
         let r = g.y_to_row(q[1]).round() as usize;
@@ -91,20 +130,34 @@ fn raised_forearm_leaves_no_pressure_and_loads_the_upper_arm() {
     let g0 = p.contact.gravity_m_s2;
     let limb = (body.seg_mass_kg[FOREARM[0]] + body.seg_mass_kg[HAND[0]]) * g0;
     let gain = b.summary.force_n[UPPER_ARM[0]] - a.summary.force_n[UPPER_ARM[0]];
-    assert!(gain > 0.8 * limb, "upper arm gained {gain:.1} N of the forearm+hand's {limb:.1} N");
+    assert!(
+        gain > 0.8 * limb,
+        "upper arm gained {gain:.1} N of the forearm+hand's {limb:.1} N"
+    );
     let fa = image_force_n(&a.image, p.mat.pitch_m, 1.0);
     let fb = image_force_n(&b.image, p.mat.pitch_m, 1.0);
     assert!((fa - fb).abs() < 0.02 * fa, "{fa} vs {fb}");
 
     // A whole arm in the air loads the thorax (the double inverted pendulum).
     let mut up = rest;
-    up.arms[0].upper = Dir { az: 0.25, el: Elev::Rad(1.4) };
-    up.arms[0].fore = Dir { az: std::f64::consts::PI, el: Elev::Rad(0.9) };
+    up.arms[0].upper = Dir {
+        az: 0.25,
+        el: Elev::Rad(1.4),
+    };
+    up.arms[0].fore = Dir {
+        az: std::f64::consts::PI,
+        el: Elev::Rad(0.9),
+    };
     let c = frame(&p, &body, &up, false);
     assert!(!c.contact[UPPER_ARM[0]] && !c.contact[FOREARM[0]] && !c.contact[HAND[0]]);
-    let arm = (body.seg_mass_kg[UPPER_ARM[0]] + body.seg_mass_kg[FOREARM[0]] + body.seg_mass_kg[HAND[0]]) * g0;
+    let arm =
+        (body.seg_mass_kg[UPPER_ARM[0]] + body.seg_mass_kg[FOREARM[0]] + body.seg_mass_kg[HAND[0]])
+            * g0;
     let gain = c.summary.force_n[THORAX] - a.summary.force_n[THORAX];
-    assert!(gain > 0.5 * arm, "thorax gained {gain:.1} N of the arm's {arm:.1} N");
+    assert!(
+        gain > 0.5 * arm,
+        "thorax gained {gain:.1} N of the arm's {arm:.1} N"
+    );
 }
 
 #[test]
@@ -113,10 +166,22 @@ fn mirrored_pose_gives_the_mirrored_image() {
     let body = Body::new(1.68, 63.0, &p.body);
     for (beta, seated) in [(0.0, false), (60.0, true)] {
         let mut pose = neutral_pose(beta);
-        pose.arms[0].upper = Dir { az: 1.2, el: Elev::Rest };
-        pose.arms[0].fore = Dir { az: 1.6, el: Elev::Rest };
-        pose.legs[1].thigh = Dir { az: 0.4, el: Elev::Rest };
-        pose.legs[1].shank = Dir { az: 0.38, el: Elev::Rest };
+        pose.arms[0].upper = Dir {
+            az: 1.2,
+            el: Elev::Rest,
+        };
+        pose.arms[0].fore = Dir {
+            az: 1.6,
+            el: Elev::Rest,
+        };
+        pose.legs[1].thigh = Dir {
+            az: 0.4,
+            el: Elev::Rest,
+        };
+        pose.legs[1].shank = Dir {
+            az: 0.38,
+            el: Elev::Rest,
+        };
         pose.thorax_roll = 0.02;
         pose.head_yaw = 0.1;
         let a = frame(&p, &body, &pose, seated);
@@ -130,14 +195,22 @@ fn mirrored_pose_gives_the_mirrored_image() {
                 worst = worst.max((a.image[r * cols + c] - b.image[r * cols + cols - 1 - c]).abs());
             }
         }
-        assert!(worst <= 1e-3 * max, "β={beta}: mirror mismatch {worst} of {max}");
+        assert!(
+            worst <= 1e-3 * max,
+            "β={beta}: mirror mismatch {worst} of {max}"
+        );
         // Markers mirror too (x ↦ mirror − x, left and right swapped).
         let g = p.mat.geometry();
         let mx = g.col_to_x(0.0) + g.col_to_x(cols as f64 - 1.0);
         let swap = |k: usize| if k < 2 { k } else { k ^ 1 };
         for k in 0..10 {
             let (ma, mb) = (a.markers[k], b.markers[swap(k)]);
-            assert!((ma[0] - (mx - mb[0])).abs() < 1e-6 && (ma[1] - mb[1]).abs() < 1e-6 && (ma[2] - mb[2]).abs() < 1e-6, "marker {k}");
+            assert!(
+                (ma[0] - (mx - mb[0])).abs() < 1e-6
+                    && (ma[1] - mb[1]).abs() < 1e-6
+                    && (ma[2] - mb[2]).abs() < 1e-6,
+                "marker {k}"
+            );
         }
     }
 }
@@ -150,9 +223,29 @@ fn peak_pressures_where_real_mats_have_them() {
     let (rows, cols) = (p.mat.rows, p.mat.cols);
     // Head, scapulae, sacrum and heels: local maxima in the top, upper-middle, middle and bottom
     // parts of the mat; the arms in between are lighter than the sacrum.
-    let band_max = |r0: usize, r1: usize| (r0..r1).flat_map(|r| (0..cols).map(move |c| (r, c))).map(|(r, c)| out.image[r * cols + c]).fold(0.0f32, f32::max);
+    let band_max = |r0: usize, r1: usize| {
+        (r0..r1)
+            .flat_map(|r| (0..cols).map(move |c| (r, c)))
+            .map(|(r, c)| out.image[r * cols + c])
+            .fold(0.0f32, f32::max)
+    };
     for r in 0..rows {
-        let line: String = (0..cols).map(|c| { let v = out.image[r * cols + c]; if v <= 0.0 { '.' } else if v < 10.0 { '-' } else if v < 25.0 { '+' } else if v < 50.0 { '*' } else { '#' } }).collect();
+        let line: String = (0..cols)
+            .map(|c| {
+                let v = out.image[r * cols + c];
+                if v <= 0.0 {
+                    '.'
+                } else if v < 10.0 {
+                    '-'
+                } else if v < 25.0 {
+                    '+'
+                } else if v < 50.0 {
+                    '*'
+                } else {
+                    '#'
+                }
+            })
+            .collect();
         eprintln!("{r:2} {line}");
     }
     // Calves touch as well as the heels.
@@ -160,7 +253,10 @@ fn peak_pressures_where_real_mats_have_them() {
     let head = band_max(0, 9);
     let sacrum = band_max(26, 40);
     let heels = band_max(rows - 8, rows);
-    assert!(head > 0.0 && sacrum > 0.0 && heels > 0.0, "head {head} sacrum {sacrum} heels {heels}");
+    assert!(
+        head > 0.0 && sacrum > 0.0 && heels > 0.0,
+        "head {head} sacrum {sacrum} heels {heels}"
+    );
     let mean_nz = {
         let nz: Vec<f32> = out.image.iter().cloned().filter(|v| *v > 0.0).collect();
         nz.iter().sum::<f32>() / nz.len() as f32
@@ -195,9 +291,16 @@ fn tiny_preset_has_every_kind_of_frame() {
     assert_eq!(m.ids_with_role(crate::data::Role::Design), vec![2, 3]);
     assert_eq!(m.ids_with_role(crate::data::Role::Cv), vec![4, 5, 6]);
     for d in &data {
-        assert!(d.n_frames() >= 24 && d.n_frames() <= 80, "{} frames", d.n_frames());
+        assert!(
+            d.n_frames() >= 24 && d.n_frames() <= 80,
+            "{} frames",
+            d.n_frames()
+        );
         assert!(d.posture.iter().any(|v| *v == 0) && d.posture.iter().any(|v| *v == 1));
-        assert!(d.pressure.iter().all(|v| v.is_finite() && *v >= 0.0 && *v <= p.mat.saturation));
+        assert!(d
+            .pressure
+            .iter()
+            .all(|v| v.is_finite() && *v >= 0.0 && *v <= p.mat.saturation));
         assert!(d.pressure.iter().any(|v| *v > 0.0));
     }
     let all: Vec<u8> = data.iter().flat_map(|d| d.subset.iter().cloned()).collect();
@@ -214,7 +317,14 @@ fn sensor_quantises_saturates_and_dead_bands() {
     field[bed.mat_sub_index(10, 10, 0, 0)] = 200.0 * super::sensor::PA_PER_MMHG;
     field[bed.mat_sub_index(20, 10, 0, 0)] = 1.0 * super::sensor::PA_PER_MMHG;
     field[bed.mat_sub_index(30, 10, 0, 0)] = 42.4 * super::sensor::PA_PER_MMHG;
-    let model = SensorModel { units_per_mmhg: 1.0, crosstalk: 0.0, noise_sd: 0.0, dead_band: 1.5, quantise: true, saturation: 100.0 };
+    let model = SensorModel {
+        units_per_mmhg: 1.0,
+        crosstalk: 0.0,
+        noise_sd: 0.0,
+        dead_band: 1.5,
+        quantise: true,
+        saturation: 100.0,
+    };
     let mut out = vec![0.0f32; 64 * 27];
     let mut scratch = vec![0.0f64; 64 * 27];
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
@@ -223,12 +333,17 @@ fn sensor_quantises_saturates_and_dead_bands() {
     assert_eq!(out[20 * 27 + 10], 0.0);
     assert_eq!(out[30 * 27 + 10], 42.0);
     // Crosstalk moves a share to the neighbours and keeps the sum inside the mat.
-    let model = SensorModel { crosstalk: 0.05, quantise: false, dead_band: 0.0, saturation: f32::INFINITY, ..model };
+    let model = SensorModel {
+        crosstalk: 0.05,
+        quantise: false,
+        dead_band: 0.0,
+        saturation: f32::INFINITY,
+        ..model
+    };
     read_mat(&bed, &field, &model, &mut rng, &mut out, &mut scratch);
     assert!((out[30 * 27 + 11] - 0.05 * 42.4).abs() < 1e-4);
     let _ = ContactSolver::new(&bed);
 }
-
 
 #[test]
 fn materialise_writes_once_and_reloads_by_hash() {
@@ -237,9 +352,18 @@ fn materialise_writes_once_and_reloads_by_hash() {
     let out = dir.path().join(format!("sim-{}", &p.hash()[..12]));
     let a = super::materialise(&p, &out).unwrap();
     assert_eq!(a.participants.len(), 5);
-    let stamp = std::fs::metadata(out.join("manifest.toml")).unwrap().modified().unwrap();
+    let stamp = std::fs::metadata(out.join("manifest.toml"))
+        .unwrap()
+        .modified()
+        .unwrap();
     let b = super::materialise(&p, &out).unwrap();
-    assert_eq!(std::fs::metadata(out.join("manifest.toml")).unwrap().modified().unwrap(), stamp);
+    assert_eq!(
+        std::fs::metadata(out.join("manifest.toml"))
+            .unwrap()
+            .modified()
+            .unwrap(),
+        stamp
+    );
     assert_eq!(a.participants, b.participants);
     // The manifest's parameters give the same parameters (and hash) back.
     let back = SimParams::from_manifest_params(&a.manifest.params).unwrap();

@@ -1,7 +1,7 @@
-//! Importer of the paper's recorded dataset in its original files (issue 3;
-//! original-method.md §1.2 and §2): `<folder>/subject_<S>/p_files/trainval_*.p`, Python 2
+//! Importer of the paper's recorded dataset in its original files (
+//! docs/original-code.md §1.2 and §2): `<folder>/subject_<S>/p_files/trainval_*.p`, Python 2
 //! `cPickle` dicts of per-image lists, read with the safe reader of [`pickle`] and written in the
-//! project's dataset format (design.md "Dataset format").
+//! project's dataset format (docs/data-format.md "Dataset format").
 //!
 //! Mapping (units: pressure in sensor units 0–100, markers in metres, angles in degrees):
 //! - `images` (3948 = 84×47 floats, the 64×27 map zero-padded by 10 taxels) → cropped back to
@@ -26,7 +26,10 @@
 
 pub mod pickle;
 
-use super::{DataError, Dataset, Manifest, MatGeometry, MotionInfo, ParticipantData, ParticipantInfo, Posture, Role, Subset, N_MARKERS};
+use super::{
+    DataError, Dataset, Manifest, MatGeometry, MotionInfo, ParticipantData, ParticipantInfo,
+    Posture, Role, Subset, N_MARKERS,
+};
 use ndarray::{Array1, Array3};
 use pickle::Value;
 use std::path::{Path, PathBuf};
@@ -37,15 +40,17 @@ pub const PADDED_COLS: usize = 47;
 pub const PAD: usize = 10;
 /// Head-rest angle above which a frame counts as seated in the fallback rule (degrees).
 pub const SEATED_ANGLE_DEG: f32 = 10.0;
-/// Participant "pseudoheights" P1…P18 of `create_dataset.py` (original-method.md §5.5), metres.
-pub const PSEUDOHEIGHT_M: [f64; 18] =
-    [1.53, 1.42, 1.52, 1.63, 1.66, 1.59, 1.49, 1.53, 1.69, 1.58, 1.64, 1.45, 1.58, 1.67, 1.63, 1.48, 1.43, 1.54];
+/// Participant "pseudoheights" P1…P18 of `create_dataset.py` (docs/original-code.md §5.5), metres.
+pub const PSEUDOHEIGHT_M: [f64; 18] = [
+    1.53, 1.42, 1.52, 1.63, 1.66, 1.59, 1.49, 1.53, 1.69, 1.58, 1.64, 1.45, 1.58, 1.67, 1.63, 1.48,
+    1.43, 1.54,
+];
 /// Placeholder weight: the files do not record it (the manifest says `weights_unknown = true`).
 pub const WEIGHT_PLACEHOLDER_KG: f64 = 70.0;
 /// The dict keys the importer needs; the others (pseudo-markers, IK angles, …) are not used.
 pub const REQUIRED_KEYS: [&str; 3] = ["images", "markers_xyz_m", "bed_angle_deg"];
 
-/// The movements of the original study (original-method.md §1.2; simulator.md "Motion patterns").
+/// The movements of the original study (docs/original-code.md §1.2; docs/simulator.md "Motion patterns").
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Movement {
     /// `rlh1`: supine arm sweep on the mat.
@@ -79,8 +84,15 @@ impl Movement {
             Self::SeatedLeg => "seated_knee_raise",
         }
     }
-    const ALL: [Movement; 7] =
-        [Self::ArmSweep, Self::ElbowFlex, Self::ArmRaised, Self::LegMat, Self::LegAir, Self::SeatedArm, Self::SeatedLeg];
+    const ALL: [Movement; 7] = [
+        Self::ArmSweep,
+        Self::ElbowFlex,
+        Self::ArmRaised,
+        Self::LegMat,
+        Self::LegAir,
+        Self::SeatedArm,
+        Self::SeatedLeg,
+    ];
 }
 
 /// Motion id of a movement and side: `2·movement + (0 right, 1 left)`.
@@ -95,10 +107,16 @@ pub fn motion_table() -> Vec<MotionInfo> {
     let mut v = Vec::new();
     for m in Movement::ALL {
         for (left, side) in [(false, "r"), (true, "l")] {
-            v.push(MotionInfo { id: motion_id(m, left), name: format!("{}_{side}", m.name()) });
+            v.push(MotionInfo {
+                id: motion_id(m, left),
+                name: format!("{}_{side}", m.name()),
+            });
         }
     }
-    v.push(MotionInfo { id: MOTION_UNKNOWN, name: "unknown".into() });
+    v.push(MotionInfo {
+        id: MOTION_UNKNOWN,
+        name: "unknown".into(),
+    });
     v
 }
 
@@ -124,7 +142,10 @@ pub enum FileKind {
 
 /// Read a file name such as `trainval_200rlh1_115rlh2_75rlh3_150rll_sit175rlh_sit120rll.p`.
 pub fn parse_file_name(name: &str) -> FileKind {
-    let Some(stem) = name.strip_prefix("trainval_").and_then(|s| s.strip_suffix(".p")) else {
+    let Some(stem) = name
+        .strip_prefix("trainval_")
+        .and_then(|s| s.strip_suffix(".p"))
+    else {
         return FileKind::Images(None);
     };
     if stem.ends_with("_HOGshift") || stem.contains("HOG") {
@@ -155,9 +176,23 @@ pub fn parse_file_name(name: &str) -> FileKind {
             (true, "rll") => (Movement::SeatedLeg, Subset::Main, false),
             _ => return FileKind::Images(None),
         };
-        let posture = if sit { Posture::Seated } else { Posture::Supine };
-        let (right, left) = if total { (count - count / 2, count / 2) } else { (count, count) };
-        segs.push(Segment { movement, posture, subset, right, left });
+        let posture = if sit {
+            Posture::Seated
+        } else {
+            Posture::Supine
+        };
+        let (right, left) = if total {
+            (count - count / 2, count / 2)
+        } else {
+            (count, count)
+        };
+        segs.push(Segment {
+            movement,
+            posture,
+            subset,
+            right,
+            left,
+        });
     }
     FileKind::Images(Some(segs))
 }
@@ -166,15 +201,31 @@ pub fn parse_file_name(name: &str) -> FileKind {
 #[derive(Debug, thiserror::Error)]
 pub enum ImportError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: not a readable pickle of the supported subset: {source}")]
-    Pickle { path: PathBuf, source: pickle::PickleError },
+    Pickle {
+        path: PathBuf,
+        source: pickle::PickleError,
+    },
     #[error("{path}: {msg}")]
     Content { path: PathBuf, msg: String },
     #[error("{path}: {msg}")]
     Folder { path: PathBuf, msg: String },
     #[error(transparent)]
     Write(#[from] DataError),
+}
+
+impl ImportError {
+    /// Everything about the source files is bad input; failing to write the dataset is not.
+    pub fn is_input(&self) -> bool {
+        match self {
+            Self::Write(e) => e.is_input(),
+            _ => true,
+        }
+    }
 }
 
 /// The frames of one original file, checked and converted.
@@ -196,7 +247,10 @@ pub struct FileFrames {
 }
 
 fn content(path: &Path, msg: impl Into<String>) -> ImportError {
-    ImportError::Content { path: path.to_path_buf(), msg: msg.into() }
+    ImportError::Content {
+        path: path.to_path_buf(),
+        msg: msg.into(),
+    }
 }
 
 /// A flat vector of numbers from a list of numbers or a numpy array.
@@ -206,26 +260,61 @@ fn numbers(v: &Value) -> Result<Vec<f64>, String> {
         Value::List(items) | Value::Tuple(items) => items
             .iter()
             .enumerate()
-            .map(|(i, x)| x.as_f64().ok_or_else(|| format!("element {i} is a {}, not a number", x.type_name())))
+            .map(|(i, x)| {
+                x.as_f64()
+                    .ok_or_else(|| format!("element {i} is a {}, not a number", x.type_name()))
+            })
             .collect(),
-        other => Err(format!("is a {}, not a list or numpy array of numbers", other.type_name())),
+        other => Err(format!(
+            "is a {}, not a list or numpy array of numbers",
+            other.type_name()
+        )),
     }
 }
 
 /// Convert one unpickled `trainval_*.p` dict (`path` names it in errors).
-pub fn convert_file(path: &Path, top: &Value, kind: &FileKind, mat: &MatGeometry) -> Result<(FileFrames, Vec<String>), ImportError> {
+pub fn convert_file(
+    path: &Path,
+    top: &Value,
+    kind: &FileKind,
+    mat: &MatGeometry,
+) -> Result<(FileFrames, Vec<String>), ImportError> {
     let mut warnings = Vec::new();
     let Value::Dict(items) = top else {
-        return Err(content(path, format!("expected a dict of per-image lists (original-method.md §1.2), found a {}", top.type_name())));
+        return Err(content(
+            path,
+            format!(
+                "expected a dict of per-image lists (docs/original-code.md §1.2), found a {}",
+                top.type_name()
+            ),
+        ));
     };
-    let keys: Vec<String> = items.iter().map(|(k, _)| k.as_str().unwrap_or_else(|| format!("<{}>", k.type_name()))).collect();
+    let keys: Vec<String> = items
+        .iter()
+        .map(|(k, _)| k.as_str().unwrap_or_else(|| format!("<{}>", k.type_name())))
+        .collect();
     let mut lists = Vec::new();
     for key in REQUIRED_KEYS {
         let v = top.get(key).ok_or_else(|| {
-            content(path, format!("missing key `{key}` (the file has {})", keys.iter().map(|k| format!("`{k}`")).collect::<Vec<_>>().join(", ")))
+            content(
+                path,
+                format!(
+                    "missing key `{key}` (the file has {})",
+                    keys.iter()
+                        .map(|k| format!("`{k}`"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            )
         })?;
         let Value::List(l) = v else {
-            return Err(content(path, format!("key `{key}` is a {}, expected a list with one entry per image", v.type_name())));
+            return Err(content(
+                path,
+                format!(
+                    "key `{key}` is a {}, expected a list with one entry per image",
+                    v.type_name()
+                ),
+            ));
         };
         lists.push(l);
     }
@@ -236,7 +325,10 @@ pub fn convert_file(path: &Path, top: &Value, kind: &FileKind, mat: &MatGeometry
     }
     for (key, l) in [("markers_xyz_m", markers), ("bed_angle_deg", angles)] {
         if l.len() != n {
-            return Err(content(path, format!("key `{key}` has {} entries but `images` has {n}", l.len())));
+            return Err(content(
+                path,
+                format!("key `{key}` has {} entries but `images` has {n}", l.len()),
+            ));
         }
     }
     let (pr, pc) = (mat.rows + 2 * PAD, mat.cols + 2 * PAD);
@@ -253,7 +345,8 @@ pub fn convert_file(path: &Path, top: &Value, kind: &FileKind, mat: &MatGeometry
         padding_nonzero_frames: 0,
     };
     for i in 0..n {
-        let img = numbers(&images[i]).map_err(|m| content(path, format!("frame {i}: `images` entry {m}")))?;
+        let img = numbers(&images[i])
+            .map_err(|m| content(path, format!("frame {i}: `images` entry {m}")))?;
         if img.len() != pr * pc {
             return Err(content(path, format!("frame {i}: `images` entry has {} values, expected {} ({pr}×{pc}: the {}×{} map padded by {PAD})", img.len(), pr * pc, mat.rows, mat.cols)));
         }
@@ -271,20 +364,35 @@ pub fn convert_file(path: &Path, top: &Value, kind: &FileKind, mat: &MatGeometry
             }
         }
         out.padding_nonzero_frames += pad_nonzero as usize;
-        let m = numbers(&markers[i]).map_err(|m| content(path, format!("frame {i}: `markers_xyz_m` entry {m}")))?;
+        let m = numbers(&markers[i])
+            .map_err(|m| content(path, format!("frame {i}: `markers_xyz_m` entry {m}")))?;
         if m.len() != N_MARKERS * 3 {
             return Err(content(path, format!("frame {i}: `markers_xyz_m` entry has {} values, expected {} (10 markers × xyz)", m.len(), N_MARKERS * 3)));
         }
         if let Some(v) = m.iter().find(|v| !v.is_finite() || v.abs() > 10.0) {
-            return Err(content(path, format!("frame {i}: `markers_xyz_m` value {v} is not a position in metres")));
+            return Err(content(
+                path,
+                format!("frame {i}: `markers_xyz_m` value {v} is not a position in metres"),
+            ));
         }
         out.markers_m.extend(m.iter().map(|&v| v as f32));
         let a = match &angles[i] {
             Value::Array(a) if a.len() == 1 => a.to_f64()[0],
-            v => v.as_f64().ok_or_else(|| content(path, format!("frame {i}: `bed_angle_deg` entry is a {}, not a number", v.type_name())))?,
+            v => v.as_f64().ok_or_else(|| {
+                content(
+                    path,
+                    format!(
+                        "frame {i}: `bed_angle_deg` entry is a {}, not a number",
+                        v.type_name()
+                    ),
+                )
+            })?,
         };
         if !(a.is_finite() && (-5.0..=90.0).contains(&a)) {
-            return Err(content(path, format!("frame {i}: `bed_angle_deg` {a} is outside [-5, 90] degrees")));
+            return Err(content(
+                path,
+                format!("frame {i}: `bed_angle_deg` {a} is outside [-5, 90] degrees"),
+            ));
         }
         out.bed_angle_deg.push(a as f32);
     }
@@ -302,7 +410,9 @@ pub fn convert_file(path: &Path, top: &Value, kind: &FileKind, mat: &MatGeometry
         FileKind::Images(Some(s)) => Some(s.clone()),
         _ => None,
     };
-    let expected: Option<usize> = segs.as_ref().map(|s| s.iter().map(|g| g.right + g.left).sum());
+    let expected: Option<usize> = segs
+        .as_ref()
+        .map(|s| s.iter().map(|g| g.right + g.left).sum());
     match (&segs, expected) {
         (Some(segs), Some(e)) if e == n => {
             for g in segs {
@@ -318,19 +428,29 @@ pub fn convert_file(path: &Path, top: &Value, kind: &FileKind, mat: &MatGeometry
         }
         _ => {
             let why = match expected {
-                Some(e) => format!("the file name's frame counts add up to {e}, but it holds {n} images"),
-                None => "the file name does not follow the trainval_<count><movement>_… pattern".into(),
+                Some(e) => {
+                    format!("the file name's frame counts add up to {e}, but it holds {n} images")
+                }
+                None => {
+                    "the file name does not follow the trainval_<count><movement>_… pattern".into()
+                }
             };
             warnings.push(format!(
                 "{}: {why}; posture from the bed angle (> {SEATED_ANGLE_DEG}° = seated), motion `unknown`",
                 path.display()
             ));
             let subset = match &segs {
-                Some(s) if !s.is_empty() && s.iter().all(|g| g.subset == s[0].subset) => s[0].subset,
+                Some(s) if !s.is_empty() && s.iter().all(|g| g.subset == s[0].subset) => {
+                    s[0].subset
+                }
                 _ => Subset::Main,
             };
             for &a in &out.bed_angle_deg {
-                out.posture.push(if a > SEATED_ANGLE_DEG { Posture::Seated } else { Posture::Supine } as u8);
+                out.posture.push(if a > SEATED_ANGLE_DEG {
+                    Posture::Seated
+                } else {
+                    Posture::Supine
+                } as u8);
                 out.motion.push(MOTION_UNKNOWN);
                 out.subset.push(subset as u8);
             }
@@ -380,11 +500,20 @@ fn sha256_hex(bytes: &[u8]) -> String {
 }
 
 /// The `subject_<S>` folders of `src`, sorted by id.
-fn subject_folders(src: &Path, warnings: &mut Vec<String>) -> Result<Vec<(u32, PathBuf)>, ImportError> {
-    let rd = std::fs::read_dir(src).map_err(|source| ImportError::Io { path: src.to_path_buf(), source })?;
+fn subject_folders(
+    src: &Path,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<(u32, PathBuf)>, ImportError> {
+    let rd = std::fs::read_dir(src).map_err(|source| ImportError::Io {
+        path: src.to_path_buf(),
+        source,
+    })?;
     let mut out = Vec::new();
     for e in rd {
-        let e = e.map_err(|source| ImportError::Io { path: src.to_path_buf(), source })?;
+        let e = e.map_err(|source| ImportError::Io {
+            path: src.to_path_buf(),
+            source,
+        })?;
         let name = e.file_name().to_string_lossy().to_string();
         if !e.path().is_dir() {
             continue;
@@ -392,7 +521,10 @@ fn subject_folders(src: &Path, warnings: &mut Vec<String>) -> Result<Vec<(u32, P
         if let Some(rest) = name.strip_prefix("subject_") {
             match rest.parse::<u32>() {
                 Ok(id) => out.push((id, e.path())),
-                Err(_) => warnings.push(format!("{}: not a subject_<number> folder, ignored", e.path().display())),
+                Err(_) => warnings.push(format!(
+                    "{}: not a subject_<number> folder, ignored",
+                    e.path().display()
+                )),
             }
         }
     }
@@ -406,11 +538,19 @@ pub fn read_folder(src: &Path, log: &mut dyn FnMut(&str)) -> Result<Imported, Im
     let mat = MatGeometry::paper();
     let mut warnings = Vec::new();
     if !src.is_dir() {
-        return Err(ImportError::Folder { path: src.to_path_buf(), msg: "is not a folder".into() });
+        return Err(ImportError::Folder {
+            path: src.to_path_buf(),
+            msg: "is not a folder".into(),
+        });
     }
     let subjects = subject_folders(src, &mut warnings)?;
     if subjects.is_empty() {
-        return Err(ImportError::Folder { path: src.to_path_buf(), msg: "holds no subject_<S> folders (expected <folder>/subject_<S>/p_files/trainval_*.p)".into() });
+        return Err(ImportError::Folder {
+            path: src.to_path_buf(),
+            msg:
+                "holds no subject_<S> folders (expected <folder>/subject_<S>/p_files/trainval_*.p)"
+                    .into(),
+        });
     }
     let mut participants = Vec::new();
     let mut infos = Vec::new();
@@ -427,12 +567,19 @@ pub fn read_folder(src: &Path, log: &mut dyn FnMut(&str)) -> Result<Imported, Im
             Err(_) => Vec::new(),
         };
         if names.is_empty() {
-            warnings.push(format!("{}: no p_files/trainval_*.p files, participant {id} skipped", dir.display()));
+            warnings.push(format!(
+                "{}: no p_files/trainval_*.p files, participant {id} skipped",
+                dir.display()
+            ));
             continue;
         }
         // Main-set files first (by name), then the leg-in-air and leg-on-mat test sets.
         let rank = |n: &str| match parse_file_name(n) {
-            FileKind::Images(Some(s)) if !s.is_empty() && s.iter().all(|g| g.subset != Subset::Main) => s[0].subset as u8,
+            FileKind::Images(Some(s))
+                if !s.is_empty() && s.iter().all(|g| g.subset != Subset::Main) =>
+            {
+                s[0].subset as u8
+            }
             _ => 0,
         };
         names.sort_by(|a, b| (rank(a), a).cmp(&(rank(b), b)));
@@ -440,40 +587,98 @@ pub fn read_folder(src: &Path, log: &mut dyn FnMut(&str)) -> Result<Imported, Im
         let mut first = 0usize;
         for name in names {
             let path = pdir.join(&name);
-            let rel = path.strip_prefix(src).unwrap_or(&path).to_string_lossy().to_string();
-            let bytes = std::fs::read(&path).map_err(|source| ImportError::Io { path: path.clone(), source })?;
+            let rel = path
+                .strip_prefix(src)
+                .unwrap_or(&path)
+                .to_string_lossy()
+                .to_string();
+            let bytes = std::fs::read(&path).map_err(|source| ImportError::Io {
+                path: path.clone(),
+                source,
+            })?;
             let sha256 = sha256_hex(&bytes);
             let nbytes = bytes.len() as u64;
             let kind = parse_file_name(&name);
             if kind == FileKind::HogFeatures {
                 log(&format!("{rel}: baseline HOG features, skipped"));
-                files.push(SourceFile { participant: id, path: rel, sha256, bytes: nbytes, frames: 0, first_frame: first, subset: "skipped (HOG features)".into(), layout: String::new() });
+                files.push(SourceFile {
+                    participant: id,
+                    path: rel,
+                    sha256,
+                    bytes: nbytes,
+                    frames: 0,
+                    first_frame: first,
+                    subset: "skipped (HOG features)".into(),
+                    layout: String::new(),
+                });
                 continue;
             }
-            let top = pickle::from_slice(&bytes).map_err(|source| ImportError::Pickle { path: path.clone(), source })?;
+            let top = pickle::from_slice(&bytes).map_err(|source| ImportError::Pickle {
+                path: path.clone(),
+                source,
+            })?;
             drop(bytes);
             let (ff, w) = convert_file(&path, &top, &kind, &mat)?;
             drop(top);
             warnings.extend(w);
             let subsets: std::collections::BTreeSet<u8> = ff.subset.iter().copied().collect();
-            let subset = subsets.iter().map(|&s| Subset::from_code(s).map_or("?", |s| s.name())).collect::<Vec<_>>().join("+");
-            log(&format!("{rel}: {} frames ({subset}; posture and motion from the {})", ff.n, if ff.layout == "file name" { "file name" } else { "bed angle" }));
-            files.push(SourceFile { participant: id, path: rel, sha256, bytes: nbytes, frames: ff.n, first_frame: first, subset, layout: ff.layout.clone() });
+            let subset = subsets
+                .iter()
+                .map(|&s| Subset::from_code(s).map_or("?", |s| s.name()))
+                .collect::<Vec<_>>()
+                .join("+");
+            log(&format!(
+                "{rel}: {} frames ({subset}; posture and motion from the {})",
+                ff.n,
+                if ff.layout == "file name" {
+                    "file name"
+                } else {
+                    "bed angle"
+                }
+            ));
+            files.push(SourceFile {
+                participant: id,
+                path: rel,
+                sha256,
+                bytes: nbytes,
+                frames: ff.n,
+                first_frame: first,
+                subset,
+                layout: ff.layout.clone(),
+            });
             first += ff.n;
             parts.push(ff);
         }
         if parts.is_empty() {
-            warnings.push(format!("{}: only baseline HOG files, participant {id} skipped", dir.display()));
+            warnings.push(format!(
+                "{}: only baseline HOG files, participant {id} skipped",
+                dir.display()
+            ));
             continue;
         }
         let n: usize = parts.iter().map(|p| p.n).sum();
-        let cat = |f: &dyn Fn(&FileFrames) -> &Vec<f32>| parts.iter().flat_map(|p| f(p).iter().copied()).collect::<Vec<f32>>();
-        let catu = |f: &dyn Fn(&FileFrames) -> &Vec<u8>| parts.iter().flat_map(|p| f(p).iter().copied()).collect::<Vec<u8>>();
-        let shape_err = |e: ndarray::ShapeError| ImportError::Folder { path: dir.clone(), msg: format!("internal shape error: {e}") };
+        let cat = |f: &dyn Fn(&FileFrames) -> &Vec<f32>| {
+            parts
+                .iter()
+                .flat_map(|p| f(p).iter().copied())
+                .collect::<Vec<f32>>()
+        };
+        let catu = |f: &dyn Fn(&FileFrames) -> &Vec<u8>| {
+            parts
+                .iter()
+                .flat_map(|p| f(p).iter().copied())
+                .collect::<Vec<u8>>()
+        };
+        let shape_err = |e: ndarray::ShapeError| ImportError::Folder {
+            path: dir.clone(),
+            msg: format!("internal shape error: {e}"),
+        };
         let pd = ParticipantData {
             id,
-            pressure: Array3::from_shape_vec((n, mat.rows, mat.cols), cat(&|p| &p.pressure)).map_err(shape_err)?,
-            markers: Array3::from_shape_vec((n, N_MARKERS, 3), cat(&|p| &p.markers_m)).map_err(shape_err)?,
+            pressure: Array3::from_shape_vec((n, mat.rows, mat.cols), cat(&|p| &p.pressure))
+                .map_err(shape_err)?,
+            markers: Array3::from_shape_vec((n, N_MARKERS, 3), cat(&|p| &p.markers_m))
+                .map_err(shape_err)?,
             bed_angle_deg: Array1::from(cat(&|p| &p.bed_angle_deg)),
             posture: Array1::from(catu(&|p| &p.posture)),
             motion: Array1::from(catu(&|p| &p.motion)),
@@ -493,25 +698,58 @@ pub fn read_folder(src: &Path, log: &mut dyn FnMut(&str)) -> Result<Imported, Im
                 mean
             }
         };
-        infos.push(ParticipantInfo { id, role, sex: "?".into(), height_m, weight_kg: WEIGHT_PLACEHOLDER_KG, frames: n, sha256: String::new() });
+        infos.push(ParticipantInfo {
+            id,
+            role,
+            sex: "?".into(),
+            height_m,
+            weight_kg: WEIGHT_PLACEHOLDER_KG,
+            frames: n,
+            sha256: String::new(),
+        });
         participants.push(pd);
     }
     if participants.is_empty() {
-        return Err(ImportError::Folder { path: src.to_path_buf(), msg: "no participant has trainval_*.p image files".into() });
+        return Err(ImportError::Folder {
+            path: src.to_path_buf(),
+            msg: "no participant has trainval_*.p image files".into(),
+        });
     }
     let manifest = build_manifest(src, infos, &files, &warnings);
-    Ok(Imported { manifest, participants, files, warnings })
+    Ok(Imported {
+        manifest,
+        participants,
+        files,
+        warnings,
+    })
 }
 
-fn build_manifest(src: &Path, participants: Vec<ParticipantInfo>, files: &[SourceFile], warnings: &[String]) -> Manifest {
+fn build_manifest(
+    src: &Path,
+    participants: Vec<ParticipantInfo>,
+    files: &[SourceFile],
+    warnings: &[String],
+) -> Manifest {
     use toml::Value as T;
     let mut params = toml::Table::new();
     let s = |x: &str| T::String(x.to_string());
-    params.insert("importer".into(), s(&format!("bedpose import-original {}", env!("CARGO_PKG_VERSION"))));
-    params.insert("layout".into(), s("<folder>/subject_<S>/p_files/trainval_*.p (original-method.md §1.2)"));
-    params.insert("height_m_source".into(), s("participant pseudoheights of original-method.md §5.5 (create_dataset.py), not measured heights"));
+    params.insert(
+        "importer".into(),
+        s(&format!(
+            "bedpose import-original {}",
+            env!("CARGO_PKG_VERSION")
+        )),
+    );
+    params.insert(
+        "layout".into(),
+        s("<folder>/subject_<S>/p_files/trainval_*.p (docs/original-code.md §1.2)"),
+    );
+    params.insert("height_m_source".into(), s("participant pseudoheights of docs/original-code.md §5.5 (create_dataset.py), not measured heights"));
     params.insert("weights_unknown".into(), T::Boolean(true));
-    params.insert("weight_kg_placeholder".into(), T::Float(WEIGHT_PLACEHOLDER_KG));
+    params.insert(
+        "weight_kg_placeholder".into(),
+        T::Float(WEIGHT_PLACEHOLDER_KG),
+    );
     params.insert("sex_unknown".into(), T::Boolean(true));
     params.insert(
         "frame_order".into(),
@@ -534,7 +772,10 @@ fn build_manifest(src: &Path, participants: Vec<ParticipantInfo>, files: &[Sourc
         })
         .collect();
     params.insert("files".into(), T::Array(rows));
-    params.insert("warnings".into(), T::Array(warnings.iter().map(|w| s(w)).collect()));
+    params.insert(
+        "warnings".into(),
+        T::Array(warnings.iter().map(|w| s(w)).collect()),
+    );
     Manifest {
         format_version: super::manifest::FORMAT_VERSION,
         generator: format!("bedpose import-original {}", env!("CARGO_PKG_VERSION")),
@@ -548,13 +789,29 @@ fn build_manifest(src: &Path, participants: Vec<ParticipantInfo>, files: &[Sourc
 }
 
 /// Read `src` completely, then write the dataset to `out` (atomically). Returns what was written.
-pub fn import(src: &Path, out: &Path, force: bool, log: &mut dyn FnMut(&str)) -> Result<Imported, ImportError> {
+pub fn import(
+    src: &Path,
+    out: &Path,
+    force: bool,
+    log: &mut dyn FnMut(&str),
+) -> Result<Imported, ImportError> {
     // Fail before reading hundreds of megabytes if the output cannot be written anyway.
     if out.join("manifest.toml").exists() && !force {
-        return Err(DataError::Exists { path: out.to_path_buf() }.into());
+        return Err(DataError::Exists {
+            path: out.to_path_buf(),
+        }
+        .into());
     }
-    if !out.join("manifest.toml").exists() && out.read_dir().map(|mut d| d.next().is_some()).unwrap_or(false) {
-        return Err(ImportError::Folder { path: out.to_path_buf(), msg: "exists, is not empty and is not a dataset: not overwritten".into() });
+    if !out.join("manifest.toml").exists()
+        && out
+            .read_dir()
+            .map(|mut d| d.next().is_some())
+            .unwrap_or(false)
+    {
+        return Err(ImportError::Folder {
+            path: out.to_path_buf(),
+            msg: "exists, is not empty and is not a dataset: not overwritten".into(),
+        });
     }
     let mut imp = read_folder(src, log)?;
     imp.manifest = Dataset::write(out, &imp.manifest, &imp.participants, force)?;
@@ -567,26 +824,59 @@ mod tests {
 
     #[test]
     fn file_names_of_the_paper() {
-        let FileKind::Images(Some(s)) = parse_file_name("trainval_200rlh1_115rlh2_75rlh3_150rll_sit175rlh_sit120rll.p") else { panic!() };
+        let FileKind::Images(Some(s)) =
+            parse_file_name("trainval_200rlh1_115rlh2_75rlh3_150rll_sit175rlh_sit120rll.p")
+        else {
+            panic!()
+        };
         let total: usize = s.iter().map(|g| g.right + g.left).sum();
         assert_eq!(total, 1670);
-        let supine: usize = s.iter().filter(|g| g.posture == Posture::Supine).map(|g| g.right + g.left).sum();
+        let supine: usize = s
+            .iter()
+            .filter(|g| g.posture == Posture::Supine)
+            .map(|g| g.right + g.left)
+            .sum();
         assert_eq!(supine, 1080);
         assert_eq!(s[4].movement, Movement::SeatedArm);
-        let FileKind::Images(Some(s)) = parse_file_name("trainval_200rlh1_115rlh2_75rlh3_175rllair.p") else { panic!() };
+        let FileKind::Images(Some(s)) =
+            parse_file_name("trainval_200rlh1_115rlh2_75rlh3_175rllair.p")
+        else {
+            panic!()
+        };
         assert_eq!(s.iter().map(|g| g.right + g.left).sum::<usize>(), 1130);
         assert!(s.iter().all(|g| g.subset == Subset::Main));
         assert_eq!(s[3].movement, Movement::LegAir);
-        let FileKind::Images(Some(s)) = parse_file_name("trainval_sit175rlh_sit120rll.p") else { panic!() };
+        let FileKind::Images(Some(s)) = parse_file_name("trainval_sit175rlh_sit120rll.p") else {
+            panic!()
+        };
         assert_eq!(s.iter().map(|g| g.right + g.left).sum::<usize>(), 590);
         assert!(s.iter().all(|g| g.posture == Posture::Seated));
-        let FileKind::Images(Some(s)) = parse_file_name("trainval_50rllsnow.p") else { panic!() };
-        assert_eq!((s[0].right, s[0].left, s[0].subset), (25, 25, Subset::LegMat));
-        let FileKind::Images(Some(s)) = parse_file_name("trainval_50rllair.p") else { panic!() };
-        assert_eq!((s[0].right, s[0].left, s[0].subset), (25, 25, Subset::LegAir));
-        assert_eq!(parse_file_name("trainval_200rlh1_115rlh2_75rlh3_150rll_HOGshift.p"), FileKind::HogFeatures);
-        assert_eq!(parse_file_name("trainval_head100.p"), FileKind::Images(None));
-        assert_eq!(parse_file_name("trainval_100head.p"), FileKind::Images(None));
+        let FileKind::Images(Some(s)) = parse_file_name("trainval_50rllsnow.p") else {
+            panic!()
+        };
+        assert_eq!(
+            (s[0].right, s[0].left, s[0].subset),
+            (25, 25, Subset::LegMat)
+        );
+        let FileKind::Images(Some(s)) = parse_file_name("trainval_50rllair.p") else {
+            panic!()
+        };
+        assert_eq!(
+            (s[0].right, s[0].left, s[0].subset),
+            (25, 25, Subset::LegAir)
+        );
+        assert_eq!(
+            parse_file_name("trainval_200rlh1_115rlh2_75rlh3_150rll_HOGshift.p"),
+            FileKind::HogFeatures
+        );
+        assert_eq!(
+            parse_file_name("trainval_head100.p"),
+            FileKind::Images(None)
+        );
+        assert_eq!(
+            parse_file_name("trainval_100head.p"),
+            FileKind::Images(None)
+        );
     }
 
     #[test]
@@ -594,21 +884,37 @@ mod tests {
         let t = motion_table();
         let ids: std::collections::BTreeSet<u8> = t.iter().map(|m| m.id).collect();
         assert_eq!(ids.len(), t.len());
-        assert!(t.iter().any(|m| m.id == motion_id(Movement::SeatedLeg, true) && m.name == "seated_knee_raise_l"));
+        assert!(t.iter().any(
+            |m| m.id == motion_id(Movement::SeatedLeg, true) && m.name == "seated_knee_raise_l"
+        ));
         assert!(t.iter().any(|m| m.id == MOTION_UNKNOWN));
     }
 
     fn frame_dict(n: usize, img_len: usize, value: f64) -> Value {
-        let img = Value::List((0..img_len).map(|j| {
-            let (r, c) = (j / PADDED_COLS, j % PADDED_COLS);
-            let inside = (PAD..PAD + 64).contains(&r) && (PAD..PAD + 27).contains(&c);
-            Value::Float(if inside { value } else { 0.0 })
-        }).collect());
+        let img = Value::List(
+            (0..img_len)
+                .map(|j| {
+                    let (r, c) = (j / PADDED_COLS, j % PADDED_COLS);
+                    let inside = (PAD..PAD + 64).contains(&r) && (PAD..PAD + 27).contains(&c);
+                    Value::Float(if inside { value } else { 0.0 })
+                })
+                .collect(),
+        );
         let mk = Value::List((0..30).map(|k| Value::Float(0.01 * k as f64)).collect());
         Value::Dict(vec![
             (Value::Bytes(b"images".to_vec()), Value::List(vec![img; n])),
-            (Value::Bytes(b"markers_xyz_m".to_vec()), Value::List(vec![mk; n])),
-            (Value::Bytes(b"bed_angle_deg".to_vec()), Value::List((0..n).map(|i| Value::Float(if i == 0 { 0.0 } else { 45.0 })).collect())),
+            (
+                Value::Bytes(b"markers_xyz_m".to_vec()),
+                Value::List(vec![mk; n]),
+            ),
+            (
+                Value::Bytes(b"bed_angle_deg".to_vec()),
+                Value::List(
+                    (0..n)
+                        .map(|i| Value::Float(if i == 0 { 0.0 } else { 45.0 }))
+                        .collect(),
+                ),
+            ),
         ])
     }
 
@@ -621,7 +927,13 @@ mod tests {
         assert!(w.is_empty(), "{w:?}");
         assert_eq!(ff.pressure.len(), 2 * 64 * 27);
         assert!(ff.pressure.iter().all(|&v| v == 7.0));
-        assert_eq!(ff.motion, vec![motion_id(Movement::ArmSweep, false), motion_id(Movement::ArmSweep, true)]);
+        assert_eq!(
+            ff.motion,
+            vec![
+                motion_id(Movement::ArmSweep, false),
+                motion_id(Movement::ArmSweep, true)
+            ]
+        );
         assert_eq!(ff.posture, vec![0, 0]);
         // Counts that do not add up: bed-angle fallback, with a warning.
         let (ff, w) = convert_file(p, &frame_dict(3, 3948, 7.0), &kind, &mat).unwrap();
@@ -635,17 +947,31 @@ mod tests {
         let mat = MatGeometry::paper();
         let p = Path::new("dir/trainval_1rlh1.p");
         let kind = parse_file_name("trainval_1rlh1.p");
-        let e = convert_file(p, &frame_dict(2, 3900, 7.0), &kind, &mat).unwrap_err().to_string();
-        assert!(e.contains("dir/trainval_1rlh1.p") && e.contains("frame 0") && e.contains("3900 values"), "{e}");
-        let e = convert_file(p, &frame_dict(2, 3948, 100.5), &kind, &mat).unwrap_err().to_string();
+        let e = convert_file(p, &frame_dict(2, 3900, 7.0), &kind, &mat)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("dir/trainval_1rlh1.p")
+                && e.contains("frame 0")
+                && e.contains("3900 values"),
+            "{e}"
+        );
+        let e = convert_file(p, &frame_dict(2, 3948, 100.5), &kind, &mat)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("100.5") && e.contains("outside [0, 100]"), "{e}");
         let mut d = frame_dict(2, 3948, 1.0);
         if let Value::Dict(items) = &mut d {
             items[2].0 = Value::Str("bed_angle".into());
         }
         let e = convert_file(p, &d, &kind, &mat).unwrap_err().to_string();
-        assert!(e.contains("missing key `bed_angle_deg`") && e.contains("`bed_angle`"), "{e}");
-        let e = convert_file(p, &Value::List(vec![]), &kind, &mat).unwrap_err().to_string();
+        assert!(
+            e.contains("missing key `bed_angle_deg`") && e.contains("`bed_angle`"),
+            "{e}"
+        );
+        let e = convert_file(p, &Value::List(vec![]), &kind, &mat)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("expected a dict"), "{e}");
     }
 }

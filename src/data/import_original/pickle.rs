@@ -1,5 +1,5 @@
 //! A safe reader for exactly the pickle subset that the paper's recorded dataset uses
-//! (original-method.md §1.2 "Serialisation"): Python 2 `cPickle` protocol 0, and protocols 1–4
+//! (docs/original-code.md §1.2 "Serialisation"): Python 2 `cPickle` protocol 0, and protocols 1–4
 //! for files a user re-saved. It rebuilds numpy arrays and scalars of bool/int/uint/float dtypes
 //! through a whitelist of numpy's reconstruction hooks and plain lists, tuples, dicts, strings,
 //! ints, floats, bools and None.
@@ -26,11 +26,23 @@ pub enum PickleError {
     #[error("byte {pos}: the data ends inside {what} (truncated file?)")]
     Truncated { pos: usize, what: String },
     #[error("byte {pos}: opcode {opcode} is refused: {why}")]
-    Refused { pos: usize, opcode: String, why: String },
+    Refused {
+        pos: usize,
+        opcode: String,
+        why: String,
+    },
     #[error("byte {pos}: global `{module}.{name}` is refused (only numpy's array/scalar/dtype reconstruction hooks and `_codecs.encode` are allowed)")]
-    Global { pos: usize, module: String, name: String },
+    Global {
+        pos: usize,
+        module: String,
+        name: String,
+    },
     #[error("byte {pos}: opcode {opcode}: {msg}")]
-    Malformed { pos: usize, opcode: String, msg: String },
+    Malformed {
+        pos: usize,
+        opcode: String,
+        msg: String,
+    },
 }
 
 /// Kind of a numpy dtype that this reader rebuilds.
@@ -64,9 +76,16 @@ impl DType {
             Some('i') => Kind::Int,
             Some('u') => Kind::UInt,
             Some('b') => Kind::Bool,
-            _ => return Err(format!("dtype `{descr}` is not supported (only bool, int, uint and float)")),
+            _ => {
+                return Err(format!(
+                    "dtype `{descr}` is not supported (only bool, int, uint and float)"
+                ))
+            }
         };
-        let size: usize = chars.as_str().parse().map_err(|_| format!("dtype `{descr}` has no item size"))?;
+        let size: usize = chars
+            .as_str()
+            .parse()
+            .map_err(|_| format!("dtype `{descr}` has no item size"))?;
         let ok = match kind {
             Kind::Float => matches!(size, 4 | 8),
             Kind::Int | Kind::UInt => matches!(size, 1 | 2 | 4 | 8),
@@ -75,7 +94,11 @@ impl DType {
         if !ok {
             return Err(format!("dtype `{descr}` is not supported (floats of 4 or 8 bytes, ints of 1–8 bytes, bool)"));
         }
-        Ok(Self { kind, size, big_endian })
+        Ok(Self {
+            kind,
+            size,
+            big_endian,
+        })
     }
 
     pub fn name(&self) -> String {
@@ -85,7 +108,11 @@ impl DType {
             Kind::UInt => 'u',
             Kind::Float => 'f',
         };
-        format!("{}{k}{}", if self.big_endian { '>' } else { '<' }, self.size)
+        format!(
+            "{}{k}{}",
+            if self.big_endian { '>' } else { '<' },
+            self.size
+        )
     }
 
     fn word(&self, b: &[u8]) -> u64 {
@@ -220,7 +247,10 @@ impl Value {
     /// The value under string key `key` of a dict (`str` or Python 2 `str` keys).
     pub fn get(&self, key: &str) -> Option<&Value> {
         match self {
-            Self::Dict(items) => items.iter().find(|(k, _)| k.as_str().as_deref() == Some(key)).map(|(_, v)| v),
+            Self::Dict(items) => items
+                .iter()
+                .find(|(k, _)| k.as_str().as_deref() == Some(key))
+                .map(|(_, v)| v),
             _ => None,
         }
     }
@@ -228,7 +258,13 @@ impl Value {
 
 /// Read one pickle from `data`; the whole input must be that one pickle.
 pub fn from_slice(data: &[u8]) -> Result<Value, PickleError> {
-    let mut m = Machine { data, pos: 0, stack: Vec::new(), metastack: Vec::new(), memo: Memo::default() };
+    let mut m = Machine {
+        data,
+        pos: 0,
+        stack: Vec::new(),
+        metastack: Vec::new(),
+        memo: Memo::default(),
+    };
     let top = m.run()?;
     // The memo holds a second copy of every scalar: free it before building the result.
     m.memo = Memo::default();
@@ -236,13 +272,20 @@ pub fn from_slice(data: &[u8]) -> Result<Value, PickleError> {
         return Err(PickleError::Malformed {
             pos: m.pos,
             opcode: "STOP".into(),
-            msg: format!("{} bytes follow the end of the pickle (more than one pickle in the file?)", data.len() - m.pos),
+            msg: format!(
+                "{} bytes follow the end of the pickle (more than one pickle in the file?)",
+                data.len() - m.pos
+            ),
         });
     }
     // Each output node needs at least one input byte unless it is shared through the memo;
     // the budget stops a pickle that multiplies shared references from exhausting memory.
     let mut budget = 2 * data.len() + 1024;
-    to_value(&top, 0, &mut budget).map_err(|msg| PickleError::Malformed { pos: data.len(), opcode: "STOP".into(), msg })
+    to_value(&top, 0, &mut budget).map_err(|msg| PickleError::Malformed {
+        pos: data.len(),
+        opcode: "STOP".into(),
+        msg,
+    })
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -258,7 +301,9 @@ enum Global {
 impl Global {
     fn lookup(module: &str, name: &str) -> Option<Self> {
         match (module, name) {
-            ("numpy.core.multiarray" | "numpy._core.multiarray", "_reconstruct") => Some(Self::Reconstruct),
+            ("numpy.core.multiarray" | "numpy._core.multiarray", "_reconstruct") => {
+                Some(Self::Reconstruct)
+            }
             ("numpy.core.multiarray" | "numpy._core.multiarray", "scalar") => Some(Self::Scalar),
             ("numpy", "ndarray") => Some(Self::NdArrayType),
             ("numpy", "dtype") => Some(Self::DTypeType),
@@ -337,7 +382,9 @@ impl Obj {
             (Self::Str(a), Self::Str(b)) => a == b,
             (Self::Bytes(a), Self::Bytes(b)) => a == b,
             (Self::None, Self::None) => true,
-            (Self::Tuple(a), Self::Tuple(b)) => a.len() == b.len() && a.iter().zip(b.iter()).all(|(x, y)| x.key_eq(y)),
+            (Self::Tuple(a), Self::Tuple(b)) => {
+                a.len() == b.len() && a.iter().zip(b.iter()).all(|(x, y)| x.key_eq(y))
+            }
             (a, b) => match (a.num(), b.num()) {
                 (Some(x), Some(y)) => x == y,
                 _ => false,
@@ -480,10 +527,17 @@ fn opname(op: u8) -> String {
 
 impl<'a> Machine<'a> {
     fn truncated(&self, at: usize, op: u8) -> PickleError {
-        PickleError::Truncated { pos: at, what: format!("the argument of opcode {}", opname(op)) }
+        PickleError::Truncated {
+            pos: at,
+            what: format!("the argument of opcode {}", opname(op)),
+        }
     }
     fn bad(&self, at: usize, op: u8, msg: impl Into<String>) -> PickleError {
-        PickleError::Malformed { pos: at, opcode: opname(op), msg: msg.into() }
+        PickleError::Malformed {
+            pos: at,
+            opcode: opname(op),
+            msg: msg.into(),
+        }
     }
 
     fn take(&mut self, n: usize, at: usize, op: u8) -> Result<&'a [u8], PickleError> {
@@ -531,25 +585,37 @@ impl<'a> Machine<'a> {
     }
 
     fn pop(&mut self, at: usize, op: u8) -> Result<Obj, PickleError> {
-        self.stack.pop().ok_or_else(|| self.bad(at, op, "the stack is empty"))
+        self.stack
+            .pop()
+            .ok_or_else(|| self.bad(at, op, "the stack is empty"))
     }
     fn top(&self, at: usize, op: u8) -> Result<&Obj, PickleError> {
-        self.stack.last().ok_or_else(|| self.bad(at, op, "the stack is empty"))
+        self.stack
+            .last()
+            .ok_or_else(|| self.bad(at, op, "the stack is empty"))
     }
     fn pop_mark(&mut self, at: usize, op: u8) -> Result<Vec<Obj>, PickleError> {
-        let outer = self.metastack.pop().ok_or_else(|| self.bad(at, op, "no MARK to pop to"))?;
+        let outer = self
+            .metastack
+            .pop()
+            .ok_or_else(|| self.bad(at, op, "no MARK to pop to"))?;
         Ok(std::mem::replace(&mut self.stack, outer))
     }
     fn text_arg(&mut self, at: usize, op: u8) -> Result<String, PickleError> {
         let line = self.line(at, op)?;
-        std::str::from_utf8(line).map(str::to_string).map_err(|_| self.bad(at, op, "argument is not ASCII text"))
+        std::str::from_utf8(line)
+            .map(str::to_string)
+            .map_err(|_| self.bad(at, op, "argument is not ASCII text"))
     }
 
     fn run(&mut self) -> Result<Obj, PickleError> {
         loop {
             let at = self.pos;
             let Some(&op) = self.data.get(self.pos) else {
-                return Err(PickleError::Truncated { pos: at, what: "the pickle: no STOP opcode".into() });
+                return Err(PickleError::Truncated {
+                    pos: at,
+                    what: "the pickle: no STOP opcode".into(),
+                });
             };
             self.pos += 1;
             match op {
@@ -559,7 +625,9 @@ impl<'a> Machine<'a> {
                         return Err(PickleError::Refused {
                             pos: at,
                             opcode: "PROTO".into(),
-                            why: format!("protocol {v} is not supported (0–4; re-save with protocol=2)"),
+                            why: format!(
+                                "protocol {v} is not supported (0–4; re-save with protocol=2)"
+                            ),
                         });
                     }
                 }
@@ -570,7 +638,15 @@ impl<'a> Machine<'a> {
                 b'.' => {
                     let top = self.pop(at, op)?;
                     if !self.stack.is_empty() || !self.metastack.is_empty() {
-                        return Err(self.bad(at, op, format!("{} objects and {} MARKs left on the stack", self.stack.len(), self.metastack.len())));
+                        return Err(self.bad(
+                            at,
+                            op,
+                            format!(
+                                "{} objects and {} MARKs left on the stack",
+                                self.stack.len(),
+                                self.metastack.len()
+                            ),
+                        ));
                     }
                     return Ok(top);
                 }
@@ -598,14 +674,32 @@ impl<'a> Machine<'a> {
                     let v = match line {
                         b"00" => Obj::Bool(false),
                         b"01" => Obj::Bool(true),
-                        _ => Obj::Int(parse_int(line).ok_or_else(|| self.bad(at, op, format!("`{}` is not a 64-bit integer", String::from_utf8_lossy(line))))?),
+                        _ => Obj::Int(parse_int(line).ok_or_else(|| {
+                            self.bad(
+                                at,
+                                op,
+                                format!(
+                                    "`{}` is not a 64-bit integer",
+                                    String::from_utf8_lossy(line)
+                                ),
+                            )
+                        })?),
                     };
                     self.stack.push(v);
                 }
                 b'L' => {
                     let line = self.line(at, op)?;
                     let digits = line.strip_suffix(b"L").unwrap_or(line);
-                    let v = parse_int(digits).ok_or_else(|| self.bad(at, op, format!("`{}` is not a 64-bit integer", String::from_utf8_lossy(line))))?;
+                    let v = parse_int(digits).ok_or_else(|| {
+                        self.bad(
+                            at,
+                            op,
+                            format!(
+                                "`{}` is not a 64-bit integer",
+                                String::from_utf8_lossy(line)
+                            ),
+                        )
+                    })?;
                     self.stack.push(Obj::Int(v));
                 }
                 b'J' => {
@@ -621,13 +715,23 @@ impl<'a> Machine<'a> {
                     self.stack.push(Obj::Int(v as i64));
                 }
                 0x8a | 0x8b => {
-                    let n = if op == 0x8a { self.u8_arg(at, op)? as i64 } else { self.i32_arg(at, op)? as i64 };
+                    let n = if op == 0x8a {
+                        self.u8_arg(at, op)? as i64
+                    } else {
+                        self.i32_arg(at, op)? as i64
+                    };
                     if n < 0 {
                         return Err(self.bad(at, op, "negative byte count"));
                     }
                     let n = self.len_arg(n as u64, at, op)?;
                     let b = self.take(n, at, op)?;
-                    let v = long_from_le(b).ok_or_else(|| self.bad(at, op, format!("a {n}-byte integer does not fit in 64 bits")))?;
+                    let v = long_from_le(b).ok_or_else(|| {
+                        self.bad(
+                            at,
+                            op,
+                            format!("a {n}-byte integer does not fit in 64 bits"),
+                        )
+                    })?;
                     self.stack.push(Obj::Int(v));
                 }
                 b'F' => {
@@ -635,12 +739,20 @@ impl<'a> Machine<'a> {
                     let v = std::str::from_utf8(line)
                         .ok()
                         .and_then(|s| s.trim().parse::<f64>().ok())
-                        .ok_or_else(|| self.bad(at, op, format!("`{}` is not a float", String::from_utf8_lossy(line))))?;
+                        .ok_or_else(|| {
+                            self.bad(
+                                at,
+                                op,
+                                format!("`{}` is not a float", String::from_utf8_lossy(line)),
+                            )
+                        })?;
                     self.stack.push(Obj::Float(v));
                 }
                 b'G' => {
                     let b = self.take(8, at, op)?;
-                    self.stack.push(Obj::Float(f64::from_be_bytes(b.try_into().expect("8 bytes"))));
+                    self.stack.push(Obj::Float(f64::from_be_bytes(
+                        b.try_into().expect("8 bytes"),
+                    )));
                 }
                 b'S' => {
                     let line = self.line(at, op)?;
@@ -681,7 +793,8 @@ impl<'a> Machine<'a> {
                     };
                     let n = self.len_arg(n, at, op)?;
                     let b = self.take(n, at, op)?;
-                    let s = std::str::from_utf8(b).map_err(|_| self.bad(at, op, "not valid UTF-8"))?;
+                    let s =
+                        std::str::from_utf8(b).map_err(|_| self.bad(at, op, "not valid UTF-8"))?;
                     self.stack.push(Obj::Str(s.into()));
                 }
                 b')' => self.stack.push(Obj::Tuple(Rc::from(Vec::new()))),
@@ -697,12 +810,16 @@ impl<'a> Machine<'a> {
                     let items = self.stack.split_off(self.stack.len() - n);
                     self.stack.push(Obj::Tuple(items.into()));
                 }
-                b']' => self.stack.push(Obj::List(Rc::new(RefCell::new(Vec::new())))),
+                b']' => self
+                    .stack
+                    .push(Obj::List(Rc::new(RefCell::new(Vec::new())))),
                 b'l' => {
                     let items = self.pop_mark(at, op)?;
                     self.stack.push(Obj::List(Rc::new(RefCell::new(items))));
                 }
-                b'}' => self.stack.push(Obj::Dict(Rc::new(RefCell::new(Vec::new())))),
+                b'}' => self
+                    .stack
+                    .push(Obj::Dict(Rc::new(RefCell::new(Vec::new())))),
                 b'd' => {
                     let items = self.pop_mark(at, op)?;
                     if items.len() % 2 != 0 {
@@ -719,14 +836,32 @@ impl<'a> Machine<'a> {
                     let v = self.pop(at, op)?;
                     match self.top(at, op)? {
                         Obj::List(l) => l.borrow_mut().push(v),
-                        other => return Err(self.bad(at, op, format!("APPEND to a {} is not allowed (only lists)", other.type_name()))),
+                        other => {
+                            return Err(self.bad(
+                                at,
+                                op,
+                                format!(
+                                    "APPEND to a {} is not allowed (only lists)",
+                                    other.type_name()
+                                ),
+                            ))
+                        }
                     }
                 }
                 b'e' => {
                     let items = self.pop_mark(at, op)?;
                     match self.top(at, op)? {
                         Obj::List(l) => l.borrow_mut().extend(items),
-                        other => return Err(self.bad(at, op, format!("APPENDS to a {} is not allowed (only lists)", other.type_name()))),
+                        other => {
+                            return Err(self.bad(
+                                at,
+                                op,
+                                format!(
+                                    "APPENDS to a {} is not allowed (only lists)",
+                                    other.type_name()
+                                ),
+                            ))
+                        }
                     }
                 }
                 b's' => {
@@ -737,7 +872,16 @@ impl<'a> Machine<'a> {
                             let d = d.clone();
                             dict_set(&d, k, v).map_err(|m| self.bad(at, op, m))?
                         }
-                        other => return Err(self.bad(at, op, format!("SETITEM on a {} is not allowed (only dicts)", other.type_name()))),
+                        other => {
+                            return Err(self.bad(
+                                at,
+                                op,
+                                format!(
+                                    "SETITEM on a {} is not allowed (only dicts)",
+                                    other.type_name()
+                                ),
+                            ))
+                        }
                     }
                 }
                 b'u' => {
@@ -747,7 +891,16 @@ impl<'a> Machine<'a> {
                     }
                     let d = match self.top(at, op)? {
                         Obj::Dict(d) => d.clone(),
-                        other => return Err(self.bad(at, op, format!("SETITEMS on a {} is not allowed (only dicts)", other.type_name()))),
+                        other => {
+                            return Err(self.bad(
+                                at,
+                                op,
+                                format!(
+                                    "SETITEMS on a {} is not allowed (only dicts)",
+                                    other.type_name()
+                                ),
+                            ))
+                        }
                     };
                     let mut it = items.into_iter();
                     while let (Some(k), Some(v)) = (it.next(), it.next()) {
@@ -756,12 +909,18 @@ impl<'a> Machine<'a> {
                 }
                 b'p' => {
                     let line = self.line(at, op)?;
-                    let id = parse_int(line).filter(|i| *i >= 0).ok_or_else(|| self.bad(at, op, "memo id must be a non-negative integer"))?;
+                    let id = parse_int(line).filter(|i| *i >= 0).ok_or_else(|| {
+                        self.bad(at, op, "memo id must be a non-negative integer")
+                    })?;
                     let t = self.top(at, op)?.clone();
                     self.memo.put(id as u64, t);
                 }
                 b'q' | b'r' => {
-                    let id = if op == b'q' { self.u8_arg(at, op)? as u64 } else { self.u32_arg(at, op)? as u64 };
+                    let id = if op == b'q' {
+                        self.u8_arg(at, op)? as u64
+                    } else {
+                        self.u32_arg(at, op)? as u64
+                    };
                     let t = self.top(at, op)?.clone();
                     self.memo.put(id, t);
                 }
@@ -774,18 +933,26 @@ impl<'a> Machine<'a> {
                     let id = match op {
                         b'g' => {
                             let line = self.line(at, op)?;
-                            parse_int(line).filter(|i| *i >= 0).ok_or_else(|| self.bad(at, op, "memo id must be a non-negative integer"))? as u64
+                            parse_int(line).filter(|i| *i >= 0).ok_or_else(|| {
+                                self.bad(at, op, "memo id must be a non-negative integer")
+                            })? as u64
                         }
                         b'h' => self.u8_arg(at, op)? as u64,
                         _ => self.u32_arg(at, op)? as u64,
                     };
-                    let v = self.memo.get(id).ok_or_else(|| self.bad(at, op, format!("memo id {id} was never stored")))?;
+                    let v = self.memo.get(id).ok_or_else(|| {
+                        self.bad(at, op, format!("memo id {id} was never stored"))
+                    })?;
                     self.stack.push(v);
                 }
                 b'c' => {
                     let module = self.text_arg(at, op)?;
                     let name = self.text_arg(at, op)?;
-                    let g = Global::lookup(&module, &name).ok_or(PickleError::Global { pos: at, module, name })?;
+                    let g = Global::lookup(&module, &name).ok_or(PickleError::Global {
+                        pos: at,
+                        module,
+                        name,
+                    })?;
                     self.stack.push(Obj::Global(g));
                 }
                 0x93 => {
@@ -794,8 +961,11 @@ impl<'a> Machine<'a> {
                     let (Obj::Str(module), Obj::Str(name)) = (module, name) else {
                         return Err(self.bad(at, op, "module and name must be strings"));
                     };
-                    let g = Global::lookup(&module, &name)
-                        .ok_or_else(|| PickleError::Global { pos: at, module: module.to_string(), name: name.to_string() })?;
+                    let g = Global::lookup(&module, &name).ok_or_else(|| PickleError::Global {
+                        pos: at,
+                        module: module.to_string(),
+                        name: name.to_string(),
+                    })?;
                     self.stack.push(Obj::Global(g));
                 }
                 b'R' => {
@@ -810,7 +980,11 @@ impl<'a> Machine<'a> {
                     self.build(&obj, state, at)?;
                 }
                 b'P' | b'Q' => {
-                    return Err(PickleError::Refused { pos: at, opcode: opname(op), why: "persistent ids are not supported".into() })
+                    return Err(PickleError::Refused {
+                        pos: at,
+                        opcode: opname(op),
+                        why: "persistent ids are not supported".into(),
+                    })
                 }
                 b'i' | b'o' | 0x81 | 0x92 => {
                     return Err(PickleError::Refused {
@@ -820,15 +994,33 @@ impl<'a> Machine<'a> {
                     })
                 }
                 0x82..=0x84 => {
-                    return Err(PickleError::Refused { pos: at, opcode: opname(op), why: "extension registry codes are not supported".into() })
+                    return Err(PickleError::Refused {
+                        pos: at,
+                        opcode: opname(op),
+                        why: "extension registry codes are not supported".into(),
+                    })
                 }
-                0x8f | 0x90 | 0x91 => {
-                    return Err(PickleError::Refused { pos: at, opcode: opname(op), why: "sets are not part of the supported subset".into() })
+                0x8f..=0x91 => {
+                    return Err(PickleError::Refused {
+                        pos: at,
+                        opcode: opname(op),
+                        why: "sets are not part of the supported subset".into(),
+                    })
                 }
                 0x96..=0x98 => {
-                    return Err(PickleError::Refused { pos: at, opcode: opname(op), why: "protocol-5 buffers are not supported".into() })
+                    return Err(PickleError::Refused {
+                        pos: at,
+                        opcode: opname(op),
+                        why: "protocol-5 buffers are not supported".into(),
+                    })
                 }
-                _ => return Err(PickleError::Refused { pos: at, opcode: opname(op), why: "not a pickle opcode".into() }),
+                _ => {
+                    return Err(PickleError::Refused {
+                        pos: at,
+                        opcode: opname(op),
+                        why: "not a pickle opcode".into(),
+                    })
+                }
             }
         }
     }
@@ -837,20 +1029,42 @@ impl<'a> Machine<'a> {
         let op = b'R';
         let g = match func {
             Obj::Global(g) => g,
-            other => return Err(self.bad(at, op, format!("REDUCE of a {} is not allowed (only whitelisted numpy hooks)", other.type_name()))),
+            other => {
+                return Err(self.bad(
+                    at,
+                    op,
+                    format!(
+                        "REDUCE of a {} is not allowed (only whitelisted numpy hooks)",
+                        other.type_name()
+                    ),
+                ))
+            }
         };
         let Obj::Tuple(args) = args else {
-            return Err(self.bad(at, op, format!("arguments of {} must be a tuple, got {}", g.name(), args.type_name())));
+            return Err(self.bad(
+                at,
+                op,
+                format!(
+                    "arguments of {} must be a tuple, got {}",
+                    g.name(),
+                    args.type_name()
+                ),
+            ));
         };
-        let wrong = |m: &Self, what: &str| m.bad(at, op, format!("{}: arguments must be {what}", g.name()));
+        let wrong =
+            |m: &Self, what: &str| m.bad(at, op, format!("{}: arguments must be {what}", g.name()));
         match g {
             Global::Reconstruct => match &args[..] {
-                [Obj::Global(Global::NdArrayType), Obj::Tuple(_), Obj::Bytes(_) | Obj::Str(_)] => Ok(Obj::Array(Rc::new(RefCell::new(None)))),
+                [Obj::Global(Global::NdArrayType), Obj::Tuple(_), Obj::Bytes(_) | Obj::Str(_)] => {
+                    Ok(Obj::Array(Rc::new(RefCell::new(None))))
+                }
                 _ => Err(wrong(self, "(numpy.ndarray, shape, typecode)")),
             },
             Global::DTypeType => match &args[..] {
                 [descr, ..] if args.len() <= 3 => {
-                    let descr = descr.as_text().ok_or_else(|| wrong(self, "(type string, align, copy)"))?;
+                    let descr = descr
+                        .as_text()
+                        .ok_or_else(|| wrong(self, "(type string, align, copy)"))?;
                     let d = DType::parse(&descr).map_err(|m| self.bad(at, op, m))?;
                     Ok(Obj::DType(Rc::new(Cell::new(d))))
                 }
@@ -864,16 +1078,37 @@ impl<'a> Machine<'a> {
                         _ => return Err(wrong(self, "(dtype, bytes)")),
                     };
                     if raw.len() != d.size {
-                        return Err(self.bad(at, op, format!("numpy scalar of dtype {} has {} bytes, expected {}", d.name(), raw.len(), d.size)));
+                        return Err(self.bad(
+                            at,
+                            op,
+                            format!(
+                                "numpy scalar of dtype {} has {} bytes, expected {}",
+                                d.name(),
+                                raw.len(),
+                                d.size
+                            ),
+                        ));
                     }
-                    Ok(Obj::Scalar(NdScalar { dtype: d, value: d.decode(raw) }))
+                    Ok(Obj::Scalar(NdScalar {
+                        dtype: d,
+                        value: d.decode(raw),
+                    }))
                 }
                 _ => Err(wrong(self, "(dtype, bytes) of a bool/int/float dtype")),
             },
             Global::CodecsEncode => match &args[..] {
-                [Obj::Str(s), Obj::Str(enc)] if matches!(&**enc, "latin1" | "latin-1" | "iso-8859-1" | "iso8859-1") => {
-                    let b: Option<Vec<u8>> = s.chars().map(|c| u8::try_from(c as u32).ok()).collect();
-                    let b = b.ok_or_else(|| self.bad(at, op, "_codecs.encode: a character above U+00FF cannot be latin-1"))?;
+                [Obj::Str(s), Obj::Str(enc)]
+                    if matches!(&**enc, "latin1" | "latin-1" | "iso-8859-1" | "iso8859-1") =>
+                {
+                    let b: Option<Vec<u8>> =
+                        s.chars().map(|c| u8::try_from(c as u32).ok()).collect();
+                    let b = b.ok_or_else(|| {
+                        self.bad(
+                            at,
+                            op,
+                            "_codecs.encode: a character above U+00FF cannot be latin-1",
+                        )
+                    })?;
                     Ok(Obj::Bytes(b.into()))
                 }
                 _ => Err(wrong(self, "(str, 'latin1')")),
@@ -882,7 +1117,9 @@ impl<'a> Machine<'a> {
                 [] => Ok(Obj::Bytes(Rc::from(Vec::new()))),
                 _ => Err(wrong(self, "() (only the empty bytes object)")),
             },
-            Global::NdArrayType => Err(self.bad(at, op, "calling numpy.ndarray directly is not allowed")),
+            Global::NdArrayType => {
+                Err(self.bad(at, op, "calling numpy.ndarray directly is not allowed"))
+            }
         }
     }
 
@@ -900,10 +1137,20 @@ impl<'a> Machine<'a> {
                 match st[1].as_text().as_deref() {
                     Some("<" | "=" | "|") => dt.big_endian = false,
                     Some(">") => dt.big_endian = true,
-                    _ => return Err(self.bad(at, op, "numpy dtype byte order must be one of < > = |")),
+                    _ => {
+                        return Err(self.bad(
+                            at,
+                            op,
+                            "numpy dtype byte order must be one of < > = |",
+                        ))
+                    }
                 }
                 if !matches!((&st[2], &st[3], &st[4]), (Obj::None, Obj::None, Obj::None)) {
-                    return Err(self.bad(at, op, "structured or sub-array numpy dtypes are not supported"));
+                    return Err(self.bad(
+                        at,
+                        op,
+                        "structured or sub-array numpy dtypes are not supported",
+                    ));
                 }
                 d.set(dt);
                 Ok(())
@@ -918,23 +1165,50 @@ impl<'a> Machine<'a> {
                 let st: &[Obj] = match st.len() {
                     5 if st[0].as_int() == Some(1) => &st[1..],
                     4 => &st[..],
-                    _ => return Err(self.bad(at, op, "numpy array state must be (1, shape, dtype, fortran, data)")),
+                    _ => {
+                        return Err(self.bad(
+                            at,
+                            op,
+                            "numpy array state must be (1, shape, dtype, fortran, data)",
+                        ))
+                    }
                 };
                 let (Obj::Tuple(shape), Obj::DType(dt)) = (&st[0], &st[1]) else {
-                    return Err(self.bad(at, op, "numpy array state must be (1, shape, dtype, fortran, data)"));
+                    return Err(self.bad(
+                        at,
+                        op,
+                        "numpy array state must be (1, shape, dtype, fortran, data)",
+                    ));
                 };
                 let dt = dt.get();
-                let fortran = st[2].as_int().ok_or_else(|| self.bad(at, op, "numpy array fortran flag must be a bool"))? != 0;
+                let fortran = st[2]
+                    .as_int()
+                    .ok_or_else(|| self.bad(at, op, "numpy array fortran flag must be a bool"))?
+                    != 0;
                 let raw: &[u8] = match &st[3] {
                     Obj::Bytes(b) => b,
-                    Obj::List(_) => return Err(self.bad(at, op, "numpy object arrays are not supported")),
-                    other => return Err(self.bad(at, op, format!("numpy array data must be bytes, got {}", other.type_name()))),
+                    Obj::List(_) => {
+                        return Err(self.bad(at, op, "numpy object arrays are not supported"))
+                    }
+                    other => {
+                        return Err(self.bad(
+                            at,
+                            op,
+                            format!("numpy array data must be bytes, got {}", other.type_name()),
+                        ))
+                    }
                 };
                 let mut dims = Vec::with_capacity(shape.len());
                 for s in shape.iter() {
                     match s.as_int() {
                         Some(v) if v >= 0 => dims.push(v as usize),
-                        _ => return Err(self.bad(at, op, "numpy array shape must be non-negative integers")),
+                        _ => {
+                            return Err(self.bad(
+                                at,
+                                op,
+                                "numpy array shape must be non-negative integers",
+                            ))
+                        }
                     }
                 }
                 if dims.len() > 32 {
@@ -949,14 +1223,26 @@ impl<'a> Machine<'a> {
                         format!("numpy array of shape {:?} and dtype {} needs {} bytes, the data has {}", dims, dt.name(), nbytes.map_or("too many".into(), |b| b.to_string()), raw.len()),
                     ));
                 }
-                let mut data: Vec<ScalarValue> = raw.chunks_exact(dt.size).map(|c| dt.decode(c)).collect();
+                let mut data: Vec<ScalarValue> =
+                    raw.chunks_exact(dt.size).map(|c| dt.decode(c)).collect();
                 if fortran && dims.len() > 1 {
                     data = fortran_to_c(&data, &dims);
                 }
-                *a.borrow_mut() = Some(NdArray { dtype: dt, shape: dims, data });
+                *a.borrow_mut() = Some(NdArray {
+                    dtype: dt,
+                    shape: dims,
+                    data,
+                });
                 Ok(())
             }
-            other => Err(self.bad(at, op, format!("BUILD on a {} is not allowed (only numpy arrays and dtypes)", other.type_name()))),
+            other => Err(self.bad(
+                at,
+                op,
+                format!(
+                    "BUILD on a {} is not allowed (only numpy arrays and dtypes)",
+                    other.type_name()
+                ),
+            )),
         }
     }
 }
@@ -1060,7 +1346,10 @@ fn escape_decode(s: &[u8]) -> Result<Vec<u8>, String> {
                 out.push((v & 0xff) as u8);
             }
             b'x' => {
-                let h = s.get(i..i + 2).and_then(|h| std::str::from_utf8(h).ok()).and_then(|h| u8::from_str_radix(h, 16).ok());
+                let h = s
+                    .get(i..i + 2)
+                    .and_then(|h| std::str::from_utf8(h).ok())
+                    .and_then(|h| u8::from_str_radix(h, 16).ok());
                 match h {
                     Some(v) => {
                         out.push(v);
@@ -1099,11 +1388,18 @@ fn raw_unicode_escape_decode(s: &[u8]) -> Result<String, String> {
         out.pop();
         let n = if s[i] == b'u' { 4 } else { 8 };
         i += 1;
-        let hex = s.get(i..i + n).and_then(|h| std::str::from_utf8(h).ok()).and_then(|h| u32::from_str_radix(h, 16).ok());
+        let hex = s
+            .get(i..i + n)
+            .and_then(|h| std::str::from_utf8(h).ok())
+            .and_then(|h| u32::from_str_radix(h, 16).ok());
         let Some(cp) = hex else {
-            return Err(format!("truncated \\{} escape", if n == 4 { "uXXXX" } else { "UXXXXXXXX" }));
+            return Err(format!(
+                "truncated \\{} escape",
+                if n == 4 { "uXXXX" } else { "UXXXXXXXX" }
+            ));
         };
-        let ch = char::from_u32(cp).ok_or_else(|| format!("\\u escape {cp:#x} is not a Unicode scalar value"))?;
+        let ch = char::from_u32(cp)
+            .ok_or_else(|| format!("\\u escape {cp:#x} is not a Unicode scalar value"))?;
         out.push(ch);
         i += n;
     }
@@ -1124,7 +1420,12 @@ fn to_value(o: &Obj, depth: usize, budget: &mut usize) -> Result<Value, String> 
         return Err("the pickle expands to far more objects than it has bytes (shared references multiplied)".into());
     }
     *budget -= cost;
-    let conv = |items: &[Obj], budget: &mut usize| -> Result<Vec<Value>, String> { items.iter().map(|x| to_value(x, depth + 1, budget)).collect() };
+    let conv = |items: &[Obj], budget: &mut usize| -> Result<Vec<Value>, String> {
+        items
+            .iter()
+            .map(|x| to_value(x, depth + 1, budget))
+            .collect()
+    };
     Ok(match o {
         Obj::None => Value::None,
         Obj::Bool(b) => Value::Bool(*b),
@@ -1138,15 +1439,25 @@ fn to_value(o: &Obj, depth: usize, budget: &mut usize) -> Result<Value, String> 
             let d = d.borrow();
             let mut out = Vec::with_capacity(d.len());
             for (k, v) in d.iter() {
-                out.push((to_value(k, depth + 1, budget)?, to_value(v, depth + 1, budget)?));
+                out.push((
+                    to_value(k, depth + 1, budget)?,
+                    to_value(v, depth + 1, budget)?,
+                ));
             }
             Value::Dict(out)
         }
-        Obj::Global(g) => return Err(format!("the result holds the bare global {} (never called)", g.name())),
+        Obj::Global(g) => {
+            return Err(format!(
+                "the result holds the bare global {} (never called)",
+                g.name()
+            ))
+        }
         Obj::DType(d) => Value::DType(d.get()),
         Obj::Array(a) => match &*a.borrow() {
             Some(a) => Value::Array(Box::new(a.clone())),
-            None => return Err("a numpy array never received its state (REDUCE without BUILD)".into()),
+            None => {
+                return Err("a numpy array never received its state (REDUCE without BUILD)".into())
+            }
         },
         Obj::Scalar(s) => Value::Scalar(*s),
     })
@@ -1174,8 +1485,8 @@ mod tests {
     const CPICKLE_PY2: &[u8] = b"(dp1\nS'images'\np2\n(lp3\n(lp4\ncnumpy.core.multiarray\nscalar\np5\n(cnumpy\ndtype\np6\n(S'f8'\nI0\nI1\ntRp7\n(I3\nS'<'\nNNNI-1\nI-1\nI0\ntbS'\\x00\\x00\\x00\\x00\\x00\\x00\\x00\\x00'\ntRp8\nag5\n(g7\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\xf8?'\ntRp9\nag8\naa(lp10\ng5\n(g7\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\x00@'\ntRp11\nag8\nag8\naasS'markers_xyz_m'\np12\n(lp13\ncnumpy.core.multiarray\n_reconstruct\np14\n(cnumpy\nndarray\np15\n(I0\ntS'b'\ntRp16\n(I1\n(I2\ntg7\nI00\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\xf8?\\x00\\x00\\x00\\x00\\x00\\x00\\x00\\xc0'\ntbag14\n(g15\n(I0\ntS'b'\ntRp17\n(I1\n(I2\ntg7\nI00\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\xd0?\\x00\\x00\\x00\\x00\\x00\\x00\\x08@'\ntbasS'joint_lengths_U_m'\np18\n(lp19\nI1\nasS'bed_angle_deg'\np20\n(lp21\ng5\n(g7\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\x00\\x00'\ntRp22\nag5\n(g7\nS'\\x00\\x00\\x00\\x00\\x00\\x80F@'\ntRp23\nasS'x'\nF0.10000000000000001\ns.";
 
     /// The same dict through Python 2.7.18 `cPickle.dumps(d, 1)` and `cPickle.dumps(d, 2)`.
-const CPICKLE_PY2_P1: &[u8] = b"}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnumpy.core.multiarray\nscalar\nq\x05(cnumpy\ndtype\nq\x06(U\x02f8K\x00K\x01tRq\x07(K\x03U\x01<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tbU\x08\x00\x00\x00\x00\x00\x00\x00\x00tRq\x08h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x00\xf8?tRq\x09h\x08e]q\n(h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x00\x00@tRq\x0bh\x08h\x08eeU\x0dmarkers_xyz_mq\x0c]q\x0d(cnumpy.core.multiarray\n_reconstruct\nq\x0e(cnumpy\nndarray\nq\x0f(K\x00tU\x01btRq\x10(K\x01(K\x02th\x07I00\nU\x10\x00\x00\x00\x00\x00\x00\xf8?\x00\x00\x00\x00\x00\x00\x00\xc0tbh\x0e(h\x0f(K\x00tU\x01btRq\x11(K\x01(K\x02th\x07I00\nU\x10\x00\x00\x00\x00\x00\x00\xd0?\x00\x00\x00\x00\x00\x00\x08@tbeU\x11joint_lengths_U_mq\x12]q\x13K\x01aU\x0dbed_angle_degq\x14]q\x15(h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x00\x00\x00tRq\x16h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x80F@tRq\x17eU\x01xG?\xb9\x99\x99\x99\x99\x99\x9au.";
-const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnumpy.core.multiarray\nscalar\nq\x05cnumpy\ndtype\nq\x06U\x02f8K\x00K\x01\x87Rq\x07(K\x03U\x01<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tbU\x08\x00\x00\x00\x00\x00\x00\x00\x00\x86Rq\x08h\x05h\x07U\x08\x00\x00\x00\x00\x00\x00\xf8?\x86Rq\x09h\x08e]q\n(h\x05h\x07U\x08\x00\x00\x00\x00\x00\x00\x00@\x86Rq\x0bh\x08h\x08eeU\x0dmarkers_xyz_mq\x0c]q\x0d(cnumpy.core.multiarray\n_reconstruct\nq\x0ecnumpy\nndarray\nq\x0fK\x00\x85U\x01b\x87Rq\x10(K\x01K\x02\x85h\x07\x89U\x10\x00\x00\x00\x00\x00\x00\xf8?\x00\x00\x00\x00\x00\x00\x00\xc0tbh\x0eh\x0fK\x00\x85U\x01b\x87Rq\x11(K\x01K\x02\x85h\x07\x89U\x10\x00\x00\x00\x00\x00\x00\xd0?\x00\x00\x00\x00\x00\x00\x08@tbeU\x11joint_lengths_U_mq\x12]q\x13K\x01aU\x0dbed_angle_degq\x14]q\x15(h\x05h\x07U\x08\x00\x00\x00\x00\x00\x00\x00\x00\x86Rq\x16h\x05h\x07U\x08\x00\x00\x00\x00\x00\x80F@\x86Rq\x17eU\x01xG?\xb9\x99\x99\x99\x99\x99\x9au.";
+    const CPICKLE_PY2_P1: &[u8] = b"}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnumpy.core.multiarray\nscalar\nq\x05(cnumpy\ndtype\nq\x06(U\x02f8K\x00K\x01tRq\x07(K\x03U\x01<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tbU\x08\x00\x00\x00\x00\x00\x00\x00\x00tRq\x08h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x00\xf8?tRq\x09h\x08e]q\n(h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x00\x00@tRq\x0bh\x08h\x08eeU\x0dmarkers_xyz_mq\x0c]q\x0d(cnumpy.core.multiarray\n_reconstruct\nq\x0e(cnumpy\nndarray\nq\x0f(K\x00tU\x01btRq\x10(K\x01(K\x02th\x07I00\nU\x10\x00\x00\x00\x00\x00\x00\xf8?\x00\x00\x00\x00\x00\x00\x00\xc0tbh\x0e(h\x0f(K\x00tU\x01btRq\x11(K\x01(K\x02th\x07I00\nU\x10\x00\x00\x00\x00\x00\x00\xd0?\x00\x00\x00\x00\x00\x00\x08@tbeU\x11joint_lengths_U_mq\x12]q\x13K\x01aU\x0dbed_angle_degq\x14]q\x15(h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x00\x00\x00tRq\x16h\x05(h\x07U\x08\x00\x00\x00\x00\x00\x80F@tRq\x17eU\x01xG?\xb9\x99\x99\x99\x99\x99\x9au.";
+    const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnumpy.core.multiarray\nscalar\nq\x05cnumpy\ndtype\nq\x06U\x02f8K\x00K\x01\x87Rq\x07(K\x03U\x01<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tbU\x08\x00\x00\x00\x00\x00\x00\x00\x00\x86Rq\x08h\x05h\x07U\x08\x00\x00\x00\x00\x00\x00\xf8?\x86Rq\x09h\x08e]q\n(h\x05h\x07U\x08\x00\x00\x00\x00\x00\x00\x00@\x86Rq\x0bh\x08h\x08eeU\x0dmarkers_xyz_mq\x0c]q\x0d(cnumpy.core.multiarray\n_reconstruct\nq\x0ecnumpy\nndarray\nq\x0fK\x00\x85U\x01b\x87Rq\x10(K\x01K\x02\x85h\x07\x89U\x10\x00\x00\x00\x00\x00\x00\xf8?\x00\x00\x00\x00\x00\x00\x00\xc0tbh\x0eh\x0fK\x00\x85U\x01b\x87Rq\x11(K\x01K\x02\x85h\x07\x89U\x10\x00\x00\x00\x00\x00\x00\xd0?\x00\x00\x00\x00\x00\x00\x08@tbeU\x11joint_lengths_U_mq\x12]q\x13K\x01aU\x0dbed_angle_degq\x14]q\x15(h\x05h\x07U\x08\x00\x00\x00\x00\x00\x00\x00\x00\x86Rq\x16h\x05h\x07U\x08\x00\x00\x00\x00\x00\x80F@\x86Rq\x17eU\x01xG?\xb9\x99\x99\x99\x99\x99\x9au.";
 
     #[test]
     fn real_python2_cpickle_output() {
@@ -1187,27 +1498,42 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
     fn check_cpickle_dict(bytes: &[u8]) -> Result<(), String> {
         let v = load(bytes).map_err(|e| e.to_string())?;
         let nums = |v: &Value| -> Vec<f64> {
-            let Value::List(items) = v else { panic!("not a list: {v:?}") };
+            let Value::List(items) = v else {
+                panic!("not a list: {v:?}")
+            };
             items.iter().map(|x| x.as_f64().unwrap()).collect()
         };
-        let Value::List(images) = v.get("images").unwrap() else { panic!() };
+        let Value::List(images) = v.get("images").unwrap() else {
+            panic!()
+        };
         assert_eq!(nums(&images[0]), vec![0.0, 1.5, 0.0]);
         assert_eq!(nums(&images[1]), vec![2.0, 0.0, 0.0]);
-        let Value::List(markers) = v.get("markers_xyz_m").unwrap() else { panic!() };
-        let arrays: Vec<Vec<f64>> = markers.iter().map(|m| match m {
-            Value::Array(a) => {
-                assert_eq!(a.shape, vec![2]);
-                a.to_f64()
-            }
-            other => panic!("{other:?}"),
-        }).collect();
+        let Value::List(markers) = v.get("markers_xyz_m").unwrap() else {
+            panic!()
+        };
+        let arrays: Vec<Vec<f64>> = markers
+            .iter()
+            .map(|m| match m {
+                Value::Array(a) => {
+                    assert_eq!(a.shape, vec![2]);
+                    a.to_f64()
+                }
+                other => panic!("{other:?}"),
+            })
+            .collect();
         assert_eq!(arrays, vec![vec![1.5, -2.0], vec![0.25, 3.0]]);
         assert_eq!(nums(v.get("bed_angle_deg").unwrap()), vec![0.0, 45.0]);
-        assert_eq!(v.get("joint_lengths_U_m"), Some(&Value::List(vec![Value::Int(1)])));
+        assert_eq!(
+            v.get("joint_lengths_U_m"),
+            Some(&Value::List(vec![Value::Int(1)]))
+        );
         assert_eq!(v.get("x"), Some(&Value::Float(0.1)));
         // Cut anywhere, it is refused as truncated (or malformed), never accepted.
         for cut in (1..bytes.len()).step_by(7) {
-            assert!(load(&bytes[..cut]).is_err(), "accepted a pickle cut at byte {cut}");
+            assert!(
+                load(&bytes[..cut]).is_err(),
+                "accepted a pickle cut at byte {cut}"
+            );
         }
         Ok(())
     }
@@ -1221,18 +1547,46 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
         assert_eq!(load(b"I00\n.").unwrap(), Value::Bool(false));
         assert_eq!(load(b"L12345678901L\n.").unwrap(), Value::Int(12345678901));
         assert_eq!(load(b"F0.1\n.").unwrap(), Value::Float(0.1));
-        assert_eq!(load(b"S'a\\'b\\x00\\n'\np0\n.").unwrap(), Value::Bytes(b"a'b\0\n".to_vec()));
-        assert_eq!(load(b"S\"it's\"\n.").unwrap(), Value::Bytes(b"it's".to_vec()));
-        assert_eq!(load(b"S'\\101\\7'\n.").unwrap(), Value::Bytes(b"A\x07".to_vec()));
-        assert_eq!(load(b"Vcaf\xe9 \\u20ac\n.").unwrap(), Value::Str("café €".into()));
-        assert_eq!(load(b"V\\\\u0041\n.").unwrap(), Value::Str("\\\\u0041".into()));
-        assert_eq!(load(b"(lp0\nI1\naI2\na.").unwrap(), Value::List(vec![Value::Int(1), Value::Int(2)]));
-        assert_eq!(load(b"(I1\nS'x'\ntp0\n.").unwrap(), Value::Tuple(vec![Value::Int(1), Value::Bytes(b"x".to_vec())]));
+        assert_eq!(
+            load(b"S'a\\'b\\x00\\n'\np0\n.").unwrap(),
+            Value::Bytes(b"a'b\0\n".to_vec())
+        );
+        assert_eq!(
+            load(b"S\"it's\"\n.").unwrap(),
+            Value::Bytes(b"it's".to_vec())
+        );
+        assert_eq!(
+            load(b"S'\\101\\7'\n.").unwrap(),
+            Value::Bytes(b"A\x07".to_vec())
+        );
+        assert_eq!(
+            load(b"Vcaf\xe9 \\u20ac\n.").unwrap(),
+            Value::Str("café €".into())
+        );
+        assert_eq!(
+            load(b"V\\\\u0041\n.").unwrap(),
+            Value::Str("\\\\u0041".into())
+        );
+        assert_eq!(
+            load(b"(lp0\nI1\naI2\na.").unwrap(),
+            Value::List(vec![Value::Int(1), Value::Int(2)])
+        );
+        assert_eq!(
+            load(b"(I1\nS'x'\ntp0\n.").unwrap(),
+            Value::Tuple(vec![Value::Int(1), Value::Bytes(b"x".to_vec())])
+        );
         assert_eq!(load(b"(t.").unwrap(), Value::Tuple(vec![]));
         let d = load(b"(dp0\nS'k'\np1\nF2.5\nsS'k'\np2\nF3.5\ns.").unwrap();
-        assert_eq!(d, Value::Dict(vec![(Value::Bytes(b"k".to_vec()), Value::Float(3.5))]), "a repeated key replaces");
+        assert_eq!(
+            d,
+            Value::Dict(vec![(Value::Bytes(b"k".to_vec()), Value::Float(3.5))]),
+            "a repeated key replaces"
+        );
         assert_eq!(d.get("k"), Some(&Value::Float(3.5)));
-        assert_eq!(load(b"(I1\nI2\nd.").unwrap(), Value::Dict(vec![(Value::Int(1), Value::Int(2))]));
+        assert_eq!(
+            load(b"(I1\nI2\nd.").unwrap(),
+            Value::Dict(vec![(Value::Int(1), Value::Int(2))])
+        );
     }
 
     #[test]
@@ -1248,15 +1602,27 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
     fn stack_ops_pop_dup_popmark() {
         assert_eq!(load(b"I1\nI2\n0.").unwrap(), Value::Int(1));
         assert_eq!(load(b"I1\n(I2\nI3\n1.").unwrap(), Value::Int(1));
-        assert_eq!(load(b"I3\n2\x86.").unwrap(), Value::Tuple(vec![Value::Int(3), Value::Int(3)]));
+        assert_eq!(
+            load(b"I3\n2\x86.").unwrap(),
+            Value::Tuple(vec![Value::Int(3), Value::Int(3)])
+        );
         assert!(err(b"I1\nI2\n.").contains("left on the stack"));
     }
 
     #[test]
     fn numpy_array_protocol0() {
-        let Value::Array(a) = load(P0_ARRAY).unwrap() else { panic!("not an array") };
+        let Value::Array(a) = load(P0_ARRAY).unwrap() else {
+            panic!("not an array")
+        };
         assert_eq!(a.shape, vec![2]);
-        assert_eq!(a.dtype, DType { kind: Kind::Float, size: 8, big_endian: false });
+        assert_eq!(
+            a.dtype,
+            DType {
+                kind: Kind::Float,
+                size: 8,
+                big_endian: false
+            }
+        );
         assert_eq!(a.to_f64(), vec![1.5, -2.0]);
     }
 
@@ -1264,19 +1630,27 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
     fn numpy_array_float32_int_fortran_bigendian() {
         // 2×2 int16, big-endian, Fortran order: memory [1, 3, 2, 4] is [[1, 2], [3, 4]].
         let p = b"cnumpy.core.multiarray\n_reconstruct\n(cnumpy\nndarray\n(I0\ntS'b'\ntR(I1\n(I2\nI2\ntcnumpy\ndtype\n(S'i2'\nI0\nI1\ntR(I3\nS'>'\nNNNI-1\nI-1\nI0\ntbI01\nS'\\x00\\x01\\x00\\x03\\x00\\x02\\x00\\x04'\ntb.";
-        let Value::Array(a) = load(p).unwrap() else { panic!() };
+        let Value::Array(a) = load(p).unwrap() else {
+            panic!()
+        };
         assert_eq!(a.shape, vec![2, 2]);
         assert_eq!(a.to_f64(), vec![1.0, 2.0, 3.0, 4.0]);
         // float32 [0.25] and uint8 [200] through the 4-tuple (version-less) state.
         let p = b"cnumpy.core.multiarray\n_reconstruct\n(cnumpy\nndarray\n(I0\ntS'b'\ntR((I1\ntcnumpy\ndtype\n(S'f4'\nI0\nI1\ntR(I3\nS'<'\nNNNI-1\nI-1\nI0\ntbI00\nS'\\x00\\x00\\x80>'\ntb.";
-        let Value::Array(a) = load(p).unwrap() else { panic!() };
+        let Value::Array(a) = load(p).unwrap() else {
+            panic!()
+        };
         assert_eq!(a.to_f64(), vec![0.25]);
         let p = b"cnumpy.core.multiarray\n_reconstruct\n(cnumpy\nndarray\n(I0\ntS'b'\ntR(I1\n(I1\ntcnumpy\ndtype\n(S'u1'\nI0\nI1\ntR(I3\nS'|'\nNNNI-1\nI-1\nI0\ntbI00\nS'\\xc8'\ntb.";
-        let Value::Array(a) = load(p).unwrap() else { panic!() };
+        let Value::Array(a) = load(p).unwrap() else {
+            panic!()
+        };
         assert_eq!(a.data, vec![ScalarValue::UInt(200)]);
         // int8 -3
         let p = b"cnumpy.core.multiarray\n_reconstruct\n(cnumpy\nndarray\n(I0\ntS'b'\ntR(I1\n(I1\ntcnumpy\ndtype\n(S'i1'\nI0\nI1\ntR(I3\nS'|'\nNNNI-1\nI-1\nI0\ntbI00\nS'\\xfd'\ntb.";
-        let Value::Array(a) = load(p).unwrap() else { panic!() };
+        let Value::Array(a) = load(p).unwrap() else {
+            panic!()
+        };
         assert_eq!(a.data, vec![ScalarValue::Int(-3)]);
     }
 
@@ -1288,7 +1662,17 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
         let Value::List(items) = &v else { panic!() };
         let xs: Vec<f64> = items.iter().map(|x| x.as_f64().unwrap()).collect();
         assert_eq!(xs, vec![1.0, 100.0]);
-        assert!(matches!(items[0], Value::Scalar(NdScalar { dtype: DType { kind: Kind::Float, size: 8, .. }, .. })));
+        assert!(matches!(
+            items[0],
+            Value::Scalar(NdScalar {
+                dtype: DType {
+                    kind: Kind::Float,
+                    size: 8,
+                    ..
+                },
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -1296,7 +1680,10 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
         // numpy ≥ 2 names `numpy._core`, and Python 3 writes bytes via `_codecs.encode(str, 'latin1')`.
         let p = b"cnumpy._core.multiarray\nscalar\np0\n(cnumpy\ndtype\np1\n(Vf8\np2\nI00\nI01\ntp3\nRp4\n(I3\nV<\np5\nNNNI-1\nI-1\nI0\ntp6\nbc_codecs\nencode\np7\n(V\\u0000\\u0000\\u0000\\u0000\\u0000\\u0000\x04@\np8\nVlatin1\np9\ntp10\nRp11\ntp12\nRp13\n.";
         assert_eq!(load(p).unwrap().as_f64(), Some(2.5));
-        assert_eq!(load(b"c__builtin__\nbytes\n)R.").unwrap(), Value::Bytes(vec![]));
+        assert_eq!(
+            load(b"c__builtin__\nbytes\n)R.").unwrap(),
+            Value::Bytes(vec![])
+        );
         assert!(err(b"c_codecs\nencode\n(Vx\nVutf-8\ntR.").contains("(str, 'latin1')"));
     }
 
@@ -1304,11 +1691,19 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
     fn protocol2_binary_opcodes() {
         // pickle.dumps({'a': [1, 300, 70000, -1, True, None, 1.5, b'xy', 'é', (1, 2, 3)], 2**40: ()}, protocol=2)
         // reconstructed opcode by opcode.
-        let mut p: Vec<u8> = vec![0x80, 2, b'}', b'q', 0, b'(', b'X', 1, 0, 0, 0, b'a', b'q', 1, b']', b'q', 2, b'('];
-        p.extend([b'K', 1, b'M', 0x2c, 0x01, b'J', 0x70, 0x11, 0x01, 0x00, b'J', 0xff, 0xff, 0xff, 0xff, 0x88, b'N']);
+        let mut p: Vec<u8> = vec![
+            0x80, 2, b'}', b'q', 0, b'(', b'X', 1, 0, 0, 0, b'a', b'q', 1, b']', b'q', 2, b'(',
+        ];
+        p.extend([
+            b'K', 1, b'M', 0x2c, 0x01, b'J', 0x70, 0x11, 0x01, 0x00, b'J', 0xff, 0xff, 0xff, 0xff,
+            0x88, b'N',
+        ]);
         p.push(b'G');
         p.extend(1.5f64.to_be_bytes());
-        p.extend([b'U', 2, b'x', b'y', b'X', 2, 0, 0, 0, 0xc3, 0xa9, b'K', 1, b'K', 2, b'K', 3, 0x87, b'q', 3, b'e']);
+        p.extend([
+            b'U', 2, b'x', b'y', b'X', 2, 0, 0, 0, 0xc3, 0xa9, b'K', 1, b'K', 2, b'K', 3, 0x87,
+            b'q', 3, b'e',
+        ]);
         p.extend([0x8a, 6, 0, 0, 0, 0, 0, 1, b')', b'u', b'.']);
         let v = load(&p).unwrap();
         let a = v.get("a").unwrap();
@@ -1321,15 +1716,31 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
         assert_eq!(items[6], Value::Float(1.5));
         assert_eq!(items[7], Value::Bytes(b"xy".to_vec()));
         assert_eq!(items[8], Value::Str("é".into()));
-        assert_eq!(items[9], Value::Tuple(vec![Value::Int(1), Value::Int(2), Value::Int(3)]));
+        assert_eq!(
+            items[9],
+            Value::Tuple(vec![Value::Int(1), Value::Int(2), Value::Int(3)])
+        );
         let Value::Dict(d) = &v else { panic!() };
         assert_eq!(d[1].0, Value::Int(1 << 40));
         // BINGET / LONG_BINGET / LONG_BINPUT, TUPLE1/2, NEWFALSE, BINSTRING, LONG4
-        let mut p: Vec<u8> = vec![0x80, 2, b'K', 7, b'r', 9, 0, 0, 0, 0x85, b'j', 9, 0, 0, 0, 0x89, 0x86];
-        p.extend([b'T', 1, 0, 0, 0, b'z', 0x8b, 1, 0, 0, 0, 0xfe, 0x86, 0x86, 0x86, b'.']);
+        let mut p: Vec<u8> = vec![
+            0x80, 2, b'K', 7, b'r', 9, 0, 0, 0, 0x85, b'j', 9, 0, 0, 0, 0x89, 0x86,
+        ];
+        p.extend([
+            b'T', 1, 0, 0, 0, b'z', 0x8b, 1, 0, 0, 0, 0xfe, 0x86, 0x86, 0x86, b'.',
+        ]);
         let v = load(&p).unwrap();
         let t = |x: Vec<Value>| Value::Tuple(x);
-        assert_eq!(v, t(vec![t(vec![Value::Int(7)]), t(vec![t(vec![Value::Int(7), Value::Bool(false)]), t(vec![Value::Bytes(b"z".to_vec()), Value::Int(-2)])])]));
+        assert_eq!(
+            v,
+            t(vec![
+                t(vec![Value::Int(7)]),
+                t(vec![
+                    t(vec![Value::Int(7), Value::Bool(false)]),
+                    t(vec![Value::Bytes(b"z".to_vec()), Value::Int(-2)])
+                ])
+            ])
+        );
     }
 
     #[test]
@@ -1337,9 +1748,14 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
         // ('abc', b'q', 'abc') with the str memoised (MEMOIZE) and fetched back (BINGET), in a FRAME.
         let mut p: Vec<u8> = vec![0x80, 4, 0x95];
         p.extend(12u64.to_le_bytes());
-        p.extend([0x8c, 3, b'a', b'b', b'c', 0x94, b'C', 1, b'q', b'h', 0, 0x87, b'.']);
+        p.extend([
+            0x8c, 3, b'a', b'b', b'c', 0x94, b'C', 1, b'q', b'h', 0, 0x87, b'.',
+        ]);
         let abc = Value::Str("abc".into());
-        assert_eq!(load(&p).unwrap(), Value::Tuple(vec![abc.clone(), Value::Bytes(b"q".to_vec()), abc]));
+        assert_eq!(
+            load(&p).unwrap(),
+            Value::Tuple(vec![abc.clone(), Value::Bytes(b"q".to_vec()), abc])
+        );
         // STACK_GLOBAL of a whitelisted name.
         let mut p: Vec<u8> = vec![0x80, 4, 0x8c, 8];
         p.extend(b"builtins");
@@ -1354,16 +1770,25 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
         let e = err(b"cos\nsystem\n(S'echo hi'\ntR.");
         assert!(e.contains("`os.system`") && e.contains("byte 0"), "{e}");
         // Python 2's generic object reconstructor (what protocols 0-1 use for plain classes).
-        assert!(err(b"ccopy_reg\n_reconstructor\n(c__main__\nX\nc__builtin__\nobject\nNtR.").contains("`copy_reg._reconstructor`"));
+        assert!(
+            err(b"ccopy_reg\n_reconstructor\n(c__main__\nX\nc__builtin__\nobject\nNtR.")
+                .contains("`copy_reg._reconstructor`")
+        );
         assert!(err(b"ccopyreg\n_reconstructor\n.").contains("`copyreg._reconstructor`"));
         let e = err(b"c__builtin__\neval\n(S'1'\ntR.");
         assert!(e.contains("__builtin__.eval"), "{e}");
         let mut p = vec![0x80, 4];
-        p.extend([0x8c, 2, b'o', b's', 0x8c, 6, b's', b'y', b's', b't', b'e', b'm', 0x93, b'.']);
+        p.extend([
+            0x8c, 2, b'o', b's', 0x8c, 6, b's', b'y', b's', b't', b'e', b'm', 0x93, b'.',
+        ]);
         assert!(err(&p).contains("`os.system`"));
         assert!(err(b"(S'x'\nios\nsystem\n.").contains("INST"));
         assert!(err(b"(cnumpy\nndarray\no.").contains("OBJ"));
-        assert!(err(&[0x80, 2, b'c', b'n', b'u', b'm', b'p', b'y', b'\n', b'n', b'd', b'a', b'r', b'r', b'a', b'y', b'\n', b')', 0x81, b'.']).contains("NEWOBJ"));
+        assert!(err(&[
+            0x80, 2, b'c', b'n', b'u', b'm', b'p', b'y', b'\n', b'n', b'd', b'a', b'r', b'r', b'a',
+            b'y', b'\n', b')', 0x81, b'.'
+        ])
+        .contains("NEWOBJ"));
         assert!(err(b"P1\n.").contains("PERSID"));
         assert!(err(&[0x80, 2, 0x82, 1, b'.']).contains("EXT1"));
         assert!(err(&[0x80, 5, b'N', b'.']).contains("protocol 5"));
@@ -1379,7 +1804,10 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
         // BUILD on a plain dict.
         assert!(err(b"(dp0\n(dp1\nb.").contains("BUILD on a dict"));
         // _reconstruct of a class that is not numpy.ndarray.
-        assert!(err(b"cnumpy.core.multiarray\n_reconstruct\n(cnumpy\ndtype\n(I0\ntS'b'\ntR.").contains("numpy.ndarray"));
+        assert!(
+            err(b"cnumpy.core.multiarray\n_reconstruct\n(cnumpy\ndtype\n(I0\ntS'b'\ntR.")
+                .contains("numpy.ndarray")
+        );
         // calling numpy.ndarray directly.
         assert!(err(b"cnumpy\nndarray\n(I0\ntR.").contains("numpy.ndarray directly"));
         // object and structured dtypes.
@@ -1390,9 +1818,15 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
         let p = b"cnumpy.core.multiarray\n_reconstruct\n(cnumpy\nndarray\n(I0\ntS'b'\ntR(I1\n(I3\ntcnumpy\ndtype\n(S'f8'\nI0\nI1\ntR(I3\nS'<'\nNNNI-1\nI-1\nI0\ntbI00\nS'\\x00\\x00\\x00\\x00\\x00\\x00\\xf8?'\ntb.";
         assert!(err(p).contains("needs 24 bytes, the data has 8"));
         // an array that never gets its state.
-        assert!(err(b"cnumpy.core.multiarray\n_reconstruct\n(cnumpy\nndarray\n(I0\ntS'b'\ntR.").contains("never received its state"));
+        assert!(
+            err(b"cnumpy.core.multiarray\n_reconstruct\n(cnumpy\nndarray\n(I0\ntS'b'\ntR.")
+                .contains("never received its state")
+        );
         // a scalar of the wrong byte length.
-        assert!(err(b"cnumpy.core.multiarray\nscalar\n(cnumpy\ndtype\n(S'f8'\nI0\nI1\ntRS'ab'\ntR.").contains("has 2 bytes, expected 8"));
+        assert!(err(
+            b"cnumpy.core.multiarray\nscalar\n(cnumpy\ndtype\n(S'f8'\nI0\nI1\ntRS'ab'\ntR."
+        )
+        .contains("has 2 bytes, expected 8"));
         // APPEND to a tuple, SETITEM on a list, a list as a dict key.
         assert!(err(b"(tI1\na.").contains("APPEND to a tuple"));
         assert!(err(b"(lI1\nI2\ns.").contains("SETITEM on a list"));
@@ -1402,11 +1836,21 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
     #[test]
     fn truncated_and_malformed_input() {
         let cut = &P0_ARRAY[..P0_ARRAY.len() / 2];
-        assert!(matches!(load(cut), Err(PickleError::Truncated { .. })), "{:?}", load(cut));
+        assert!(
+            matches!(load(cut), Err(PickleError::Truncated { .. })),
+            "{:?}",
+            load(cut)
+        );
         assert!(matches!(load(b""), Err(PickleError::Truncated { .. })));
         assert!(matches!(load(b"I12"), Err(PickleError::Truncated { .. })));
-        assert!(matches!(load(&[b'T', 0xff, 0, 0, 0, b'a']), Err(PickleError::Truncated { .. })));
-        assert!(matches!(load(&[b'X', 0xff, 0xff, 0xff, 0x7f]), Err(PickleError::Truncated { .. })));
+        assert!(matches!(
+            load(&[b'T', 0xff, 0, 0, 0, b'a']),
+            Err(PickleError::Truncated { .. })
+        ));
+        assert!(matches!(
+            load(&[b'X', 0xff, 0xff, 0xff, 0x7f]),
+            Err(PickleError::Truncated { .. })
+        ));
         assert!(err(b"Sabc\n.").contains("quoted"));
         assert!(err(b"S'\\x4'\n.").contains("\\x escape"));
         assert!(err(b"Iabc\n.").contains("not a 64-bit integer"));
@@ -1436,7 +1880,10 @@ const CPICKLE_PY2_P2: &[u8] = b"\x80\x02}q\x01(U\x06imagesq\x02]q\x03(]q\x04(cnu
     fn long_ints() {
         assert_eq!(long_from_le(&[0xff]), Some(-1));
         assert_eq!(long_from_le(&[0x00, 0x01]), Some(256));
-        assert_eq!(long_from_le(&[0, 0, 0, 0, 0, 0, 0, 0x80, 0xff]), Some(i64::MIN));
+        assert_eq!(
+            long_from_le(&[0, 0, 0, 0, 0, 0, 0, 0x80, 0xff]),
+            Some(i64::MIN)
+        );
         assert_eq!(long_from_le(&[0, 0, 0, 0, 0, 0, 0, 0, 1]), None);
     }
 }

@@ -1,4 +1,4 @@
-//! The kinematic head's skeleton (original-method.md §5): decoding the 40 network outputs into
+//! The kinematic head's skeleton (docs/original-code.md §5): decoding the 40 network outputs into
 //! 20 clamped angles (§5.2), 17 link lengths and the root (§5.3), the forward kinematics of §5.4
 //! written with burn tensor ops (so the joint error backpropagates through it), and the
 //! ground-truth link lengths of §5.5.

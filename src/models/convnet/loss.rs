@@ -1,4 +1,4 @@
-//! Training losses (paper Eq. 1–2; original-method.md §4.2–4.3). All in metres, averaged over
+//! Training losses (paper Eq. 1–2; docs/original-code.md §4.2–4.3). All in metres, averaged over
 //! the batch.
 //!
 //! - Direct, paper: Σ_j ‖s_j − ŝ_j‖ per image (Eq. 1). Direct, code: the mean over the N×10

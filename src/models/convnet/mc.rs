@@ -1,4 +1,4 @@
-//! Test-time Monte Carlo dropout (original-method.md §4.5; paper §IV-D): V passes per image with
+//! Test-time Monte Carlo dropout (docs/original-code.md §4.5; paper §IV-D): V passes per image with
 //! dropout on, the mean as the estimate, the norm of the per-axis population std (ddof = 0) as the
 //! per-joint uncertainty. The layers before the first dropout (conv1 + ReLU) are deterministic:
 //! they run once per image, and the V passes start from that one result.
@@ -6,9 +6,11 @@
 //! Masks come from the stream `mc/<test index>` of the spec seed: an image's samples do not depend
 //! on how the images are chunked. Units: millimetres out.
 
+use super::batching::t4;
+use super::config::NetConfig;
+use super::head::apply_head;
 use super::kinematics::{EXTRA_JOINT_NAMES, N_LINKS};
 use super::net::{self, Weights};
-use super::train::{apply_head, t4, NetConfig};
 use crate::data::MARKER_NAMES;
 use crate::models::{McSamples, ModelError, Progress};
 use burn::tensor::Device;
@@ -66,7 +68,7 @@ pub fn mc_estimate(
                 return Err(ModelError::Interrupted);
             }
             let hi = h1.clone().narrow(0, i - start, 1).repeat_dim(0, passes);
-            let mut rng = crate::seed::rng(seed, &format!("mc/{i}"));
+            let mut rng = crate::core::seed::rng(seed, &format!("mc/{i}"));
             let drop = if cfg.dropout > 0.0 {
                 Some((cfg.dropout, &mut rng))
             } else {
@@ -159,8 +161,8 @@ pub fn mc_estimate(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::NoProgress;
     use crate::models::convnet::{DirectParams, KinematicParams};
-    use crate::models::NoProgress;
     use rand::SeedableRng;
 
     fn input(n: usize) -> Array4<f32> {

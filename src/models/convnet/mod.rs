@@ -1,31 +1,47 @@
-//! The paper's ConvNets (issue 6; paper §IV-B/C, original-method.md §4–§5): the Direct ConvNet
-//! (30 outputs plus the fixed per-joint offset, §4.2) and the Kinematic ConvNet (40 outputs
-//! through the forward kinematics of §5, with constant or regressed link lengths, §4.3), trained
-//! with Adam + L2 weight decay (§4.4), estimated with Monte Carlo dropout (§4.5).
+//! The paper's ConvNets (paper §IV-B/C, docs/original-code.md §4–§5): the Direct ConvNet (30
+//! outputs plus the fixed per-joint offset, §4.2) and the Kinematic ConvNet (40 outputs through
+//! the forward kinematics of §5, with constant or regressed link lengths, §4.3), trained with
+//! Adam + L2 weight decay (§4.4), estimated with Monte Carlo dropout (§4.5).
 //!
+//! - [`config`]: [`NetConfig`] (head, dropout, passes, channels), the backend's device.
 //! - [`net`]: the trunk of §4.1 as functional burn ops; weights as `.npz`.
+//! - [`head`]: the direct and kinematic heads on the trunk's outputs and the batch loss.
 //! - [`kinematics`]: angle decoding and clamps (§5.2), links (§5.3), FK (§5.4), link GT (§5.5).
 //! - [`loss`]: the paper's Eq. (2) (α, β) and the original code's 27-term mean (torso weight).
-//! - [`train`]: the training loop with augmentation (§3.2), checkpoints and resume.
+//! - [`batching`]: the prepared training set, augmented batches (§3.2), host → tensor.
+//! - [`optimiser`]: Adam with L2 weight decay in PyTorch 0.3's semantics (§4.4).
+//! - [`checkpoint`]: checkpoints for resume and the finished-training marker.
+//! - [`train`]: the training loop, the pretrain stage and a fold.
 //! - [`mc`]: MC-dropout estimation with the deterministic prefix computed once per image.
+//! - [`predict`]: one frame's estimate from a trained unit's folder (`bedpose predict`).
 //!
 //! Determinism: initialisation, shuffling, augmentation, dropout and MC masks are drawn on the
-//! host from `crate::seed` streams; flex gave bit-identical predictions for 1 and 2 threads and
-//! after an interrupted-and-resumed training (tests in [`train`]).
+//! host from `crate::core::seed` streams; flex gave bit-identical predictions for 1 and 2 threads
+//! and after an interrupted-and-resumed training (tests in [`train`]).
 //!
 //! Units: inputs as `features::preprocess::network_input`; network outputs and losses in metres;
 //! everything returned to the runner in millimetres.
 
-pub mod bench;
+pub mod batching;
+pub mod checkpoint;
+pub mod config;
+pub mod head;
 pub mod kinematics;
 pub mod loss;
 pub mod mc;
 pub mod net;
+pub mod optimiser;
+pub mod predict;
 pub mod train;
 
 use super::{FoldInput, FoldOutput, ModelContext, ModelError, ParamError, PoseModel, StageSpec};
-use crate::spec::TrainSpec;
+use crate::models::TrainSpec;
+pub use batching::{make_batch, t2, t3, t4, TrainSet};
+pub use config::{device_for, select_channels, Head, KinWeightsSer, NetConfig};
+pub use head::{apply_head, batch_loss, HeadOut};
 pub use kinematics::RightWrist;
+pub use optimiser::Adam;
+pub use predict::{predict_frame, FramePrediction, FrameQuery, PredictError, TrainedUnit};
 use serde::{Deserialize, Serialize};
 
 /// Input channels of the network (§3.1): the ablation can drop the Sobel and height channels.
@@ -229,6 +245,9 @@ impl KinematicParams {
 pub const PRETRAINED_FILE: &str = "pretrained.npz";
 /// File name of the trained weights in the unit's work folder.
 pub const WEIGHTS_FILE: &str = "weights.npz";
+/// File name of the constant-length net's link lengths (JSON, 17 numbers in metres) in the
+/// unit's work folder.
+pub const CONST_LENGTHS_FILE: &str = "const_lengths.json";
 
 pub struct DirectNet {
     pub params: DirectParams,
@@ -240,7 +259,7 @@ impl DirectNet {
 }
 impl PoseModel for DirectNet {
     fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
-        let cfg = train::NetConfig::direct(&self.params);
+        let cfg = NetConfig::direct(&self.params);
         train::run_fold(&cfg, fold, ctx)
     }
 }
@@ -281,11 +300,11 @@ impl PoseModel for KinematicNet {
         frames: &crate::data::Frames,
         ctx: &ModelContext,
     ) -> Result<serde_json::Map<String, serde_json::Value>, ModelError> {
-        let cfg = train::NetConfig::pretrain(&self.params);
+        let cfg = NetConfig::pretrain(&self.params);
         train::run_pretrain(&cfg, &self.params.pretrain, frames, ctx)
     }
     fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
-        let cfg = train::NetConfig::kinematic(&self.params);
+        let cfg = NetConfig::kinematic(&self.params);
         train::run_fold(&cfg, fold, ctx)
     }
 }

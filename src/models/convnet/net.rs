@@ -1,7 +1,7 @@
-//! The ConvNet trunk of original-method.md §4.1 ("#7"), written functionally on burn 0.22 tensor
-//! ops with the parameters held as plain tensors, so that initialisation, dropout masks and the
-//! optimiser are seeded from `crate::seed` streams (deterministic under parallel units) and the
-//! weights save as a plain `.npz` of named arrays.
+//! The ConvNet trunk of docs/original-code.md §4.1 ("#7"), written functionally on burn 0.22
+//! tensor ops with the parameters held as plain tensors, so that initialisation, dropout masks
+//! and the optimiser are seeded from `crate::core::seed` streams (deterministic under parallel
+//! units) and the weights save as a plain `.npz` of named arrays.
 //!
 //! Layers: Conv c→64 7×7/2 pad 3, ReLU, Dropout → MaxPool 3×3/2 → Conv 64→64 3×3, ReLU, Dropout →
 //! Conv 64→128 3×3, ReLU, Dropout → Conv 128→128 3×3, ReLU, Dropout → flatten (22,400) → Linear.
@@ -170,8 +170,7 @@ pub fn save_arrays_npz(path: &Path, arrays: &[(String, Vec<usize>, &[f32])]) -> 
         }
         w.finish().map_err(|e| format!("{}: {e}", path.display()))?;
     }
-    crate::runner::store::write_atomic(path, buf.get_ref())
-        .map_err(|e| format!("{}: {e}", path.display()))
+    crate::core::write_atomic(path, buf.get_ref()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// Read the named f32 arrays of an `.npz`: (shape, data) each.

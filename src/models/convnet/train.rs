@@ -1,580 +1,30 @@
-//! Training of the ConvNets (original-method.md §4.4; paper §IV-C): Adam with L2 weight decay
-//! added to the gradient (PyTorch-0.3 semantics), batches shuffled per epoch, the per-batch
-//! augmentation order of §3.2 (scale → flip → shift, crop, upsample, then noise for the direct
-//! model only), link-length labels (§5.5) scaled by the scale factor and swapped on a flip (§3.3–3.4).
+//! The training loop of the ConvNets (docs/original-code.md §4.4; paper §IV-C): Adam with L2
+//! weight decay ([`super::optimiser`]), batches shuffled per epoch, augmented per batch
+//! ([`super::batching`]), checkpointed and resumed ([`super::checkpoint`]); and the two things a
+//! model runs with it: the kinematic pretrain stage and a fold (train, save, MC-dropout estimate).
 //!
-//! Determinism: every random draw comes from a `crate::seed` stream named by what it is and where
-//! it is (`shuffle/e3`, `augment/e3/i17`, `dropout/e3/b2`), so a run resumed from a checkpoint
-//! draws exactly what an uninterrupted run would. Checkpoints (`checkpoint.npz` + `checkpoint.json`
-//! in `ctx.work_dir`) hold the weights, Adam's moments and step, the position (epoch, batch) and the
-//! loss curve so far.
+//! Determinism: every random draw comes from a `crate::core::seed` stream named by what it is and
+//! where it is (`shuffle/e3`, `augment/e3/i17`, `dropout/e3/b2`), so a run resumed from a
+//! checkpoint draws exactly what an uninterrupted run would. Checkpoints (`checkpoint.npz` +
+//! `checkpoint.json` in `ctx.work_dir`) hold the weights, Adam's moments and step, the position
+//! (epoch, batch) and the loss curve so far.
 //!
 //! Units: labels and losses in metres.
 
-use super::kinematics::{self, RightWrist, LINK_FLIP_PAIRS, N_KIN_OUT, N_LINKS, ROOT_OFFSET_M};
-use super::loss::{self, KinWeights};
-use super::net::{self, ParamRef, Params, Weights};
-use super::{
-    Channels, DirectParams, KinematicParams, Lengths, LossKind, PretrainParams, PRETRAINED_FILE,
-    WEIGHTS_FILE,
-};
+use super::batching::{make_batch, t2, t3, t4, TrainSet};
+use super::checkpoint::{load_ckpt, load_trained, save_ckpt, save_trained, CkptState};
+use super::config::{device_for, select_channels, Head, NetConfig};
+use super::head::{apply_head, batch_loss};
+use super::kinematics::{self, N_LINKS};
+use super::net::{self, Weights};
+use super::optimiser::{grads_of, Adam};
+use super::{Lengths, PretrainParams, CONST_LENGTHS_FILE, PRETRAINED_FILE, WEIGHTS_FILE};
 use crate::data::Frames;
-use crate::features::augment::augment_frame;
-use crate::features::preprocess::{network_input, padded_stack};
+use crate::features::preprocess::network_input;
 use crate::models::{FoldInput, FoldOutput, LossPoint, ModelContext, ModelError};
-use burn::tensor::{Device, Tensor, TensorData};
-use ndarray::{Array2, Array3, Array4, Axis};
 use rand::seq::SliceRandom;
-use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
-
-/// What head the net has and how it is trained.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub enum Head {
-    Direct {
-        loss: LossKind,
-    },
-    Kinematic {
-        lengths: Lengths,
-        weights: KinWeightsSer,
-        wrist: RightWrist,
-    },
-}
-
-/// `KinWeights` in a serialisable form.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct KinWeightsSer {
-    pub kind: LossKind,
-    pub alpha: f64,
-    pub beta: f64,
-    pub torso_weight: f64,
-}
-impl From<KinWeightsSer> for KinWeights {
-    fn from(w: KinWeightsSer) -> Self {
-        KinWeights {
-            kind: w.kind,
-            alpha: w.alpha,
-            beta: w.beta,
-            torso_weight: w.torso_weight,
-        }
-    }
-}
-
-/// Everything about the network that training and estimation need.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct NetConfig {
-    pub head: Head,
-    pub dropout: f64,
-    pub mc_passes: usize,
-    pub channels: Channels,
-    /// Per-pixel noise augmentation (direct model, §3.6), if `[augment] noise` is on.
-    pub noise_allowed: bool,
-    /// Use the pretrain stage's weights as the initialisation.
-    pub from_pretrain: bool,
-}
-
-impl NetConfig {
-    pub fn direct(p: &DirectParams) -> Self {
-        Self {
-            head: Head::Direct { loss: p.loss },
-            dropout: p.dropout,
-            mc_passes: p.mc_passes,
-            channels: p.channels,
-            noise_allowed: true,
-            from_pretrain: false,
-        }
-    }
-    pub fn kinematic(p: &KinematicParams) -> Self {
-        let weights = KinWeightsSer {
-            kind: p.loss,
-            alpha: p.alpha,
-            beta: p.beta(),
-            torso_weight: p.torso_weight,
-        };
-        Self {
-            head: Head::Kinematic {
-                lengths: p.lengths,
-                weights,
-                wrist: p.right_wrist,
-            },
-            dropout: p.dropout,
-            mc_passes: p.mc_passes,
-            channels: p.channels,
-            noise_allowed: false,
-            from_pretrain: p.pretrain.enabled,
-        }
-    }
-    /// The pre-training network: regressed lengths, the pretrain α and β.
-    pub fn pretrain(p: &KinematicParams) -> Self {
-        let weights = KinWeightsSer {
-            kind: p.loss,
-            alpha: p.pretrain.alpha,
-            beta: p.pretrain.beta,
-            torso_weight: p.torso_weight,
-        };
-        Self {
-            head: Head::Kinematic {
-                lengths: Lengths::Regressed,
-                weights,
-                wrist: p.right_wrist,
-            },
-            dropout: p.dropout,
-            mc_passes: p.mc_passes,
-            channels: p.channels,
-            noise_allowed: false,
-            from_pretrain: false,
-        }
-    }
-    pub fn n_out(&self) -> usize {
-        match self.head {
-            Head::Direct { .. } => 30,
-            Head::Kinematic { .. } => N_KIN_OUT,
-        }
-    }
-    pub fn in_ch(&self) -> usize {
-        self.channels.indices().len()
-    }
-    pub fn is_kinematic(&self) -> bool {
-        matches!(self.head, Head::Kinematic { .. })
-    }
-}
-
-/// The head's output: joints [B, 10, 3] m, the network's lengths [B, 17] m (kinematic), and the
-/// unlabelled joints [B, 8, 3] m (kinematic).
-pub struct HeadOut {
-    pub joints_m: Tensor<3>,
-    pub lengths_m: Option<Tensor<2>>,
-    pub extra_m: Option<Tensor<3>>,
-}
-
-/// Apply the head to the raw linear outputs. `const_lengths` [1, 17] is used by the FK of the
-/// constant-length variant.
-pub fn apply_head(
-    cfg: &NetConfig,
-    out: Tensor<2>,
-    const_lengths: Option<&[f32; N_LINKS]>,
-) -> HeadOut {
-    let b = out.dims()[0];
-    let dev = out.device();
-    match &cfg.head {
-        Head::Direct { .. } => {
-            let off: Vec<f32> = (0..30).map(|i| ROOT_OFFSET_M[i % 3] as f32).collect();
-            let off = Tensor::<2>::from_data(TensorData::new(off, [1, 30]), &dev);
-            HeadOut {
-                joints_m: (out + off).reshape([b, 10, 3]),
-                lengths_m: None,
-                extra_m: None,
-            }
-        }
-        Head::Kinematic { lengths, wrist, .. } => {
-            let d = kinematics::decode(out);
-            let fk_len = match (lengths, const_lengths) {
-                (Lengths::Constant, Some(c)) => {
-                    Tensor::<2>::from_data(TensorData::new(c.to_vec(), [1, N_LINKS]), &dev)
-                        .repeat_dim(0, b)
-                }
-                _ => d.lengths_m.clone(),
-            };
-            let fk = kinematics::forward_kinematics(d.angles_rad, fk_len, d.root_m, *wrist);
-            HeadOut {
-                joints_m: fk.joints_m,
-                lengths_m: Some(d.lengths_m),
-                extra_m: Some(fk.extra_m),
-            }
-        }
-    }
-}
-
-/// The loss of a batch.
-pub fn batch_loss(
-    cfg: &NetConfig,
-    h: HeadOut,
-    target_m: Tensor<3>,
-    lengths_gt_m: Option<Tensor<2>>,
-) -> Tensor<1> {
-    match (&cfg.head, h.lengths_m, lengths_gt_m) {
-        (Head::Direct { loss }, _, _) => loss::direct_loss(*loss, h.joints_m, target_m),
-        (Head::Kinematic { weights, .. }, Some(lp), Some(lg)) => {
-            loss::kinematic_loss((*weights).into(), h.joints_m, target_m, lp, lg)
-        }
-        (Head::Kinematic { weights, .. }, _, _) => {
-            let w = KinWeights {
-                beta: 0.0,
-                ..(*weights).into()
-            };
-            let b = target_m.dims()[0];
-            let z = Tensor::<2>::zeros([b, N_LINKS], &target_m.device());
-            loss::kinematic_loss(w, h.joints_m, target_m, z.clone(), z)
-        }
-    }
-}
-
-/// The device of a backend.
-pub fn device_for(b: crate::spec::Backend) -> Result<Device, ModelError> {
-    match b {
-        crate::spec::Backend::Flex => Ok(Device::flex()),
-        #[cfg(feature = "cuda")]
-        crate::spec::Backend::Cuda => Ok(Device::cuda(0)),
-        #[cfg(feature = "wgpu")]
-        crate::spec::Backend::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
-        #[allow(unreachable_patterns)]
-        other => Err(ModelError::Other(format!(
-            "backend {other:?} is not compiled in (build with `--features {}`)",
-            format!("{other:?}").to_lowercase()
-        ))),
-    }
-}
-
-/// Select channels of an (N, 3, H, W) stack.
-pub fn select_channels(x: &Array4<f32>, ch: Channels) -> Array4<f32> {
-    let idx = ch.indices();
-    if idx.len() == x.shape()[1] {
-        return x.clone();
-    }
-    x.select(Axis(1), &idx)
-}
-
-/// Training set prepared once: padded stacks, markers, ground-truth lengths.
-pub struct TrainSet {
-    pub padded: Vec<ndarray::Array3<f32>>,
-    pub markers_m: Array3<f32>,
-    pub lengths_m: Array2<f32>,
-    pub posture: Vec<u8>,
-    pub bed_angle_deg: Vec<f32>,
-}
-
-impl TrainSet {
-    pub fn new(f: &Frames, mat: &crate::data::MatGeometry) -> Self {
-        let n = f.len();
-        let padded: Vec<_> = (0..n)
-            .into_par_iter()
-            .map(|i| padded_stack(f.pressure.index_axis(Axis(0), i), f.bed_angle_deg[i], mat))
-            .collect();
-        let lengths_m = kinematics::link_lengths_gt(
-            &f.markers_m,
-            &f.height_m.to_vec(),
-            &f.bed_angle_deg.to_vec(),
-        );
-        Self {
-            padded,
-            markers_m: f.markers_m.clone(),
-            lengths_m,
-            posture: f.posture.to_vec(),
-            bed_angle_deg: f.bed_angle_deg.to_vec(),
-        }
-    }
-    pub fn len(&self) -> usize {
-        self.padded.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.padded.is_empty()
-    }
-    /// Mean ground-truth lengths (the constant-length variant's l*).
-    pub fn mean_lengths(&self) -> [f32; N_LINKS] {
-        let mut out = [0f32; N_LINKS];
-        if let Some(m) = self.lengths_m.mean_axis(Axis(0)) {
-            for k in 0..N_LINKS {
-                out[k] = m[k];
-            }
-        }
-        out
-    }
-}
-
-/// One augmented batch on the host: inputs (B, C, H, W), markers (B, 10, 3), lengths (B, 17).
-pub fn make_batch(
-    set: &TrainSet,
-    idx: &[usize],
-    epoch: usize,
-    first_pos: usize,
-    cfg: &NetConfig,
-    ctx: &ModelContext,
-) -> (Array4<f32>, Array3<f32>, Array2<f32>) {
-    let noise = cfg.noise_allowed && ctx.augment.noise;
-    let items: Vec<_> = idx
-        .par_iter()
-        .enumerate()
-        .map(|(k, &i)| {
-            let mut rng =
-                crate::seed::rng(ctx.seed, &format!("augment/e{epoch}/i{}", first_pos + k));
-            let a = augment_frame(
-                &set.padded[i],
-                set.markers_m.index_axis(Axis(0), i),
-                set.bed_angle_deg[i],
-                set.posture[i],
-                ctx.augment,
-                ctx.mat,
-                &mut rng,
-                noise,
-            );
-            let mut l = set.lengths_m.row(i).to_owned();
-            l.mapv_inplace(|v| v * a.scale as f32);
-            if a.flipped {
-                for &(p, q) in &LINK_FLIP_PAIRS {
-                    l.swap(p, q);
-                }
-            }
-            (a.stack, a.markers_m, l)
-        })
-        .collect();
-    let (h, w) = (items[0].0.shape()[1], items[0].0.shape()[2]);
-    let chans = cfg.channels.indices();
-    let b = idx.len();
-    let mut x = Array4::<f32>::zeros((b, chans.len(), h, w));
-    let mut y = Array3::<f32>::zeros((b, 10, 3));
-    let mut l = Array2::<f32>::zeros((b, N_LINKS));
-    for (k, (st, mk, ln)) in items.into_iter().enumerate() {
-        for (c, &ci) in chans.iter().enumerate() {
-            x.index_axis_mut(Axis(0), k)
-                .index_axis_mut(Axis(0), c)
-                .assign(&st.index_axis(Axis(0), ci));
-        }
-        y.index_axis_mut(Axis(0), k).assign(&mk);
-        l.row_mut(k).assign(&ln);
-    }
-    (x, y, l)
-}
-
-pub fn t4(a: &Array4<f32>, dev: &Device) -> Tensor<4> {
-    let s = a.shape();
-    Tensor::from_data(
-        TensorData::new(
-            a.iter().copied().collect::<Vec<f32>>(),
-            [s[0], s[1], s[2], s[3]],
-        ),
-        dev,
-    )
-}
-pub fn t3(a: &Array3<f32>, dev: &Device) -> Tensor<3> {
-    let s = a.shape();
-    Tensor::from_data(
-        TensorData::new(a.iter().copied().collect::<Vec<f32>>(), [s[0], s[1], s[2]]),
-        dev,
-    )
-}
-pub fn t2(a: &Array2<f32>, dev: &Device) -> Tensor<2> {
-    let s = a.shape();
-    Tensor::from_data(
-        TensorData::new(a.iter().copied().collect::<Vec<f32>>(), [s[0], s[1]]),
-        dev,
-    )
-}
-
-/// Adam with L2 weight decay added to the gradient (PyTorch 0.3 `Adam(weight_decay=…)`).
-pub struct Adam {
-    pub lr: f64,
-    pub wd: f64,
-    pub beta1: f64,
-    pub beta2: f64,
-    pub eps: f64,
-    pub t: u64,
-    /// First and second moments, host arrays in parameter order.
-    pub m: Vec<Vec<f32>>,
-    pub v: Vec<Vec<f32>>,
-}
-
-impl Adam {
-    pub fn new(lr: f64, wd: f64, sizes: &[usize]) -> Self {
-        Self {
-            lr,
-            wd,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            t: 0,
-            m: sizes.iter().map(|&n| vec![0.0; n]).collect(),
-            v: sizes.iter().map(|&n| vec![0.0; n]).collect(),
-        }
-    }
-    pub fn reset(&mut self) {
-        self.t = 0;
-        for x in self.m.iter_mut().chain(self.v.iter_mut()) {
-            x.iter_mut().for_each(|v| *v = 0.0);
-        }
-    }
-    /// One step on host arrays: `params[i] -= step`, with gradients `grads[i]`.
-    pub fn step(&mut self, params: &mut [Vec<f32>], grads: &[Vec<f32>]) {
-        self.t += 1;
-        let (b1, b2) = (self.beta1, self.beta2);
-        let bc1 = 1.0 - b1.powi(self.t as i32);
-        let bc2 = 1.0 - b2.powi(self.t as i32);
-        let step = (self.lr * bc2.sqrt() / bc1) as f32;
-        let (b1f, b2f, wd, eps) = (b1 as f32, b2 as f32, self.wd as f32, self.eps as f32);
-        params
-            .par_iter_mut()
-            .zip(grads.par_iter())
-            .zip(self.m.par_iter_mut().zip(self.v.par_iter_mut()))
-            .for_each(|((p, g), (m, v))| {
-                for i in 0..p.len() {
-                    let gi = g[i] + wd * p[i];
-                    m[i] = b1f * m[i] + (1.0 - b1f) * gi;
-                    v[i] = b2f * v[i] + (1.0 - b2f) * gi * gi;
-                    p[i] -= step * m[i] / (v[i].sqrt() + eps);
-                }
-            });
-    }
-}
-
-/// Gradients of the parameters as host arrays (zeros where none).
-fn grads_of(p: &Params, grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
-    p.list()
-        .iter()
-        .map(|r| {
-            let d = match r {
-                ParamRef::R1(t) => t.grad(grads).map(|g| g.to_data()),
-                ParamRef::R2(t) => t.grad(grads).map(|g| g.to_data()),
-                ParamRef::R4(t) => t.grad(grads).map(|g| g.to_data()),
-            };
-            let n = r.to_vec().len();
-            d.and_then(|d| d.try_into_vec_as::<f32>().ok())
-                .unwrap_or_else(|| vec![0.0; n])
-        })
-        .collect()
-}
-
-/// Resumable training state (checkpoint.json).
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct CkptState {
-    pub identity: String,
-    pub epoch: usize,
-    pub batch: usize,
-    pub adam_t: u64,
-    pub loss_curve: Vec<LossPoint>,
-    pub epoch_loss_sum: f64,
-    pub epoch_images: usize,
-    pub epoch_seconds: f64,
-}
-
-const CKPT_JSON: &str = "checkpoint.json";
-const CKPT_NPZ: &str = "checkpoint.npz";
-
-fn save_ckpt(dir: &Path, w: &Weights, adam: &Adam, st: &CkptState) -> Result<(), ModelError> {
-    let shapes = w.shapes();
-    let mut arrays: Vec<(String, Vec<usize>, &[f32])> = Vec::new();
-    for (i, (n, s)) in shapes.iter().enumerate() {
-        arrays.push((n.to_string(), s.clone(), w.tensors[i].as_slice()));
-        arrays.push((format!("adam_m.{n}"), s.clone(), adam.m[i].as_slice()));
-        arrays.push((format!("adam_v.{n}"), s.clone(), adam.v[i].as_slice()));
-    }
-    let npz = dir.join(CKPT_NPZ);
-    net::save_arrays_npz(&npz, &arrays).map_err(|msg| ModelError::Io {
-        path: npz.clone(),
-        msg,
-    })?;
-    let js = dir.join(CKPT_JSON);
-    let bytes = serde_json::to_vec_pretty(st).map_err(|e| ModelError::Other(e.to_string()))?;
-    crate::runner::store::write_atomic(&js, &bytes).map_err(|e| ModelError::Io {
-        path: js,
-        msg: e.to_string(),
-    })
-}
-
-fn load_ckpt(
-    dir: &Path,
-    identity: &str,
-    w0: &Weights,
-    adam: &mut Adam,
-) -> Result<Option<(Weights, CkptState)>, ModelError> {
-    let js = dir.join(CKPT_JSON);
-    if !js.exists() {
-        return Ok(None);
-    }
-    let txt = std::fs::read(&js).map_err(|e| ModelError::Io {
-        path: js.clone(),
-        msg: e.to_string(),
-    })?;
-    let st: CkptState = serde_json::from_slice(&txt).map_err(|e| ModelError::Io {
-        path: js.clone(),
-        msg: e.to_string(),
-    })?;
-    if st.identity != identity {
-        return Ok(None);
-    }
-    let npz = dir.join(CKPT_NPZ);
-    let shapes = w0.shapes();
-    let mut names = Vec::new();
-    for (n, _) in &shapes {
-        names.push(n.to_string());
-        names.push(format!("adam_m.{n}"));
-        names.push(format!("adam_v.{n}"));
-    }
-    let arrs = net::load_arrays_npz(&npz, &names).map_err(|msg| ModelError::Io {
-        path: npz.clone(),
-        msg,
-    })?;
-    let mut w = w0.clone();
-    for (i, (_, s)) in shapes.iter().enumerate() {
-        for k in 0..3 {
-            if &arrs[3 * i + k].0 != s {
-                return Err(ModelError::Io {
-                    path: npz.clone(),
-                    msg: format!("array {} has the wrong shape", names[3 * i + k]),
-                });
-            }
-        }
-        w.tensors[i] = arrs[3 * i].1.clone();
-        adam.m[i] = arrs[3 * i + 1].1.clone();
-        adam.v[i] = arrs[3 * i + 2].1.clone();
-    }
-    adam.t = st.adam_t;
-    Ok(Some((w, st)))
-}
-
-/// Marker of a finished training in a work folder: its identity and loss curve.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct Trained {
-    pub identity: String,
-    pub loss_curve: Vec<LossPoint>,
-}
-const TRAINED_JSON: &str = "trained.json";
-
-/// The weights and loss curve of a training already finished in `dir` with this identity.
-fn load_trained(
-    dir: &Path,
-    file: &str,
-    identity: &str,
-    in_ch: usize,
-    out: usize,
-    flat: usize,
-) -> Option<(Weights, Vec<LossPoint>)> {
-    let t: Trained = serde_json::from_slice(&std::fs::read(dir.join(TRAINED_JSON)).ok()?).ok()?;
-    if t.identity != identity {
-        return None;
-    }
-    let w = Weights::load_npz(&dir.join(file), in_ch, out, flat).ok()?;
-    Some((w, t.loss_curve))
-}
-
-/// Save the trained weights and the marker, then drop the checkpoint (it is ~3× the weights).
-fn save_trained(
-    dir: &Path,
-    file: &str,
-    identity: &str,
-    w: &Weights,
-    curve: &[LossPoint],
-) -> Result<(), ModelError> {
-    let f = dir.join(file);
-    w.save_npz(&f).map_err(|msg| ModelError::Io {
-        path: f.clone(),
-        msg,
-    })?;
-    let t = Trained {
-        identity: identity.to_string(),
-        loss_curve: curve.to_vec(),
-    };
-    let js = dir.join(TRAINED_JSON);
-    let bytes = serde_json::to_vec_pretty(&t).map_err(|e| ModelError::Other(e.to_string()))?;
-    crate::runner::store::write_atomic(&js, &bytes).map_err(|e| ModelError::Io {
-        path: js,
-        msg: e.to_string(),
-    })?;
-    for c in [CKPT_JSON, CKPT_NPZ] {
-        let _ = std::fs::remove_file(dir.join(c));
-    }
-    Ok(())
-}
 
 /// Settings of one training run.
 pub struct TrainRun<'a> {
@@ -629,7 +79,10 @@ pub fn train(
         ctx.progress
             .phase(&format!("epoch {}/{}", e + 1, run.epochs), nb as u64);
         let mut perm: Vec<usize> = (0..n).collect();
-        perm.shuffle(&mut crate::seed::rng(ctx.seed, &format!("shuffle/e{e}")));
+        perm.shuffle(&mut crate::core::seed::rng(
+            ctx.seed,
+            &format!("shuffle/e{e}"),
+        ));
         let t0 = Instant::now();
         while st.batch < nb {
             if ctx.progress.cancelled() {
@@ -640,28 +93,21 @@ pub fn train(
             let b = st.batch;
             let idx = &perm[b * run.batch..((b + 1) * run.batch).min(n)];
             let (x, y, l) = make_batch(set, idx, e, b * run.batch, cfg, ctx);
-            let p = w.to_params(&dev, true);
-            let mut drng = crate::seed::rng(ctx.seed, &format!("dropout/e{e}/b{b}"));
-            let out = net::forward(&p, t4(&x, &dev), Some((cfg.dropout, &mut drng)));
-            let h = apply_head(cfg, out, run.const_lengths.as_ref());
-            let lg = if cfg.is_kinematic() {
-                Some(t2(&l, &dev))
-            } else {
-                None
+            let mut drng = crate::core::seed::rng(ctx.seed, &format!("dropout/e{e}/b{b}"));
+            let step = Step {
+                cfg,
+                x: &x,
+                y: &y,
+                lengths: &l,
+                const_lengths: run.const_lengths.as_ref(),
             };
-            let loss = batch_loss(cfg, h, t3(&y, &dev), lg);
-            let grads = loss.backward();
-            let lv = loss.inner().into_scalar::<f32>() as f64;
-            if !lv.is_finite() {
-                return Err(ModelError::Numerical(format!(
+            let lv = train_step(&step, &mut w, &mut adam, &mut drng, &dev).map_err(|lv| {
+                ModelError::Numerical(format!(
                     "training loss is {lv} at epoch {} batch {}",
                     e + 1,
                     b + 1
-                )));
-            }
-            let g = grads_of(&p, &grads);
-            drop(p);
-            adam.step(&mut w.tensors, &g);
+                ))
+            })?;
             st.epoch_loss_sum += lv * idx.len() as f64;
             st.epoch_images += idx.len();
             st.batch += 1;
@@ -679,19 +125,54 @@ pub fn train(
         st.epoch_images = 0;
         st.epoch_seconds = 0.0;
         st.adam_t = adam.t;
-        if st.epoch % run.checkpoint_every == 0 || st.epoch == run.epochs {
+        if st.epoch.is_multiple_of(run.checkpoint_every) || st.epoch == run.epochs {
             save_ckpt(run.dir, &w, &adam, &st)?;
         }
     }
     Ok((w, st.loss_curve))
 }
 
-fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> Result<T, ModelError> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.max(1))
-        .build()
-        .map_err(|e| ModelError::Other(e.to_string()))?;
-    Ok(pool.install(f))
+/// One batch of a training step.
+pub struct Step<'a> {
+    pub cfg: &'a NetConfig,
+    /// N × C × H × W network input.
+    pub x: &'a ndarray::Array4<f32>,
+    /// N × 10 × 3 target markers, metres.
+    pub y: &'a ndarray::Array3<f32>,
+    /// N × 17 ground-truth link lengths, metres (used by the kinematic head only).
+    pub lengths: &'a ndarray::Array2<f32>,
+    pub const_lengths: Option<&'a [f32; N_LINKS]>,
+}
+
+/// One training step: forward with dropout drawn from `dropout_rng`, the loss, backward, and
+/// an Adam update of `w`. Returns the batch's loss, or `Err(loss)` (and no update) when it is
+/// not finite.
+pub fn train_step(
+    step: &Step,
+    w: &mut Weights,
+    adam: &mut Adam,
+    dropout_rng: &mut rand_chacha::ChaCha8Rng,
+    dev: &burn::tensor::Device,
+) -> Result<f64, f64> {
+    let cfg = step.cfg;
+    let p = w.to_params(dev, true);
+    let out = net::forward(&p, t4(step.x, dev), Some((cfg.dropout, dropout_rng)));
+    let h = apply_head(cfg, out, step.const_lengths);
+    let lg = if cfg.is_kinematic() {
+        Some(t2(step.lengths, dev))
+    } else {
+        None
+    };
+    let loss = batch_loss(cfg, h, t3(step.y, dev), lg);
+    let grads = loss.backward();
+    let lv = loss.inner().into_scalar::<f32>() as f64;
+    if !lv.is_finite() {
+        return Err(lv);
+    }
+    let g = grads_of(&p, &grads);
+    drop(p);
+    adam.step(&mut w.tensors, &g);
+    Ok(lv)
 }
 
 fn identity(
@@ -704,7 +185,7 @@ fn identity(
     ctx: &ModelContext,
 ) -> String {
     let v = serde_json::json!({ "what": what, "cfg": cfg, "epochs": run_epochs, "lr": lr, "wd": wd, "n": n, "seed": ctx.seed, "batch": ctx.train.batch, "augment": ctx.augment });
-    crate::spec::canonical_json(&v)
+    crate::core::canonical_json(&v)
 }
 
 /// The pretrain stage: train on the design frames, save `pretrained.npz` in `ctx.work_dir`.
@@ -714,7 +195,7 @@ pub fn run_pretrain(
     frames: &Frames,
     ctx: &ModelContext,
 ) -> Result<serde_json::Map<String, serde_json::Value>, ModelError> {
-    in_pool(ctx.threads, || {
+    {
         let idx: Vec<usize> = (0..frames.len())
             .step_by(pp.stride)
             .filter(|&i| frames.subset[i] == 0)
@@ -727,7 +208,7 @@ pub fn run_pretrain(
             cfg.n_out(),
             h,
             w,
-            &mut crate::seed::rng(ctx.seed, "init/pretrain"),
+            &mut crate::core::seed::rng(ctx.seed, "init/pretrain"),
         );
         let run = TrainRun {
             epochs: pp.epochs,
@@ -773,7 +254,7 @@ pub fn run_pretrain(
             serde_json::to_value(&curve).unwrap_or_default(),
         );
         Ok(info)
-    })?
+    }
 }
 
 /// Train on the fold's training frames, save the weights, MC-dropout estimate the test frames.
@@ -782,7 +263,7 @@ pub fn run_fold(
     fold: &FoldInput,
     ctx: &ModelContext,
 ) -> Result<FoldOutput, ModelError> {
-    in_pool(ctx.threads, || run_fold_inner(cfg, fold, ctx))?
+    run_fold_inner(cfg, fold, ctx)
 }
 
 fn run_fold_inner(
@@ -795,7 +276,7 @@ fn run_fold_inner(
     let (h, w) = (2 * ctx.mat.rows, 2 * ctx.mat.cols);
     let flat = net::flat_features(h, w);
     let w0 = if cfg.from_pretrain {
-        let dir = ctx.stage_dir.ok_or_else(|| ModelError::Other("the kinematic pretrain stage has not run (no stage folder); set `[model.pretrain] enabled = false` to train from scratch".into()))?;
+        let dir = ctx.stage_dir.ok_or(ModelError::NoStage("the kinematic pretrain stage has not run (no stage folder); set `[model.pretrain] enabled = false` to train from scratch"))?;
         let f = dir.join(PRETRAINED_FILE);
         Weights::load_npz(&f, cfg.in_ch(), cfg.n_out(), flat).map_err(|msg| ModelError::Io {
             path: f.clone(),
@@ -807,7 +288,7 @@ fn run_fold_inner(
             cfg.n_out(),
             h,
             w,
-            &mut crate::seed::rng(ctx.seed, "init"),
+            &mut crate::core::seed::rng(ctx.seed, "init"),
         )
     };
     let const_lengths = match cfg.head {
@@ -854,10 +335,12 @@ fn run_fold_inner(
     };
     let train_s = t0.elapsed().as_secs_f64();
     if let Some(c) = &const_lengths {
-        let lf = ctx.work_dir.join("const_lengths.json");
-        let bytes =
-            serde_json::to_vec(&c.to_vec()).map_err(|e| ModelError::Other(e.to_string()))?;
-        crate::runner::store::write_atomic(&lf, &bytes).map_err(|e| ModelError::Io {
+        let lf = ctx.work_dir.join(CONST_LENGTHS_FILE);
+        let bytes = serde_json::to_vec(&c.to_vec()).map_err(|source| ModelError::Encode {
+            what: "constant link lengths",
+            source,
+        })?;
+        crate::core::write_atomic(&lf, &bytes).map_err(|e| ModelError::Io {
             path: lf,
             msg: e.to_string(),
         })?;
@@ -880,8 +363,10 @@ fn run_fold_inner(
     let mut info = serde_json::Map::new();
     info.insert("n_params".into(), wt.n_params().into());
     info.insert("train_frames".into(), set.len().into());
-    info.insert("train_seconds".into(), train_s.into());
-    info.insert("predict_seconds".into(), t1.elapsed().as_secs_f64().into());
+    let timings = crate::results::Timings {
+        fit_s: Some(train_s),
+        predict_s: Some(t1.elapsed().as_secs_f64()),
+    };
     info.insert("mc_passes".into(), cfg.mc_passes.into());
     if let Some(c) = &const_lengths {
         info.insert(
@@ -902,6 +387,7 @@ fn run_fold_inner(
             )
         }),
         mc_samples: r.samples,
+        timings,
         loss_curve: curve,
         info,
     })
@@ -912,9 +398,10 @@ mod tests {
     use super::*;
     use crate::data::{Dataset, FrameFilter};
     use crate::features::augment::AugmentSpec;
+    use crate::models::convnet::checkpoint::{CKPT_JSON, CKPT_NPZ, TRAINED_JSON};
     use crate::models::convnet::KinematicParams;
+    use crate::models::TrainSpec;
     use crate::models::{NoProgress, PoseModel, Progress};
-    use crate::spec::TrainSpec;
     use std::sync::atomic::{AtomicU64, Ordering};
 
     fn tiny() -> Dataset {
@@ -1091,7 +578,11 @@ mod tests {
                 threads,
                 ..ctx(&e, d.path(), &NoProgress, None)
             };
-            m.run_fold(&fold, &c).unwrap().pred_mm
+            // As the runner does: the unit runs on a pool of the threads it was granted.
+            crate::core::pool::install(threads, || m.run_fold(&fold, &c))
+                .unwrap()
+                .unwrap()
+                .pred_mm
         };
         let a = run(1);
         let b = run(2);
@@ -1160,7 +651,7 @@ mod tests {
         assert!((got[4] - l[4] as f64).abs() < 1e-6 && (l[4] - 0.28).abs() > 1e-4);
     }
 
-    /// Issue 6: a few epochs on the `tiny` simulated study lower the training loss, for the
+    /// A few epochs on the `tiny` simulated study lower the training loss, for the
     /// direct net (§4.2) and the kinematic one with regressed lengths (§4.3), with the usual
     /// augmentation on. Calls `train` directly (no MC prediction) to stay fast.
     #[test]
@@ -1183,7 +674,7 @@ mod tests {
                 cfg.n_out(),
                 h,
                 w,
-                &mut crate::seed::rng(3, "init"),
+                &mut crate::core::seed::rng(3, "init"),
             );
             let run = TrainRun {
                 epochs,

@@ -3,7 +3,6 @@
 //! issue's target (the paper preset in under a minute on 2 cores). A benchmark, not a test.
 //! There is no Python tool that does this, so the comparison is with the target.
 
-use crate::cli::CliError;
 use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
@@ -16,21 +15,21 @@ pub struct BenchArgs {
     pub reps: usize,
 }
 
-pub fn run(args: BenchArgs) -> Result<(), CliError> {
-    let p = super::SimParams::preset(&args.preset).map_err(|e| CliError::Input(e.to_string()))?;
-    let frames = super::study::total_frames(&p);
+pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    let p = bedpose::sim::SimParams::preset(&args.preset)?;
+    let frames = bedpose::sim::study::total_frames(&p);
     let mut best = f64::INFINITY;
     let mut best_write = f64::INFINITY;
     for _ in 0..args.reps.max(1) {
         let t0 = Instant::now();
-        let (m, data) = super::simulate(&p).map_err(|e| CliError::Failed(e.to_string()))?;
+        let (m, data) = bedpose::sim::simulate(&p)?;
         let dt = t0.elapsed().as_secs_f64();
         let n: usize = data.iter().map(|d| d.n_frames()).sum();
         debug_assert_eq!(n, frames);
         best = best.min(dt);
-        let dir = tempfile::tempdir().map_err(|e| CliError::Failed(e.to_string()))?;
+        let dir = tempfile::tempdir()?;
         let t1 = Instant::now();
-        crate::data::Dataset::write(&dir.path().join("ds"), &m, &data, false).map_err(|e| CliError::Failed(e.to_string()))?;
+        bedpose::data::Dataset::write(&dir.path().join("ds"), &m, &data, false)?;
         best_write = best_write.min(t1.elapsed().as_secs_f64());
     }
     let total = best + best_write;

@@ -1,106 +1,15 @@
-//! Find and load stored fold results (design.md "Results format"): `fold-<id>.json` (the
-//! `UnitRecord`) beside `fold-<id>.parquet` (the `PredictionTable`). Inputs are spec files (their
-//! units are looked up under the results root, `results/<spec name>/…`) or results folders
-//! (scanned recursively for `fold-*.json`). Every loaded fold is grouped into a *row*:
-//! (spec name, sweep point label). Order is deterministic: rows in input order then point order
-//! (specs) or sorted by (spec name, point) (folders); folds sorted by fold id.
+//! Find and load the stored folds a report is drawn from (docs/data-format.md "Results
+//! format"). Inputs are spec files (their current units are planned and looked up under the
+//! results root) or results folders (scanned for `fold-*.json`). Every loaded fold is grouped into
+//! a row: (spec name, sweep point label). Order is deterministic: rows in input order then point
+//! order (specs) or sorted by (spec name, point) (folders); folds sorted by fold id.
 
-use super::ReportError;
-use crate::eval::{FoldResult, Method};
-use crate::runner::store::{PredictionTable, UnitRecord};
+use super::RunnerError;
+use crate::eval::Method;
+use crate::report::input::{Collected, Row};
+use crate::results::{load_fold, scan_fold_records, FoldResult};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// One row of a report: the folds of one (spec, sweep point).
-#[derive(Clone, Debug)]
-pub struct Row {
-    pub spec_name: String,
-    /// Sweep point label; "" without a sweep.
-    pub point: String,
-    /// The spec file it came from (None when found by scanning a folder).
-    pub spec_path: Option<PathBuf>,
-    /// Table I's method, from the resolved spec (None if the spec is not one of them).
-    pub method: Option<Method>,
-    pub folds: Vec<FoldResult>,
-}
-
-impl Row {
-    /// "spec" or "spec [point]".
-    pub fn label(&self) -> String {
-        if self.point.is_empty() {
-            self.spec_name.clone()
-        } else {
-            self.point.clone()
-        }
-    }
-    pub fn fold_refs(&self) -> Vec<&FoldResult> {
-        self.folds.iter().collect()
-    }
-    pub fn fold_ids(&self) -> Vec<String> {
-        self.folds.iter().map(|f| f.record.fold_id.clone()).collect()
-    }
-}
-
-/// Everything found for a report.
-#[derive(Clone, Debug, Default)]
-pub struct Collected {
-    /// Rows in a deterministic order; a row with no folds is "not run".
-    pub rows: Vec<Row>,
-    /// Human-readable notes about units that are missing, stale or unreadable.
-    pub missing: Vec<String>,
-    /// Whether any input was a spec with a sweep (or a folder with labelled points).
-    pub has_sweep: bool,
-}
-
-impl Collected {
-    pub fn n_folds(&self) -> usize {
-        self.rows.iter().map(|r| r.folds.len()).sum()
-    }
-    pub fn all_folds(&self) -> impl Iterator<Item = &FoldResult> {
-        self.rows.iter().flat_map(|r| r.folds.iter())
-    }
-}
-
-/// Load one fold from its `fold-<id>.json`; the Parquet file is its sibling.
-pub fn load_fold(json: &Path) -> Result<FoldResult, ReportError> {
-    let record = UnitRecord::read(json)?;
-    let parquet = json.with_extension("parquet");
-    if !parquet.is_file() {
-        return Err(ReportError::Input {
-            path: parquet,
-            msg: "the fold's Parquet file is missing (an interrupted run?)".into(),
-        });
-    }
-    let table = PredictionTable::read_parquet(&parquet)?;
-    Ok(FoldResult { record, table })
-}
-
-/// Every `fold-*.json` under `dir`, sorted by path.
-pub fn scan(dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
-    fn walk(d: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
-        let mut entries: Vec<PathBuf> = std::fs::read_dir(d)?.filter_map(|e| e.ok().map(|e| e.path())).collect();
-        entries.sort();
-        for p in entries {
-            if p.is_dir() {
-                walk(&p, out)?;
-            } else if p
-                .file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with("fold-") && n.ends_with(".json"))
-            {
-                out.push(p);
-            }
-        }
-        Ok(())
-    }
-    let mut out = Vec::new();
-    walk(dir, &mut out).map_err(|e| ReportError::Input {
-        path: dir.to_path_buf(),
-        msg: e.to_string(),
-    })?;
-    Ok(out)
-}
-
 
 fn method_of(f: &FoldResult) -> Option<Method> {
     Method::from_spec(&f.record.spec, &f.record.model_kind)
@@ -108,19 +17,19 @@ fn method_of(f: &FoldResult) -> Option<Method> {
 
 /// Collect the rows of `inputs` (spec files or results folders); specs' units are looked up
 /// under `results_root`.
-pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, ReportError> {
+pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, RunnerError> {
     let mut c = Collected::default();
     // Folds found by scanning folders, grouped by (spec name, point).
     let mut scanned: BTreeMap<(String, String), Vec<FoldResult>> = BTreeMap::new();
     for input in inputs {
         if !input.exists() {
-            return Err(ReportError::Input {
+            return Err(RunnerError::Data {
                 path: input.clone(),
                 msg: "no such file or folder".into(),
             });
         }
         if input.is_dir() {
-            for json in scan(input)? {
+            for json in scan_fold_records(input)? {
                 match load_fold(&json) {
                     Ok(f) => scanned
                         .entry((f.record.spec_name.clone(), f.record.point.clone()))
@@ -130,18 +39,18 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Rep
                 }
             }
         } else {
-            let spec = crate::spec::load(input).map_err(|e| ReportError::Input {
-                path: input.clone(),
-                msg: e.to_string(),
-            })?;
+            let spec = crate::spec::load(input)?;
             if spec.points.len() > 1 || spec.points.iter().any(|p| !p.label.is_empty()) {
                 c.has_sweep = true;
             }
-            match crate::runner::plan_specs(std::slice::from_ref(input), results_root) {
+            match super::plan_specs(std::slice::from_ref(input), results_root) {
                 Ok(units) => {
                     for point in &spec.points {
                         let mut folds: Vec<FoldResult> = Vec::new();
-                        let of_point: Vec<&crate::runner::PlannedUnit> = units.iter().filter(|u| u.point_label == point.label).collect();
+                        let of_point: Vec<&super::PlannedUnit> = units
+                            .iter()
+                            .filter(|u| u.point_label == point.label)
+                            .collect();
                         let what = if point.label.is_empty() {
                             spec.name.clone()
                         } else {
@@ -170,7 +79,9 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Rep
                             }
                             match load_fold(&u.record_path()) {
                                 Ok(f) => folds.push(f),
-                                Err(e) => c.missing.push(format!("unreadable: {what} fold {}: {e}", u.fold_id)),
+                                Err(e) => c
+                                    .missing
+                                    .push(format!("unreadable: {what} fold {}: {e}", u.fold_id)),
                             }
                         }
                         folds.sort_by(|a, b| a.record.fold_id.cmp(&b.record.fold_id));
@@ -198,9 +109,17 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Rep
         if !point.is_empty() {
             c.has_sweep = true;
         }
-        folds.sort_by(|a, b| a.record.fold_id.cmp(&b.record.fold_id).then(a.record.hash.cmp(&b.record.hash)));
+        folds.sort_by(|a, b| {
+            a.record
+                .fold_id
+                .cmp(&b.record.fold_id)
+                .then(a.record.hash.cmp(&b.record.hash))
+        });
         folds.dedup_by(|b, a| a.record.fold_id == b.record.fold_id);
-        if c.rows.iter().any(|r| r.spec_name == spec_name && r.point == point) {
+        if c.rows
+            .iter()
+            .any(|r| r.spec_name == spec_name && r.point == point)
+        {
             continue;
         }
         let method = folds.first().and_then(method_of);
@@ -217,9 +136,18 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Rep
 
 /// Without a plan (e.g. its dataset cannot be resolved): the spec's folds found under
 /// `results_root/<name>/` whose resolved spec matches the current one.
-fn scan_spec(c: &mut Collected, input: &Path, spec: &crate::spec::SpecFile, results_root: &Path) -> Result<(), ReportError> {
+fn scan_spec(
+    c: &mut Collected,
+    input: &Path,
+    spec: &crate::spec::SpecFile,
+    results_root: &Path,
+) -> Result<(), RunnerError> {
     let dir = results_root.join(&spec.name);
-    let jsons = if dir.is_dir() { scan(&dir)? } else { Vec::new() };
+    let jsons = if dir.is_dir() {
+        scan_fold_records(&dir)?
+    } else {
+        Vec::new()
+    };
     let mut found: Vec<FoldResult> = Vec::new();
     for json in jsons {
         match load_fold(&json) {
@@ -277,6 +205,7 @@ fn scan_spec(c: &mut Collected, input: &Path, spec: &crate::spec::SpecFile, resu
 mod tests {
     use super::*;
     use crate::eval::tests::{record, table};
+    use std::path::PathBuf;
 
     fn write(dir: &Path, spec_name: &str, point: &str, fold: &str, kind: &str) {
         let mut r = record(fold);

@@ -1,7 +1,7 @@
 //! `bedpose bench convnet`: times one training step of the paper's net at batch 128 (forward,
 //! loss, backward, Adam with weight decay) and one frame's 25-pass MC dropout on flex, and in the
 //! same run the same two things in PyTorch (`benches/bench_torch.py`) when `torch` imports; prints
-//! the ratio. Net as original-method.md §4.1 (direct head, 30 outputs). Units: milliseconds.
+//! the ratio. Net as docs/original-code.md §4.1 (direct head, 30 outputs). Units: milliseconds.
 //!
 //! `--profile` also splits a training step into its pieces, each synchronised by reading a value
 //! back (`into_data`) before the clock stops: the split of the real step (parameter upload,
@@ -10,11 +10,11 @@
 //! layer's backward is timed on `sum(y ⊙ g)` for a fixed random g, so it includes that small
 //! elementwise product's backward.
 
-use super::net::{self, Weights};
-use super::train::{apply_head, batch_loss, t3, t4, Adam, NetConfig};
-use super::DirectParams;
 use crate::cli::CliError;
-use crate::models::NoProgress;
+use bedpose::models::convnet::net::{self, Weights};
+use bedpose::models::convnet::train::{train_step, Step};
+use bedpose::models::convnet::{apply_head, batch_loss, t3, t4, Adam, DirectParams, NetConfig};
+use bedpose::models::NoProgress;
 use burn::tensor::{Device, Tensor};
 use ndarray::{Array3, Array4};
 use rand::{Rng, SeedableRng};
@@ -64,32 +64,18 @@ pub fn time_burn(a: &BenchArgs) -> (f64, f64) {
     let mut adam = Adam::new(2e-5, 5e-4, &sizes);
     let dev = Device::flex().autodiff();
     let mut times = Vec::new();
+    let lengths = ndarray::Array2::zeros((a.batch, bedpose::models::convnet::kinematics::N_LINKS));
+    let step = Step {
+        cfg: &cfg,
+        x: &x,
+        y: &y,
+        lengths: &lengths,
+        const_lengths: None,
+    };
     for s in 0..a.steps + 1 {
         let t0 = Instant::now();
-        let p = w.to_params(&dev, true);
         let mut drng = rand_chacha::ChaCha8Rng::seed_from_u64(s as u64);
-        let out = net::forward(&p, t4(&x, &dev), Some((0.1, &mut drng)));
-        let loss = batch_loss(&cfg, apply_head(&cfg, out, None), t3(&y, &dev), None);
-        let grads = loss.backward();
-        let g: Vec<Vec<f32>> = p
-            .list()
-            .iter()
-            .map(|r| {
-                match r {
-                    net::ParamRef::R1(t) => t
-                        .grad(&grads)
-                        .map(|g| g.to_data().try_to_vec::<f32>().unwrap_or_default()),
-                    net::ParamRef::R2(t) => t
-                        .grad(&grads)
-                        .map(|g| g.to_data().try_to_vec::<f32>().unwrap_or_default()),
-                    net::ParamRef::R4(t) => t
-                        .grad(&grads)
-                        .map(|g| g.to_data().try_to_vec::<f32>().unwrap_or_default()),
-                }
-                .unwrap_or_default()
-            })
-            .collect();
-        adam.step(&mut w.tensors, &g);
+        let _ = train_step(&step, &mut w, &mut adam, &mut drng, &dev);
         if s > 0 {
             times.push(t0.elapsed().as_secs_f64() * 1000.0);
         }
@@ -99,7 +85,7 @@ pub fn time_burn(a: &BenchArgs) -> (f64, f64) {
     let mut mc = Vec::new();
     for r in 0..a.mc_reps + 1 {
         let t0 = Instant::now();
-        let _ = super::mc::mc_estimate(
+        let _ = bedpose::models::convnet::mc::mc_estimate(
             &cfg,
             &w,
             &x1,
@@ -171,11 +157,9 @@ fn time_torch(a: &BenchArgs) -> Result<(f64, f64, Vec<(String, f64)>), String> {
     }
 }
 
-pub fn run(a: BenchArgs) -> Result<(), CliError> {
+pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     if a.steps == 0 || a.batch == 0 || a.passes == 0 || a.mc_reps == 0 {
-        return Err(CliError::Input(
-            "--steps, --batch, --passes and --mc-reps must be ≥ 1".into(),
-        ));
+        return Err(CliError::arg("--steps, --batch, --passes and --mc-reps must be ≥ 1").into());
     }
     let threads = rayon::current_num_threads();
     println!("convnet benchmark: paper net (§4.1, direct head), train step at batch {}, MC dropout {} passes on one frame; {threads} threads", a.batch, a.passes);

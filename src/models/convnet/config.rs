@@ -1,0 +1,147 @@
+//! What a ConvNet is and how it is trained, as one serialisable value ([`NetConfig`]): the head
+//! (direct, or kinematic with constant or regressed lengths; docs/original-code.md §4.2–4.3),
+//! dropout, MC passes, input channels; plus the burn device of a backend and the channel
+//! selection of the network input (§3.1).
+
+use super::kinematics::{RightWrist, N_KIN_OUT};
+use super::loss::KinWeights;
+use super::{Channels, DirectParams, KinematicParams, Lengths, LossKind};
+use crate::models::ModelError;
+use burn::tensor::Device;
+use ndarray::{Array4, Axis};
+use serde::Serialize;
+
+/// What head the net has and how it is trained.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub enum Head {
+    Direct {
+        loss: LossKind,
+    },
+    Kinematic {
+        lengths: Lengths,
+        weights: KinWeightsSer,
+        wrist: RightWrist,
+    },
+}
+
+/// `KinWeights` in a serialisable form.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct KinWeightsSer {
+    pub kind: LossKind,
+    pub alpha: f64,
+    pub beta: f64,
+    pub torso_weight: f64,
+}
+impl From<KinWeightsSer> for KinWeights {
+    fn from(w: KinWeightsSer) -> Self {
+        KinWeights {
+            kind: w.kind,
+            alpha: w.alpha,
+            beta: w.beta,
+            torso_weight: w.torso_weight,
+        }
+    }
+}
+
+/// Everything about the network that training and estimation need.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NetConfig {
+    pub head: Head,
+    pub dropout: f64,
+    pub mc_passes: usize,
+    pub channels: Channels,
+    /// Per-pixel noise augmentation (direct model, §3.6), if `[augment] noise` is on.
+    pub noise_allowed: bool,
+    /// Use the pretrain stage's weights as the initialisation.
+    pub from_pretrain: bool,
+}
+
+impl NetConfig {
+    pub fn direct(p: &DirectParams) -> Self {
+        Self {
+            head: Head::Direct { loss: p.loss },
+            dropout: p.dropout,
+            mc_passes: p.mc_passes,
+            channels: p.channels,
+            noise_allowed: true,
+            from_pretrain: false,
+        }
+    }
+    pub fn kinematic(p: &KinematicParams) -> Self {
+        let weights = KinWeightsSer {
+            kind: p.loss,
+            alpha: p.alpha,
+            beta: p.beta(),
+            torso_weight: p.torso_weight,
+        };
+        Self {
+            head: Head::Kinematic {
+                lengths: p.lengths,
+                weights,
+                wrist: p.right_wrist,
+            },
+            dropout: p.dropout,
+            mc_passes: p.mc_passes,
+            channels: p.channels,
+            noise_allowed: false,
+            from_pretrain: p.pretrain.enabled,
+        }
+    }
+    /// The pre-training network: regressed lengths, the pretrain α and β.
+    pub fn pretrain(p: &KinematicParams) -> Self {
+        let weights = KinWeightsSer {
+            kind: p.loss,
+            alpha: p.pretrain.alpha,
+            beta: p.pretrain.beta,
+            torso_weight: p.torso_weight,
+        };
+        Self {
+            head: Head::Kinematic {
+                lengths: Lengths::Regressed,
+                weights,
+                wrist: p.right_wrist,
+            },
+            dropout: p.dropout,
+            mc_passes: p.mc_passes,
+            channels: p.channels,
+            noise_allowed: false,
+            from_pretrain: false,
+        }
+    }
+    pub fn n_out(&self) -> usize {
+        match self.head {
+            Head::Direct { .. } => 30,
+            Head::Kinematic { .. } => N_KIN_OUT,
+        }
+    }
+    pub fn in_ch(&self) -> usize {
+        self.channels.indices().len()
+    }
+    pub fn is_kinematic(&self) -> bool {
+        matches!(self.head, Head::Kinematic { .. })
+    }
+}
+
+/// The device of a backend.
+pub fn device_for(b: crate::models::Backend) -> Result<Device, ModelError> {
+    match b {
+        crate::models::Backend::Flex => Ok(Device::flex()),
+        #[cfg(feature = "cuda")]
+        crate::models::Backend::Cuda => Ok(Device::cuda(0)),
+        #[cfg(feature = "wgpu")]
+        crate::models::Backend::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+        #[allow(unreachable_patterns)]
+        other => Err(ModelError::Backend {
+            backend: format!("{other:?}").to_lowercase(),
+        }),
+    }
+}
+
+/// Select channels of an (N, 3, H, W) stack.
+pub fn select_channels(x: &Array4<f32>, ch: Channels) -> Array4<f32> {
+    let idx = ch.indices();
+    if idx.len() == x.shape()[1] {
+        return x.clone();
+    }
+    x.select(Axis(1), &idx)
+}

@@ -1,0 +1,340 @@
+//! The typed sections of a spec and their checks: `[data]`, `[folds]` (with `[model]`,
+//! `[augment]` and `[train]` owned by the layers that use them), the resolved
+//! [`ExperimentSpec`] of one point, and what of it decides a unit's hash.
+//!
+//! Every section fills in its defaults and has a `validate()` that returns
+//! a [`ParamError`] keyed relative to the section; [`super::load()`] makes the key dotted and
+//! names the file.
+
+use crate::core::ParamError;
+use crate::features::augment::AugmentSpec;
+use crate::models::train_spec::TrainSpec;
+use crate::models::ModelSpec;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// `[data]`: a simulated study or a dataset folder (exactly one), and the frame strides.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataSpec {
+    /// `sim::SimParams::from_table` input: `preset` plus overrides.
+    pub simulate: Option<toml::Table>,
+    /// A dataset folder (docs/data-format.md), relative to the working directory.
+    pub dataset: Option<PathBuf>,
+    /// Keep every n-th main-set frame of each training participant.
+    pub train_stride: usize,
+    /// Keep every n-th main-set frame of the test participant (uncertainty subsets kept whole).
+    pub test_stride: usize,
+}
+
+impl Default for DataSpec {
+    fn default() -> Self {
+        Self {
+            simulate: None,
+            dataset: None,
+            train_stride: 1,
+            test_stride: 1,
+        }
+    }
+}
+
+impl DataSpec {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        match (&self.simulate, &self.dataset) {
+            (Some(_), Some(_)) => {
+                return Err(ParamError::new(
+                    "",
+                    "give exactly one of `simulate` and `dataset`, not both",
+                ))
+            }
+            (None, None) => {
+                return Err(ParamError::new(
+                    "",
+                    "give one of `simulate = { preset = \"…\" }` and `dataset = \"folder\"`",
+                ))
+            }
+            _ => {}
+        }
+        if self.train_stride == 0 {
+            return Err(ParamError::new("train_stride", "must be ≥ 1"));
+        }
+        if self.test_stride == 0 {
+            return Err(ParamError::new("test_stride", "must be ≥ 1"));
+        }
+        Ok(())
+    }
+}
+
+/// How the folds are formed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FoldScheme {
+    /// Leave one cross-validation participant out (paper §IV; docs/original-code.md §7.1).
+    #[default]
+    Loso,
+    /// An explicit list of folds.
+    List,
+    /// Train on the design participants except `design_test`, test on it.
+    Design,
+}
+
+/// One explicit fold of `scheme = "list"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FoldDef {
+    pub id: String,
+    pub train: Vec<u32>,
+    pub test: Vec<u32>,
+}
+
+/// `[folds]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FoldsSpec {
+    pub scheme: FoldScheme,
+    /// loso: the cv participants to hold out (None: every cv participant).
+    pub holdout: Option<Vec<u32>>,
+    /// list: the folds.
+    pub folds: Vec<FoldDef>,
+    /// design: the held-out design participant.
+    pub design_test: u32,
+}
+
+impl Default for FoldsSpec {
+    fn default() -> Self {
+        Self {
+            scheme: FoldScheme::Loso,
+            holdout: None,
+            folds: Vec::new(),
+            design_test: 4,
+        }
+    }
+}
+
+/// A fold id must be usable in a file name.
+pub fn valid_fold_id(id: &str) -> bool {
+    !id.is_empty()
+        && id.len() <= 64
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+        && !id.starts_with('.')
+}
+
+impl FoldsSpec {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if self.scheme != FoldScheme::Loso && self.holdout.is_some() {
+            return Err(ParamError::new(
+                "holdout",
+                "only applies to scheme = \"loso\"",
+            ));
+        }
+        if self.scheme != FoldScheme::List && !self.folds.is_empty() {
+            return Err(ParamError::new(
+                "folds",
+                "only applies to scheme = \"list\"",
+            ));
+        }
+        if let Some(h) = &self.holdout {
+            if h.is_empty() {
+                return Err(ParamError::new(
+                    "holdout",
+                    "must name at least one participant (or be left out: every cv participant)",
+                ));
+            }
+            let mut seen = std::collections::BTreeSet::new();
+            for id in h {
+                if !seen.insert(id) {
+                    return Err(ParamError::new(
+                        "holdout",
+                        format!("participant {id} listed twice"),
+                    ));
+                }
+            }
+        }
+        if self.scheme == FoldScheme::List {
+            if self.folds.is_empty() {
+                return Err(ParamError::new("folds", "scheme = \"list\" needs at least one fold: folds = [{ id = \"a\", train = [9, 10], test = [11] }]"));
+            }
+            let mut ids = std::collections::BTreeSet::new();
+            for (i, f) in self.folds.iter().enumerate() {
+                if !valid_fold_id(&f.id) {
+                    return Err(ParamError::new(
+                        format!("folds[{i}].id"),
+                        "must be 1–64 characters of A–Z, a–z, 0–9, `-`, `_`, `.`",
+                    ));
+                }
+                if !ids.insert(f.id.clone()) {
+                    return Err(ParamError::new(
+                        format!("folds[{i}].id"),
+                        format!("fold id `{}` used twice", f.id),
+                    ));
+                }
+                if f.train.is_empty() {
+                    return Err(ParamError::new(
+                        format!("folds[{i}].train"),
+                        "must name at least one participant",
+                    ));
+                }
+                if f.test.is_empty() {
+                    return Err(ParamError::new(
+                        format!("folds[{i}].test"),
+                        "must name at least one participant",
+                    ));
+                }
+                if let Some(p) = f.test.iter().find(|p| f.train.contains(p)) {
+                    return Err(ParamError::new(
+                        format!("folds[{i}].test"),
+                        format!("participant {p} is in both train and test"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One experiment point, resolved: every default filled in, every value checked.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ExperimentSpec {
+    /// Results go to `results/<name>/<unit-hash>/`.
+    pub name: String,
+    pub description: String,
+    /// "paper" | "quick" | free text; shown on every table and figure made from it.
+    pub profile: String,
+    pub seed: u64,
+    pub data: DataSpec,
+    pub model: ModelSpec,
+    pub augment: AugmentSpec,
+    pub folds: FoldsSpec,
+    pub train: TrainSpec,
+}
+
+impl ExperimentSpec {
+    /// The resolved spec as JSON (what the unit record stores).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
+    }
+    /// What decides the result, for the unit hash (docs/cache.md): the resolved spec without the cosmetic keys
+    /// (`name`, `description`, `profile`) and without the data's location (`data.simulate`,
+    /// `data.dataset`), which enters the hash through the dataset's content hash instead.
+    pub fn identity_json(&self) -> serde_json::Value {
+        identity_of(self.to_json())
+    }
+}
+
+/// [`ExperimentSpec::identity_json`] of a resolved spec already in JSON form (a unit record's).
+pub fn identity_of(mut v: serde_json::Value) -> serde_json::Value {
+    if let Some(o) = v.as_object_mut() {
+        o.remove("name");
+        o.remove("description");
+        o.remove("profile");
+        if let Some(d) = o.get_mut("data").and_then(|d| d.as_object_mut()) {
+            d.remove("simulate");
+            d.remove("dataset");
+        }
+    }
+    v
+}
+
+/// One point of a spec file's sweep (the only point, with an empty label, without a sweep).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpecPoint {
+    /// e.g. "model.k=5,augment.noise=false"; "" without a sweep.
+    pub label: String,
+    pub spec: ExperimentSpec,
+}
+
+/// A loaded spec file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpecFile {
+    pub path: PathBuf,
+    pub name: String,
+    pub points: Vec<SpecPoint>,
+}
+
+/// Top-level keys of a spec.
+pub const TOP_KEYS: [&str; 11] = [
+    "name",
+    "description",
+    "profile",
+    "seed",
+    "include",
+    "data",
+    "model",
+    "augment",
+    "folds",
+    "train",
+    "sweep",
+];
+
+/// Is `name` a safe relative results path (segments of A–Z a–z 0–9 `-` `_` `.`, no `..`)?
+pub fn valid_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.split('/').all(|seg| {
+            !seg.is_empty()
+                && !seg.starts_with('.')
+                && seg
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::spec::load;
+    use crate::spec::test_util::{write, BASE};
+
+    #[test]
+    fn data_and_structure_errors() {
+        let d = tempfile::tempdir().unwrap();
+        let p = write(d.path(), "a.toml", "[data]\nsimulate = { preset = \"tiny\" }\ndataset = \"x\"\n[model]\nkind = \"mean_pose\"\n");
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("key `data`") && e.contains("not both"), "{e}");
+        let p = write(d.path(), "b.toml", "[model]\nkind = \"mean_pose\"\n");
+        assert!(load(&p).unwrap_err().to_string().contains("key `data`"));
+        let p = write(
+            d.path(),
+            "c.toml",
+            "[data]\nsimulate = { preset = \"tiny\" }\n",
+        );
+        assert!(load(&p).unwrap_err().to_string().contains("key `model`"));
+        let p = write(d.path(), "e.toml", &format!("name = \"../up\"\n{BASE}"));
+        assert!(load(&p).unwrap_err().to_string().contains("key `name`"));
+        let p = write(
+            d.path(),
+            "f.toml",
+            &format!("{BASE}[sweep]\n\"train.epochs\" = 3\n"),
+        );
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("sweep") && e.contains("list"), "{e}");
+        let p = write(d.path(), "g.toml", &format!("{BASE}[folds]\nscheme = \"list\"\nfolds = [{{ id = \"a\", train = [1, 2], test = [2] }}]\n"));
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("key `folds.folds[0].test`") && e.contains("both"),
+            "{e}"
+        );
+        let p = write(
+            d.path(),
+            "h.toml",
+            &format!("{BASE}[folds]\nholdout = [9, 9]\n"),
+        );
+        assert!(load(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("key `folds.holdout`"));
+        let p = write(d.path(), "i.toml", "include = \"nope.toml\"\n");
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("i.toml") && e.contains("key `include`") && e.contains("nope.toml"),
+            "{e}"
+        );
+        let e = load(&d.path().join("missing.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("missing.toml") && e.contains("cannot read"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,15 @@
+//! The one integration-test binary (`[[test]] name = "main"`, `autotests = false` in Cargo.toml):
+//! every end-to-end test is a module here, so burn and polars are linked into one test
+//! executable, not one per file. Shared helpers live in `util`.
+//!
+//! Run one group with a filter, e.g. `cargo test --test main runner::`.
+
+mod util;
+
+mod architecture;
+mod convnet;
+mod features;
+mod import_original;
+mod report;
+mod runner;
+mod sim;
