@@ -1,8 +1,64 @@
 //! End-to-end: the Direct and Kinematic ConvNets through the real binary on the `tiny` preset
-//! (1 epoch, few MC passes), then `bedpose predict` on one frame of the trained unit.
+//! (1 epoch, few MC passes): the stored MC-dropout mean and uncertainty against the stored MC
+//! samples, `bedpose predict` on one frame of the trained unit against the unit's stored
+//! prediction, and a training killed after an epoch and resumed to the same bytes.
 
-use crate::util::{bedpose, find, simulate_tiny};
+use crate::util::{bedpose, exe, find, simulate_tiny, start_paused};
+use bedpose::results::{PredictionTable, UnitRecord};
 use std::path::{Path, PathBuf};
+
+/// Per joint of one frame's MC samples (V × J × 3, mm): the mean and the norm of the per-axis
+/// population std, recomputed here.
+fn mc_mean_and_std(samples: &[Vec<[f32; 3]>], j: usize) -> ([f64; 3], f64) {
+    let v = samples.len() as f64;
+    let mut mean = [0.0; 3];
+    let mut var = 0.0;
+    for a in 0..3 {
+        mean[a] = samples.iter().map(|s| s[j][a] as f64).sum::<f64>() / v;
+        var += samples
+            .iter()
+            .map(|s| (s[j][a] as f64 - mean[a]).powi(2))
+            .sum::<f64>()
+            / v;
+    }
+    (mean, var.sqrt())
+}
+
+/// The row index of (participant, frame, joint) in a fold's table.
+fn row_of(t: &PredictionTable, participant: u32, frame: u32, joint: usize) -> usize {
+    (0..t.len())
+        .find(|&r| {
+            t.participant[r] == participant
+                && t.frame[r] == frame
+                && t.joint_index[r] as usize == joint
+        })
+        .unwrap_or_else(|| {
+            panic!("no row for participant {participant} frame {frame} joint {joint}")
+        })
+}
+
+fn predict_json(unit: &Path, data: &Path, frame: u32, extra: &[&str]) -> serde_json::Value {
+    let out = bedpose()
+        .args(["predict", "--unit"])
+        .arg(unit)
+        .args(["--dataset"])
+        .arg(data)
+        .args(["--participant", "4", "--frame", &frame.to_string()])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "predict failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON")
+}
+
+fn xyz(v: &serde_json::Value) -> [f64; 3] {
+    let a = v.as_array().expect("[x, y, z]");
+    [0, 1, 2].map(|k| a[k].as_f64().unwrap())
+}
 
 fn run_spec(tmp: &Path, data: &Path, name: &str, model: &str) -> PathBuf {
     let spec = tmp.join(format!("{name}.toml"));
@@ -33,19 +89,63 @@ fn direct_and_kinematic_train_predict_and_serve_a_frame() {
         ("e2e_kin", "kind = \"kinematic\"\nlengths = \"constant\"\nmc_passes = 3\n[model.pretrain]\nepochs = 1"),
     ] {
         let dir = run_spec(tmp.path(), &data, name, model);
+        assert!(
+            find(&dir, |p| p.file_name().is_some_and(|n| n == "fold-p4.json")).len() == 1,
+            "{name}: one fold record"
+        );
         let pq = find(&dir, |p| p.extension().is_some_and(|e| e == "parquet"));
         assert!(!pq.is_empty(), "{name}: no predictions under {}", dir.display());
         let w = find(&dir, |p| p.file_name().is_some_and(|n| n == "weights.npz"));
         assert_eq!(w.len(), 1, "{name}: trained weights stored once");
         let unit = w[0].parent().unwrap().to_path_buf();
-        let out = bedpose().args(["predict", "--unit"]).arg(&unit).args(["--dataset"]).arg(&data).args(["--participant", "4", "--frame", "0", "--passes", "4"]).output().unwrap();
-        assert!(out.status.success(), "{name}: predict failed: {}", String::from_utf8_lossy(&out.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
-        let pred = v["pred_mm"].as_array().expect("pred_mm");
-        assert_eq!(pred.len(), 10);
-        assert!(v["std_mm"].as_array().unwrap().iter().all(|s| s.as_f64().unwrap() >= 0.0));
+        let table = PredictionTable::read_parquet(&pq[0]).unwrap();
+        let record = UnitRecord::read(&unit.join("fold-p4.json")).unwrap();
+        // The stored uncertainty is the MC samples' own: recompute the mean and the std norm of
+        // every showcase frame from its samples (f32, mm) and compare with its stored rows.
+        let mut checked = 0;
+        for sc in &record.showcase {
+            let Some(mc) = &sc.mc else { continue };
+            assert_eq!(mc.samples_mm.len(), 3, "{name}: one sample per MC pass");
+            for j in 0..10 {
+                let (m, sd) = mc_mean_and_std(&mc.samples_mm, j);
+                let r = row_of(&table, sc.participant, sc.frame, j);
+                let std = table.std_mm[r].expect("a ConvNet stores its MC std");
+                assert!((std - sd).abs() < 1e-3, "{name}: frame {} joint {j}: stored std {std} mm, from the samples {sd} mm", sc.frame);
+                for a in 0..3 {
+                    assert!((table.pred_mm[r][a] - m[a]).abs() < 1e-3, "{name}: frame {} joint {j}: stored mean {:?}, from the samples {m:?}", sc.frame, table.pred_mm[r]);
+                    assert_eq!(sc.pred_mm[j][a] as f64, table.pred_mm[r][a]);
+                }
+            }
+            checked += 1;
+        }
+        assert!(checked >= 1, "{name}: no showcase frame with MC samples");
+        // `predict` masks its MC passes with the `mc/0` stream of the unit's seed: the fold's
+        // first test frame (test index 0) drew the same masks, so with the unit's own passes it
+        // gives that frame's stored prediction (other frames drew `mc/<index>`: by design not
+        // the same numbers).
+        let f0 = table.frame[0];
+        let v = predict_json(&unit, &data, f0, &[]);
+        assert_eq!(v["mc_passes"], 3, "{name}: the unit's own passes by default");
+        assert_eq!(v["seed"], 7);
+        for j in 0..10 {
+            let r = row_of(&table, 4, f0, j);
+            let (p, g) = (xyz(&v["pred_mm"][j]), xyz(&v["gt_mm"][j]));
+            for a in 0..3 {
+                assert!((p[a] - table.pred_mm[r][a]).abs() <= 1e-4, "{name}: joint {j}: predict {p:?} mm, stored {:?} mm", table.pred_mm[r]);
+                assert!((g[a] - table.gt_mm[r][a]).abs() <= 1e-3, "{name}: joint {j}: truth {g:?} vs {:?}", table.gt_mm[r]);
+            }
+            let s = v["std_mm"][j].as_f64().unwrap();
+            assert!((s - table.std_mm[r].unwrap()).abs() <= 1e-4, "{name}: joint {j}: std {s} vs {:?}", table.std_mm[r]);
+            let e = v["error_mm"][j].as_f64().unwrap();
+            assert!((e - table.error_mm[r]).abs() <= 1e-3, "{name}: joint {j}: error {e} vs {}", table.error_mm[r]);
+        }
+        // More passes are more samples: another estimate, reported as such.
+        let v4 = predict_json(&unit, &data, f0, &["--passes", "4"]);
+        assert_eq!(v4["mc_passes"], 4);
+        assert_ne!(v4["pred_mm"], v["pred_mm"], "{name}: 4 passes give another mean than 3");
         if name == "e2e_kin" {
             assert_eq!(v["extra_joint_names"].as_array().unwrap().len(), 8);
+            assert_eq!(v["extra_pred_mm"].as_array().unwrap().len(), 8);
         }
     }
     // A bad option fails fast with exit code 2.
@@ -104,4 +204,101 @@ fn bench_convnet_profile_prints_every_piece() {
         .args(["bench", "convnet", "--steps", "0", "--no-torch"])
         .assert()
         .code(2);
+}
+
+/// A Direct ConvNet unit killed (SIGKILL) right after its first epoch's checkpoint, at the
+/// `epoch1` pause point of `bedpose::core::test_hooks`, then rerun without it: it resumes from
+/// the checkpoint (the resumed record's first epoch is the checkpoint's own) and writes the
+/// same prediction table and weights, byte for byte, as a run that was never interrupted.
+#[test]
+fn a_training_killed_after_an_epoch_resumes_to_the_same_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let data = dir.join("data");
+    simulate_tiny(&data, &[]);
+    std::fs::write(
+        dir.join("k.toml"),
+        format!(
+            "name = \"k\"\nseed = 7\n[data]\ndataset = \"{}\"\ntrain_stride = 2\ntest_stride = 4\n[model]\nkind = \"direct\"\nmc_passes = 2\n[folds]\nholdout = [4]\n[train]\nepochs = 2\nbatch = 16\ncheckpoint_every = 1\n",
+            data.display()
+        ),
+    )
+    .unwrap();
+    let run = |results: &str| {
+        let out = bedpose()
+            .current_dir(dir)
+            .env_remove("BEDPOSE_TEST_PAUSE_AT")
+            .args(["run", "-q", "--jobs", "1", "--results", results, "k.toml"])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    run("ref");
+    let mut cmd = std::process::Command::new(exe());
+    cmd.current_dir(dir)
+        .args(["run", "-q", "--jobs", "1", "--results", "res", "k.toml"]);
+    let mut child = start_paused(cmd, "epoch1", &dir.join("paused"), 300);
+    child.0.kill().unwrap();
+    child.0.wait().unwrap();
+    let ckpt = find(&dir.join("res"), |p| {
+        p.file_name().is_some_and(|n| n == "checkpoint.json")
+    });
+    assert_eq!(
+        ckpt.len(),
+        1,
+        "one checkpoint in the killed unit's work folder: {ckpt:?}"
+    );
+    assert!(
+        ckpt[0].to_string_lossy().contains(".partial/"),
+        "{}",
+        ckpt[0].display()
+    );
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&ckpt[0]).unwrap()).unwrap();
+    assert_eq!(
+        (state["epoch"].as_u64(), state["batch"].as_u64()),
+        (Some(1), Some(0))
+    );
+    assert!(
+        find(&dir.join("res"), |p| p
+            .extension()
+            .is_some_and(|e| e == "parquet"))
+        .is_empty(),
+        "nothing published by the killed run"
+    );
+    run("res");
+    let file = |root: &str, name: &str| -> PathBuf {
+        let f = find(&dir.join(root), |p| {
+            p.file_name().is_some_and(|n| n == name)
+        });
+        assert_eq!(f.len(), 1, "{root}: {name}: {f:?}");
+        f[0].clone()
+    };
+    for name in ["fold-p4.parquet", "weights.npz"] {
+        assert!(
+            std::fs::read(file("res", name)).unwrap() == std::fs::read(file("ref", name)).unwrap(),
+            "{name}: the resumed run differs from the uninterrupted one"
+        );
+    }
+    let rec = UnitRecord::read(&file("res", "fold-p4.json")).unwrap();
+    assert_eq!(rec.loss_curve.len(), 2);
+    // The first epoch comes from the checkpoint, not from training again: its wall time is the
+    // killed run's own.
+    let saved = &state["loss_curve"][0];
+    let (got, want) = (
+        rec.loss_curve[0].seconds,
+        saved["seconds"].as_f64().unwrap(),
+    );
+    assert!(
+        (got - want).abs() <= 1e-12 * want,
+        "epoch 1 took {got} s in the resumed record, {want} s in the checkpoint"
+    );
+    assert_eq!(rec.loss_curve[0].epoch, 1);
+    let loss = saved["train_loss"].as_f64().unwrap();
+    assert!((rec.loss_curve[0].train_loss - loss).abs() <= 1e-12 * loss.abs());
 }

@@ -3,7 +3,8 @@
 //! checked byte for byte against Python 2.7 `cPickle.dumps`): the round trip, each broken
 //! input → exit 2 naming the file and the fault, and nothing written when an input fails.
 
-use crate::util::{bedpose, python3, python_has};
+use crate::util::bedpose;
+use bedpose::core::reference;
 use ndarray::{ArrayD, IxDyn};
 use ndarray_npy::{NpzReader, ReadNpyExt};
 use std::fs::File;
@@ -198,8 +199,7 @@ fn same_input_same_bytes() {
 
 #[test]
 fn numpy_reads_the_imported_dataset() {
-    if !python_has("numpy") {
-        eprintln!("skipped: python3 with numpy not available");
+    if !reference::available("numpy_reads_the_imported_dataset", &["numpy"]) {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
@@ -215,17 +215,9 @@ for pid in (2, 9, 10):
         assert np.array_equal(z[k], e), (pid, k)
 print('ok')
 "#;
-    let o = python3()
-        .args(["-c", script])
-        .arg(&ds)
-        .arg(fixtures().join("expected"))
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success() && String::from_utf8_lossy(&o.stdout).contains("ok"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let expected = fixtures().join("expected");
+    let out = reference::run(script, &[ds.to_str().unwrap(), expected.to_str().unwrap()]);
+    assert_eq!(out.trim(), "ok", "{out}");
 }
 
 /// Run on a broken fixture folder: exit 2, the file and the fault named, nothing written.

@@ -2,7 +2,8 @@
 //! with known errors: the numbers in Table I, the t-tests against scipy (when importable), the
 //! ablation table, the figures, and the exit codes.
 
-use crate::util::{bedpose, find, python3, python_has};
+use crate::util::{bedpose, find};
+use bedpose::core::reference;
 use bedpose::data::{Posture, Subset, MARKER_NAMES};
 use bedpose::results::{McSamples, PredictionTable, Provenance, Showcase, UnitRecord};
 use std::path::Path;
@@ -348,7 +349,7 @@ fn paper_report_numbers_figures_and_scipy() {
         "simulated",
         "quick",
         "cut-down",
-        "abc1234",
+        "| Code version | 0.1.0",
         "Epochs | 2",
         "MC-dropout samples (orange)",
         "![",
@@ -363,66 +364,275 @@ fn paper_report_numbers_figures_and_scipy() {
     let tex = std::fs::read_to_string(out.join("table1.tex")).unwrap();
     assert!(tex.contains("\\toprule") && tex.contains("\\bottomrule"));
 
-    // Uncertainty test: air stds are 3× the mat stds.
+    // Uncertainty test (§7.5) of STVL, by hand: the moving leg's knee (6 right, 7 left) and ankle
+    // (8, 9) MC stds in `leg_air` (3 × (10 + (i + j + f) mod 3)) against `leg_mat`
+    // (1 × the same), frames i = 0, 1 moving the right leg and 2, 3 the left, in each fold f.
     let u = csv(&out.join("uncertainty_test.csv"));
-    assert_eq!(u.len(), 7);
-    assert!(
-        u[1..].iter().all(|r| r[8].parse::<f64>().unwrap() > 0.0),
-        "{u:?}"
-    );
-
-    // Discard curve: starts with every joint kept at the largest threshold, ends at τ = 0.
-    let d = csv(&out.join("discard_curve.csv"));
-    assert_eq!(d.len(), 201);
-    assert_eq!(d[1][1], "1");
-    assert_eq!(d[200][0], "0");
-
-    // Significance tests against scipy on the same arrays.
-    let s = csv(&out.join("significance.csv"));
-    let find = |a: &str, b: &str, posture: &str, kind: &str| {
-        s.iter()
-            .find(|r| r[0] == a && r[1] == b && r[2] == posture && r[3] == kind)
-            .unwrap_or_else(|| panic!("{a} {b} {posture} {kind} in {s:?}"))
-            .clone()
+    assert_eq!(u.len(), 7, "{u:?}");
+    let leg_stds = |scale: f64, j_right: usize, side: &str| -> Vec<f64> {
+        let mut v = Vec::new();
+        for f in 0..FOLDS.len() {
+            for i in 0..4usize {
+                let right = i < 2;
+                if (side == "right" && !right) || (side == "left" && right) {
+                    continue;
+                }
+                let j = if right { j_right } else { j_right + 1 };
+                v.push(scale * (10.0 + ((i + j + f) % 3) as f64));
+            }
+        }
+        v
     };
-    let st = find(
-        "Kin. ConvNet regr. len.",
-        "Kin. ConvNet const. len.",
-        "both",
-        "Student",
+    let mut uncertainty_refs = Vec::new();
+    for (k, (joint, side)) in [
+        ("knee", "right"),
+        ("knee", "left"),
+        ("knee", "both"),
+        ("ankle", "right"),
+        ("ankle", "left"),
+        ("ankle", "both"),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let r = &u[k + 1];
+        assert_eq!((r[0].as_str(), r[1].as_str()), (*joint, *side), "{r:?}");
+        let j_right = if *joint == "knee" { 6 } else { 8 };
+        let (air, mat) = (leg_stds(3.0, j_right, side), leg_stds(1.0, j_right, side));
+        assert_eq!(r[2], air.len().to_string(), "{r:?}");
+        assert_eq!(r[5], mat.len().to_string(), "{r:?}");
+        close(&r[3], mean(&air), "air mean");
+        close(&r[4], pop_std(&air), "air std");
+        close(&r[6], mean(&mat), "mat mean");
+        close(&r[7], pop_std(&mat), "mat std");
+        let (t, df) = welch_by_hand(&air, &mat);
+        close(&r[8], t, "uncertainty Welch t");
+        close(&r[9], df, "uncertainty Welch df");
+        uncertainty_refs.push((air, mat, r[10].clone()));
+    }
+
+    // Discard curve (§7.6) of STVL against a brute-force count over the hand-made rows: its main
+    // rows' errors e and stds 0.3·e; 200 thresholds evenly from max(std) down to 0; kept: std ≤ τ,
+    // discarded: std ≥ τ, each with the MPJPE of its joints (0 when none).
+    let d = csv(&out.join("discard_curve.csv"));
+    assert_eq!(d.len(), 201, "{d:?}");
+    assert_eq!(
+        d[0],
+        [
+            "threshold_mm",
+            "kept_fraction",
+            "kept_mpjpe_mm",
+            "discarded_fraction",
+            "discarded_mpjpe_mm"
+        ]
     );
-    let we = find(
-        "Kin. ConvNet regr. len.",
-        "Kin. ConvNet const. len.",
-        "both",
-        "Welch",
-    );
-    assert!(st[8].parse::<f64>().unwrap() < 0.0);
-    if !python_has("scipy") {
-        println!("skipped: scipy comparison (scipy not importable)");
+    let e_stvl = pooled_errors(72.0, &[0, 1]);
+    let s_stvl: Vec<f64> = e_stvl.iter().map(|e| e * 0.3).collect();
+    let max_s = s_stvl.iter().copied().fold(0.0, f64::max);
+    let n = e_stvl.len() as f64;
+    let num = |x: &str| -> f64 { x.parse().unwrap_or_else(|_| panic!("number `{x}`")) };
+    for (k, row) in d[1..].iter().enumerate() {
+        let tau = num(&row[0]);
+        let want_tau = if k == 199 {
+            0.0
+        } else {
+            max_s - max_s * k as f64 / 199.0
+        };
+        assert!(
+            (tau - want_tau).abs() <= 1e-12 * max_s,
+            "threshold {k}: {tau} vs {want_tau}"
+        );
+        let pick = |keep: &dyn Fn(f64) -> bool| -> (f64, f64) {
+            let v: Vec<f64> = e_stvl
+                .iter()
+                .zip(&s_stvl)
+                .filter(|(_, s)| keep(**s))
+                .map(|(e, _)| *e)
+                .collect();
+            let m = if v.is_empty() { 0.0 } else { mean(&v) };
+            (v.len() as f64 / n, m)
+        };
+        let (kf, km) = pick(&|s| s <= tau);
+        let (df_, dm) = pick(&|s| s >= tau);
+        let at = format!("discard curve at τ = {tau} (row {k}): {row:?}");
+        assert!(
+            (num(&row[1]) - kf).abs() < 1e-15,
+            "kept fraction {kf}: {at}"
+        );
+        assert!((num(&row[2]) - km).abs() < 1e-9, "kept MPJPE {km}: {at}");
+        assert!(
+            (num(&row[3]) - df_).abs() < 1e-15,
+            "discarded fraction {df_}: {at}"
+        );
+        assert!(
+            (num(&row[4]) - dm).abs() < 1e-9,
+            "discarded MPJPE {dm}: {at}"
+        );
+    }
+
+    // Significance tests (§7.4): the paper's pairs by name, per posture and pooled (STVL vs CL,
+    // Student and Welch; STVL vs Direct, Student and Welch; Direct vs Direct, Student), then
+    // Welch on both postures for every other pair of the methods that ran; t and df by hand.
+    let s = csv(&out.join("significance.csv"));
+    assert_eq!(&s[0][..4], ["A", "B", "Posture", "Test"]);
+    let label = |base: f64| -> &'static str {
+        match base as u32 {
+            90 => "KNN",
+            110 => "LRR",
+            95 => "KRR",
+            70 => "Direct ConvNet",
+            98 => "Kin. ConvNet const. len.",
+            72 => "Kin. ConvNet regr. len.",
+            _ => unreachable!(),
+        }
+    };
+    let (stvl, cl, direct) = (72.0, 98.0, 70.0);
+    let mut want: Vec<(f64, f64, &str, &str)> = Vec::new();
+    for (a, b, kind) in [
+        (stvl, cl, "Student"),
+        (stvl, cl, "Welch"),
+        (stvl, direct, "Student"),
+        (stvl, direct, "Welch"),
+        (direct, direct, "Student"),
+    ] {
+        for posture in ["supine", "seated", "both"] {
+            want.push((a, b, posture, kind));
+        }
+    }
+    let order = [90.0, 110.0, 95.0, 70.0, 98.0, 72.0]; // Table I's order of the methods
+    for (i, &a) in order.iter().enumerate() {
+        for &b in &order[i + 1..] {
+            let original = [(stvl, cl), (stvl, direct)]
+                .iter()
+                .any(|&(x, y)| (x, y) == (a, b) || (x, y) == (b, a));
+            if !original {
+                want.push((a, b, "both", "Welch"));
+            }
+        }
+    }
+    assert_eq!(want.len(), 28);
+    let got: Vec<[&str; 4]> = s[1..]
+        .iter()
+        .map(|r| [r[0].as_str(), r[1].as_str(), r[2].as_str(), r[3].as_str()])
+        .collect();
+    let want_names: Vec<[&str; 4]> = want
+        .iter()
+        .map(|&(a, b, p, k)| [label(a), label(b), p, k])
+        .collect();
+    assert_eq!(got, want_names, "the significance table's comparisons");
+    let postures = |p: &str| -> Vec<usize> {
+        match p {
+            "supine" => vec![0],
+            "seated" => vec![1],
+            _ => vec![0, 1],
+        }
+    };
+    let mut scipy_cases = Vec::new();
+    for (row, &(a, b, p, kind)) in s[1..].iter().zip(&want) {
+        let (ea, eb) = (
+            pooled_errors(a, &postures(p)),
+            pooled_errors(b, &postures(p)),
+        );
+        assert_eq!(row[4], ea.len().to_string(), "{row:?}");
+        assert_eq!(row[5], eb.len().to_string(), "{row:?}");
+        close(&row[6], mean(&ea), "mean A");
+        close(&row[7], mean(&eb), "mean B");
+        let (t, df) = if kind == "Student" {
+            student_by_hand(&ea, &eb)
+        } else {
+            welch_by_hand(&ea, &eb)
+        };
+        if a == b {
+            assert_eq!((num(&row[8]), num(&row[10])), (0.0, 1.0), "{row:?}");
+        } else {
+            close(&row[8], t, &format!("t of {row:?}"));
+        }
+        close(&row[9], df, &format!("df of {row:?}"));
+        scipy_cases.push((ea, eb, kind == "Student", row[10].clone()));
+    }
+    // STVL's errors are the smaller: t < 0 against CL.
+    assert!(num(&s[1][8]) < 0.0, "{:?}", s[1]);
+
+    // The p-values against scipy on the same arrays.
+    if !reference::available("paper_report_numbers_figures_and_scipy", &["scipy"]) {
         return;
     }
-    let a = pooled_errors(72.0, &[0, 1]);
-    let b = pooled_errors(98.0, &[0, 1]);
-    let script = format!(
-        "import json, scipy.stats as st\na={a:?}\nb={b:?}\nr=st.ttest_ind(a,b,equal_var=True)\nw=st.ttest_ind(a,b,equal_var=False)\nprint(json.dumps([r.statistic,r.df,r.pvalue,w.statistic,w.df,w.pvalue]))"
-    );
-    let o = python3().args(["-c", &script]).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: Vec<f64> = serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
-    let close = |x: &str, y: f64| {
-        let x: f64 = x.parse().unwrap();
+    let cases: Vec<serde_json::Value> = scipy_cases
+        .iter()
+        .map(|(a, b, eq, _)| serde_json::json!([a, b, eq]))
+        .chain(
+            uncertainty_refs
+                .iter()
+                .map(|(a, b, _)| serde_json::json!([a, b, false])),
+        )
+        .collect();
+    let cases_file = tmp.path().join("cases.json");
+    std::fs::write(&cases_file, serde_json::to_vec(&cases).unwrap()).unwrap();
+    let script = "import json, sys, scipy.stats as st\ncases = json.load(open(sys.argv[1]))\nprint(json.dumps([[float(r.statistic), float(r.df), float(r.pvalue)] for r in (st.ttest_ind(a, b, equal_var=eq) for a, b, eq in cases)]))";
+    let v: Vec<[f64; 3]> =
+        serde_json::from_str(reference::run(script, &[cases_file.to_str().unwrap()]).trim())
+            .unwrap();
+    let ps: Vec<&String> = scipy_cases
+        .iter()
+        .map(|c| &c.3)
+        .chain(uncertainty_refs.iter().map(|c| &c.2))
+        .collect();
+    assert_eq!(v.len(), ps.len());
+    for (k, (w, p)) in v.iter().zip(&ps).enumerate() {
+        if w[2].is_nan() {
+            // scipy's t of two equal samples is NaN (0/0); the report states t = 0, p = 1.
+            assert_eq!(p.as_str(), "1", "case {k}");
+            continue;
+        }
+        let got = num(p);
         assert!(
-            (x - y).abs() <= 1e-9 * y.abs().max(1e-300),
-            "{x} vs scipy {y}"
+            (got - w[2]).abs() <= 1e-9 * w[2].abs().max(1e-300),
+            "case {k}: p {got} vs scipy {}",
+            w[2]
         );
-    };
-    close(&st[8], v[0]);
-    close(&st[9], v[1]);
-    close(&st[10], v[2]);
-    close(&we[8], v[3]);
-    close(&we[9], v[4]);
-    close(&we[10], v[5]);
+    }
+}
+
+/// Parse a CSV number and compare it with `want` to 1e-9 (relative; absolute near 0).
+fn close(x: &str, want: f64, what: &str) {
+    let x: f64 = x
+        .parse()
+        .unwrap_or_else(|_| panic!("{what}: `{x}` is not a number"));
+    assert!(
+        (x - want).abs() <= 1e-9 * want.abs().max(1.0),
+        "{what}: {x} vs {want} by hand"
+    );
+}
+
+/// Population std (ddof = 0).
+fn pop_std(v: &[f64]) -> f64 {
+    let m = mean(v);
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// Sample variance (ddof = 1).
+fn var1(v: &[f64]) -> f64 {
+    let m = mean(v);
+    v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64
+}
+
+/// Student's t (pooled variance) and its df.
+fn student_by_hand(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let df = na + nb - 2.0;
+    let sp2 = ((na - 1.0) * var1(a) + (nb - 1.0) * var1(b)) / df;
+    (
+        (mean(a) - mean(b)) / (sp2 * (1.0 / na + 1.0 / nb)).sqrt(),
+        df,
+    )
+}
+
+/// Welch's t and the Welch–Satterthwaite df.
+fn welch_by_hand(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let (qa, qb) = (var1(a) / a.len() as f64, var1(b) / b.len() as f64);
+    let t = (mean(a) - mean(b)) / (qa + qb).sqrt();
+    let df = (qa + qb).powi(2) / (qa * qa / (a.len() - 1) as f64 + qb * qb / (b.len() - 1) as f64);
+    (t, df)
 }
 
 #[test]
@@ -573,28 +783,15 @@ fn report_of_real_runs_on_the_tiny_preset() {
     .stderr(predicates::str::contains("not run: lrr"));
     let _ = (mp, knn, lrr);
     // Overall MPJPE of KNN = mean error over all main-set rows of its folds.
-    let mut errs = Vec::new();
-    let mut n_folds = 0;
-    for e in find(&dir.join("res/knn"), |p| {
-        p.extension().is_some_and(|x| x == "parquet")
-    }) {
-        let t = PredictionTable::read_parquet(&e).unwrap();
-        errs.extend(
-            (0..t.len())
-                .filter(|&i| t.subset[i].name() == "main")
-                .map(|i| t.error_mm[i]),
-        );
-        n_folds += 1;
-    }
-    assert!(n_folds >= 2 && !errs.is_empty());
+    let (knn_overall, n_folds) = stored_overall(&dir.join("res/knn"));
+    assert!(n_folds >= 2);
     let t = csv(&dir.join("figs/table1.csv"));
     let col = t[0].iter().position(|h| h == "Overall").unwrap();
     let knn_row = t.iter().find(|r| r[0] == "K-Nearest Neighbors").unwrap();
     let got: f64 = knn_row[col].parse().unwrap();
     assert!(
-        (got - mean(&errs)).abs() < 1e-9 * got,
-        "{got} vs {}",
-        mean(&errs)
+        (got - knn_overall).abs() < 1e-9 * got,
+        "{got} vs {knn_overall}"
     );
     assert!(t
         .iter()
@@ -653,4 +850,76 @@ fn ablation_of_a_real_sweep_spec() {
     assert!(folds >= 2);
     assert_eq!(k1[col("df")], (folds - 1).to_string());
     assert!(dir.join("abl/ablation_bars.svg").is_file());
+}
+
+/// Overall MPJPE of the stored folds under `dir`: the mean error over every main-set row.
+fn stored_overall(dir: &Path) -> (f64, usize) {
+    let mut errs = Vec::new();
+    let mut n_folds = 0;
+    for e in find(dir, |p| p.extension().is_some_and(|x| x == "parquet")) {
+        let t = PredictionTable::read_parquet(&e).unwrap();
+        errs.extend(
+            (0..t.len())
+                .filter(|&i| t.subset[i].name() == "main")
+                .map(|i| t.error_mm[i]),
+        );
+        n_folds += 1;
+    }
+    assert!(!errs.is_empty(), "no stored rows under {}", dir.display());
+    (mean(&errs), n_folds)
+}
+
+/// `bedpose reproduce` end to end on a profile folder of two tiny specs (`<experiments>/quick/`):
+/// it runs both (simulating the study on first use), then writes Table I with a row for each
+/// method whose numbers are the stored folds'.
+#[test]
+fn reproduce_runs_a_profile_and_reports_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let quick = dir.join("exp/quick");
+    std::fs::create_dir_all(&quick).unwrap();
+    for (file, kind) in [("a_mp.toml", "mean_pose"), ("b_knn.toml", "knn")] {
+        std::fs::write(
+            quick.join(file),
+            format!("seed = 3\nprofile = \"quick\"\n[data]\nsimulate = {{ preset = \"tiny\" }}\n[model]\nkind = \"{kind}\"\n"),
+        )
+        .unwrap();
+    }
+    let out = bedpose()
+        .current_dir(dir)
+        .env("BEDPOSE_DATA_DIR", dir.join("data"))
+        .args([
+            "reproduce",
+            "--experiments",
+            "exp",
+            "--results",
+            "res",
+            "--out",
+            "figs",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("reproduce --profile quick: 2 specs"), "{err}");
+    let t = csv(&dir.join("figs/table1.csv"));
+    let col = |name: &str| t[0].iter().position(|h| h == name).unwrap();
+    for (label, spec) in [
+        ("Mean pose (no learning)", "a_mp"),
+        ("K-Nearest Neighbors", "b_knn"),
+    ] {
+        let row = t
+            .iter()
+            .find(|r| r[0] == label)
+            .unwrap_or_else(|| panic!("no `{label}` row in {t:?}"));
+        let (want, n_folds) = stored_overall(&dir.join("res").join(spec));
+        assert_eq!(n_folds, 3, "{spec}: the three tiny folds");
+        let got: f64 = row[col("Overall")].parse().unwrap();
+        assert!(
+            (got - want).abs() < 1e-9 * want,
+            "{label}: {got} vs stored {want}"
+        );
+        assert_eq!(row[col("Folds run")], "3", "{row:?}");
+    }
+    assert!(dir.join("figs/README.md").is_file());
 }

@@ -2,16 +2,17 @@
 //! (1 design + 3 cross-validation participants: 3 LOSO folds), with the `mean_pose` and `knn` models.
 //! All tests share one simulated data folder (`BEDPOSE_DATA_DIR`), which also exercises the
 //! dataset lock when tests run in parallel; it is removed when the test process exits.
-//! Checks: resume after SIGKILL/SIGINT and `--jobs 1` vs `--jobs 2` give the
-//! same parquet bytes and records (less provenance and timings) as an uninterrupted run into
-//! another results folder; reformatting a spec keeps every hash, changing one value moves it;
+//! Checks: resume after SIGKILL/SIGINT (the run stopped at a deterministic pause point of
+//! `bedpose::core::test_hooks`, never after a sleep) and `--jobs 1` vs `--jobs 2` (every model
+//! kind) give the same parquet bytes, weights and records (less provenance and timings) as an
+//! uninterrupted run into another results folder; reformatting a spec keeps every hash, changing one value moves it;
 //! each kind of bad spec exits 2 with one line naming the file, the key and the reason.
 
-use crate::util::{entries_under as files_under, exe};
+use crate::util::{entries_under as files_under, exe, start_paused};
 use assert_cmd::Command;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 static DATA_DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
 
@@ -42,6 +43,17 @@ fn bedpose(cwd: &Path) -> Command {
     let mut c = Command::new(exe());
     c.current_dir(cwd)
         .env("BEDPOSE_DATA_DIR", data_dir())
+        .env_remove("BEDPOSE_TEST_DELAY_MS")
+        .env_remove("BEDPOSE_TEST_PAUSE_AT");
+    c
+}
+
+/// A plain `std::process::Command` of `bedpose` in `cwd` with the shared data folder (for
+/// children started at a pause point).
+fn child_cmd(cwd: &Path) -> std::process::Command {
+    let mut c = std::process::Command::new(exe());
+    c.current_dir(cwd)
+        .env("BEDPOSE_DATA_DIR", data_dir())
         .env_remove("BEDPOSE_TEST_DELAY_MS");
     c
 }
@@ -57,6 +69,10 @@ fn std_cmd(cwd: &Path, delay_ms: u64) -> std::process::Command {
 }
 
 const SPEC: &str = "description = \"test\"\nseed = 7\n[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"mean_pose\"\n";
+
+/// A small Direct ConvNet (1 epoch, every 4th frame, 2 MC passes) over the 3 LOSO folds: the
+/// kill and interrupt tests stop it at the pause point after the first epoch of the second unit.
+const CONV_SPEC: &str = "description = \"test\"\nseed = 7\n[data]\nsimulate = { preset = \"tiny\" }\ntrain_stride = 4\ntest_stride = 4\n[model]\nkind = \"direct\"\nmc_passes = 2\n[train]\nepochs = 1\nbatch = 16\n";
 
 fn write_spec(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
@@ -91,14 +107,28 @@ fn plan_json(cwd: &Path, spec: &str) -> Vec<(String, bool, String)> {
         .collect()
 }
 
-/// Every unit's result under `results`, by path: the prediction table's parquet bytes, and the
-/// record's JSON without what may differ between equal runs (`provenance`: host, start time,
-/// wall time, threads, memory; `timings` and `info` entries ending in `_s`: seconds).
+/// Every unit's result under `results`, by path: the prediction table's parquet bytes, the
+/// trained weights (`.npz`), and the record's JSON without what may differ between equal runs
+/// (`provenance`: host, start time, wall time, threads, memory; `timings`; and at any depth the
+/// keys that hold seconds: `seconds`, `*_s`, `*_seconds`).
 fn results_of(results: &Path) -> BTreeMap<String, Vec<u8>> {
+    fn drop_seconds(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(o) => {
+                o.retain(|k, _| k != "seconds" && !k.ends_with("_s") && !k.ends_with("_seconds"));
+                o.values_mut().for_each(drop_seconds);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(drop_seconds),
+            _ => {}
+        }
+    }
     let mut out = BTreeMap::new();
     for f in files_under(results) {
         let p = results.join(&f);
-        if f.ends_with(".parquet") {
+        if f.contains(".partial") {
+            continue;
+        }
+        if f.ends_with(".parquet") || f.ends_with(".npz") {
             out.insert(f, std::fs::read(&p).unwrap());
         } else if f.ends_with(".json") && f.contains("fold-") {
             let mut v: serde_json::Value =
@@ -106,9 +136,7 @@ fn results_of(results: &Path) -> BTreeMap<String, Vec<u8>> {
             let o = v.as_object_mut().unwrap();
             o.remove("provenance");
             o.remove("timings");
-            if let Some(info) = o.get_mut("info").and_then(|i| i.as_object_mut()) {
-                info.retain(|k, _| !k.ends_with("_s"));
-            }
+            drop_seconds(&mut v);
             out.insert(f, serde_json::to_vec(&v).unwrap());
         }
     }
@@ -280,18 +308,30 @@ fn a_bad_spec_fails_fast_naming_file_key_and_reason() {
         "bad.toml",
         &format!("{SPEC}[train]\nepochs = 0\n"),
     );
+    // Fast means before any work: with a data folder of its own, the rejected spec simulates
+    // nothing and writes no results.
+    let own_data = t.path().join("own-data");
     for verb in ["plan", "run"] {
-        let start = Instant::now();
-        let out = bedpose(t.path()).args([verb, "bad.toml"]).output().unwrap();
-        let took = start.elapsed();
+        let out = bedpose(t.path())
+            .env("BEDPOSE_DATA_DIR", &own_data)
+            .args([verb, "bad.toml"])
+            .output()
+            .unwrap();
         assert_eq!(out.status.code(), Some(2), "{verb}: {}", stderr(&out));
         let e = stderr(&out);
         assert!(
             e.contains("bad.toml") && e.contains("train.epochs") && e.contains("≥ 1"),
             "{e}"
         );
-        eprintln!("{verb} of a bad spec took {took:?}");
-        assert!(took < Duration::from_secs(5), "{took:?}");
+        assert!(
+            files_under(&own_data).is_empty(),
+            "{verb} of a bad spec did work first: {:?}",
+            files_under(&own_data)
+        );
+        assert!(
+            !t.path().join("results").exists(),
+            "{verb} of a bad spec wrote results"
+        );
     }
     write_spec(
         t.path(),
@@ -443,17 +483,6 @@ fn one_failing_unit_does_not_stop_the_others() {
     );
 }
 
-fn wait_for(pred: impl Fn() -> bool, secs: u64) -> bool {
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(secs) {
-        if pred() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    false
-}
-
 fn n_cached(cwd: &Path, spec: &str) -> usize {
     plan_json(cwd, spec).iter().filter(|u| u.1).count()
 }
@@ -461,22 +490,33 @@ fn n_cached(cwd: &Path, spec: &str) -> usize {
 #[test]
 fn a_killed_run_resumes_without_redoing_finished_units() {
     let t = tempfile::tempdir().unwrap();
-    write_spec(t.path(), "k.toml", SPEC);
+    write_spec(t.path(), "k.toml", CONV_SPEC);
     let units = plan_json(t.path(), "k.toml");
     let first = t.path().join("results/k").join(&units[0].0);
-    let mut child = std_cmd(t.path(), 1500)
-        .args(["run", "--jobs", "1", "k.toml"])
-        .spawn()
-        .unwrap();
-    assert!(
-        wait_for(|| first.is_dir(), 120),
-        "the first unit never finished"
+    let second_partial = t
+        .path()
+        .join("results/k")
+        .join(format!("{}.partial", units[1].0));
+    // One unit at a time: the first is published, the second stops after its first epoch's
+    // checkpoint (the second time any unit reaches `epoch1`).
+    let mut cmd = child_cmd(t.path());
+    cmd.args(["run", "--jobs", "1", "k.toml"]);
+    let mut child = start_paused(cmd, "epoch1#2", &t.path().join("paused"), 300);
+    child.0.kill().unwrap(); // SIGKILL: no clean-up at all.
+    child.0.wait().unwrap();
+    assert_eq!(
+        n_cached(t.path(), "k.toml"),
+        1,
+        "one unit finished before the kill"
     );
-    std::thread::sleep(Duration::from_millis(200));
-    child.kill().unwrap(); // SIGKILL: no clean-up at all.
-    child.wait().unwrap();
-    let done_before = n_cached(t.path(), "k.toml");
-    assert!((1..3).contains(&done_before), "{done_before}");
+    assert!(first.is_dir(), "the first unit in plan order finished");
+    assert!(
+        files_under(&second_partial)
+            .iter()
+            .any(|f| f.ends_with("checkpoint.json")),
+        "the killed unit's checkpoint is on disk: {:?}",
+        files_under(&second_partial)
+    );
     let stamp = std::fs::metadata(first.join(format!("fold-{}.json", units[0].2)))
         .unwrap()
         .modified()
@@ -487,11 +527,7 @@ fn a_killed_run_resumes_without_redoing_finished_units() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
-    assert!(
-        stdout(&out).contains(&format!("{} run, {} cached", 3 - done_before, done_before)),
-        "{}",
-        stdout(&out)
-    );
+    assert!(stdout(&out).contains("2 run, 1 cached"), "{}", stdout(&out));
     assert_eq!(
         std::fs::metadata(first.join(format!("fold-{}.json", units[0].2)))
             .unwrap()
@@ -516,32 +552,21 @@ fn a_killed_run_resumes_without_redoing_finished_units() {
 #[test]
 fn sigint_stops_writes_nothing_half_and_resumes() {
     let t = tempfile::tempdir().unwrap();
-    write_spec(t.path(), "i.toml", &SPEC.replace("mean_pose", "knn"));
+    write_spec(t.path(), "i.toml", CONV_SPEC);
     let units = plan_json(t.path(), "i.toml");
-    let first = t.path().join("results/i").join(&units[0].0);
-    let second_partial = t
-        .path()
-        .join("results/i")
-        .join(format!("{}.partial", units[1].0));
-    let child = std_cmd(t.path(), 1500)
-        .args(["run", "--jobs", "1", "i.toml"])
-        .spawn()
-        .unwrap();
-    assert!(wait_for(|| first.is_dir() && second_partial.is_dir(), 120));
+    let mut cmd = child_cmd(t.path());
+    cmd.args(["run", "--jobs", "1", "i.toml"]);
+    let mut child = start_paused(cmd, "epoch1#2", &t.path().join("paused"), 300);
     // SAFETY: sending SIGINT to our own child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    let out = child.wait_with_output().unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(1),
-        "{}\n{}",
-        stdout(&out),
-        stderr(&out)
-    );
+    unsafe { libc::kill(child.0.id() as i32, libc::SIGINT) };
+    let status = crate::util::wait_timeout(&mut child.0, 120);
+    let log =
+        |ext: &str| std::fs::read_to_string(t.path().join("paused").with_extension(ext)).unwrap();
+    let (out_text, err_text) = (log("stdout"), log("stderr"));
+    assert_eq!(status.code(), Some(1), "{out_text}\n{err_text}");
     assert!(
-        stdout(&out).contains("1 run, 0 cached, 0 failed, 2 interrupted"),
-        "{}",
-        stdout(&out)
+        out_text.contains("1 run, 0 cached, 0 failed, 2 interrupted"),
+        "{out_text}"
     );
     assert_eq!(
         plan_json(t.path(), "i.toml")
@@ -736,34 +761,94 @@ fn a_stage_runs_once_before_the_folds_that_need_it() {
     );
 }
 
+/// Every model kind gives the same bytes whatever its thread count: `--jobs 1` gives each unit
+/// all the cores, `--jobs 2` half of them.
 #[test]
 fn jobs_1_and_jobs_2_give_identical_results() {
     let t = tempfile::tempdir().unwrap();
-    write_spec(t.path(), "mp.toml", SPEC);
-    write_spec(t.path(), "knn.toml", &SPEC.replace("mean_pose", "knn"));
-    let one = reference_results(t.path(), "r1", &["mp.toml", "knn.toml"]);
+    let small = "[data]\nsimulate = { preset = \"tiny\" }\ntrain_stride = 4\ntest_stride = 4\n[folds]\nholdout = [4]\n[train]\nepochs = 1\nbatch = 16\n";
+    let pretrain = "mc_passes = 2\npretrain = { epochs = 1, stride = 8 }";
+    let specs: Vec<(&str, String)> = vec![
+        ("mp.toml", SPEC.to_string()),
+        ("knn.toml", SPEC.replace("mean_pose", "knn")),
+        ("lrr.toml", format!("seed = 7\n{small}[model]\nkind = \"ridge\"\n")),
+        ("krr.toml", format!("seed = 7\n{small}[model]\nkind = \"kernel_ridge\"\n")),
+        (
+            "direct.toml",
+            format!("seed = 7\n{small}[model]\nkind = \"direct\"\nmc_passes = 2\n"),
+        ),
+        (
+            "kin_const.toml",
+            format!("seed = 7\n{small}[model]\nkind = \"kinematic\"\nlengths = \"constant\"\n{pretrain}\n"),
+        ),
+        (
+            "kin_regr.toml",
+            format!("seed = 7\n{small}[model]\nkind = \"kinematic\"\nlengths = \"regressed\"\n{pretrain}\n"),
+        ),
+    ];
+    for (f, text) in &specs {
+        write_spec(t.path(), f, text);
+    }
+    let names: Vec<&str> = specs.iter().map(|s| s.0).collect();
+    let one = reference_results(t.path(), "r1", &names);
     let out = bedpose(t.path())
-        .args([
-            "run",
-            "--quiet",
-            "--jobs",
-            "2",
-            "--results",
-            "r2",
-            "mp.toml",
-            "knn.toml",
-        ])
+        .args(["run", "--quiet", "--jobs", "2", "--results", "r2"])
+        .args(&names)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
-    assert!(stdout(&out).contains("6 units: 6 run"), "{}", stdout(&out));
+    assert!(
+        stdout(&out).contains("11 units: 11 run"),
+        "{}",
+        stdout(&out)
+    );
     let two = results_of(&t.path().join("r2"));
     assert_eq!(
         one.keys().filter(|k| k.ends_with(".parquet")).count(),
-        6,
+        11,
         "{:?}",
         one.keys()
     );
+    for kind in [
+        "mp/",
+        "knn/",
+        "lrr/",
+        "krr/",
+        "direct/",
+        "kin_const/",
+        "kin_regr/",
+    ] {
+        assert!(
+            one.keys()
+                .any(|k| k.starts_with(kind) && k.ends_with(".parquet")),
+            "no fold of {kind}"
+        );
+    }
+    // The two runs really gave the units different thread counts (on a machine with 2+ cores).
+    let threads = |root: &str| -> Vec<u64> {
+        crate::util::find(&t.path().join(root), |p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("fold-") && n.ends_with(".json"))
+        })
+        .iter()
+        .map(|p| {
+            let v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+            v["provenance"]["threads"].as_u64().unwrap()
+        })
+        .collect()
+    };
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    if cores >= 2 {
+        let (t1, t2) = (threads("r1"), threads("r2"));
+        assert!(
+            t1.iter().all(|&x| x as usize == cores) && t2.iter().all(|&x| x as usize == cores / 2),
+            "threads per unit: --jobs 1 {t1:?}, --jobs 2 {t2:?} ({cores} cores)"
+        );
+    }
     assert_same_results(&one, &two, "--jobs 1 vs --jobs 2");
 }
 

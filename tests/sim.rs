@@ -1,6 +1,7 @@
 //! End-to-end tests of `bedpose simulate` and `bedpose inspect` on the `tiny` preset.
 
-use crate::util::{bedpose, python3, python_has, simulate_tiny as simulate};
+use crate::util::{bedpose, simulate_tiny as simulate};
+use bedpose::core::reference;
 use predicates::prelude::*;
 
 #[test]
@@ -65,8 +66,7 @@ fn same_seed_same_bytes_other_seed_other_bytes() {
 
 #[test]
 fn numpy_reads_the_files() {
-    if !python_has("numpy") {
-        println!("skipped: python3 with numpy is not available");
+    if !reference::available("numpy_reads_the_files", &["numpy"]) {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -74,13 +74,9 @@ fn numpy_reads_the_files() {
     simulate(&out, &[]);
     let ds = bedpose::data::Dataset::load(&out).unwrap();
     let p = &ds.participants[0];
-    let script = format!(
-        "import numpy as np\nz = np.load(r'{}')\nprint(z['pressure'].dtype, z['pressure'].shape, z['markers'].shape, z['posture'].dtype, float(z['pressure'].sum()), float(z['markers'][3, 4, 1]))",
-        out.join(format!("p{}.npz", p.id)).display()
-    );
-    let o = python3().args(["-c", &script]).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    let script = "import sys, numpy as np\nz = np.load(sys.argv[1])\nprint(z['pressure'].dtype, z['pressure'].shape, z['markers'].shape, z['posture'].dtype, float(z['pressure'].sum()), float(z['markers'][3, 4, 1]))";
+    let npz = out.join(format!("p{}.npz", p.id));
+    let text = reference::run(script, &[npz.to_str().unwrap()]);
     let n = p.n_frames();
     assert!(
         text.starts_with(&format!("float32 ({n}, 64, 27) ({n}, 10, 3) uint8 ")),
@@ -247,4 +243,34 @@ fn config_file_and_set_override_the_preset() {
         .assert()
         .success();
     assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+}
+
+/// The simulator's output does not depend on its thread count: the `tiny` study simulated on one
+/// rayon thread and on two gives the same bytes in every file.
+#[test]
+fn simulate_is_the_same_on_one_and_two_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut files = Vec::new();
+    for threads in ["1", "2"] {
+        let out = dir.path().join(format!("t{threads}"));
+        bedpose()
+            .env("RAYON_NUM_THREADS", threads)
+            .args(["simulate", "--preset", "tiny", "--quiet", "--out"])
+            .arg(&out)
+            .assert()
+            .success();
+        files.push(out);
+    }
+    let names = crate::util::entries_under(&files[0]);
+    assert_eq!(names, crate::util::entries_under(&files[1]));
+    assert!(
+        names.iter().filter(|n| n.ends_with(".npz")).count() == 5,
+        "{names:?}"
+    );
+    for n in &names {
+        assert!(
+            std::fs::read(files[0].join(n)).unwrap() == std::fs::read(files[1].join(n)).unwrap(),
+            "{n} differs between RAYON_NUM_THREADS=1 and =2"
+        );
+    }
 }

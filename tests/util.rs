@@ -1,5 +1,6 @@
 //! Helpers shared by the end-to-end tests: the `bedpose` command, simulated datasets, file
-//! walkers, and the Python probe.
+//! walkers, file hashes, and children started at a pause point. The reference tools (Python)
+//! are run through `bedpose::core::reference`.
 
 use assert_cmd::Command;
 use std::path::{Path, PathBuf};
@@ -77,18 +78,83 @@ pub fn entries_under(dir: &Path) -> Vec<String> {
     out
 }
 
-/// A `python3` command (with the OpenBLAS core type pinned, for hosts it misdetects).
-pub fn python3() -> std::process::Command {
-    let mut c = std::process::Command::new("python3");
-    c.env("OPENBLAS_CORETYPE", "Haswell");
-    c
+/// The sha256 (hex) of a file's bytes.
+pub fn sha256_file(path: &Path) -> String {
+    use sha2::{Digest, Sha256};
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    hex::encode(Sha256::digest(&bytes))
 }
 
-/// Whether `python3 -c "import <module>"` succeeds.
-pub fn python_has(module: &str) -> bool {
-    python3()
-        .args(["-c", &format!("import {module}")])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false)
+/// A child process that is killed (SIGKILL) and reaped when dropped, so that a failing test
+/// leaves no process behind.
+pub struct KillOnDrop(pub std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Wait for `child` to exit; panics when it has not within `timeout_s` seconds.
+pub fn wait_timeout(child: &mut std::process::Child, timeout_s: u64) -> std::process::ExitStatus {
+    let t0 = std::time::Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().expect("try_wait") {
+            return st;
+        }
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(timeout_s),
+            "the child did not exit within {timeout_s} s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+/// Start `cmd` paused at the pause point `at` (`core::test_hooks`: `BEDPOSE_TEST_PAUSE_AT`),
+/// its output going to files beside `pause_file`, and wait until it has paused there: the file
+/// `pause_file` appears. Panics, with the child's output, when the child exits first or does not
+/// pause within `timeout_s` seconds.
+pub fn start_paused(
+    mut cmd: std::process::Command,
+    at: &str,
+    pause_file: &Path,
+    timeout_s: u64,
+) -> KillOnDrop {
+    let log = |ext: &str| {
+        let p = pause_file.with_extension(ext);
+        (std::fs::File::create(&p).expect("log file"), p)
+    };
+    let ((out, out_p), (err, err_p)) = (log("stdout"), log("stderr"));
+    let _ = std::fs::remove_file(pause_file);
+    cmd.env("BEDPOSE_TEST_PAUSE_AT", at)
+        .env("BEDPOSE_TEST_PAUSE_FILE", pause_file)
+        .stdout(out)
+        .stderr(err);
+    let mut child = KillOnDrop(cmd.spawn().expect("spawn bedpose"));
+    let t0 = std::time::Instant::now();
+    let logs = || {
+        format!(
+            "stdout:\n{}\nstderr:\n{}",
+            std::fs::read_to_string(&out_p).unwrap_or_default(),
+            std::fs::read_to_string(&err_p).unwrap_or_default()
+        )
+    };
+    loop {
+        if pause_file.exists() {
+            return child;
+        }
+        if let Some(st) = child.0.try_wait().expect("try_wait") {
+            panic!(
+                "the child exited ({st}) before pausing at `{at}`:\n{}",
+                logs()
+            );
+        }
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(timeout_s),
+            "the child did not pause at `{at}` within {timeout_s} s:\n{}",
+            logs()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
 }

@@ -259,10 +259,14 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    /// Parity with scikit-learn on a small random problem (~1e-4 relative), gated on python
-    /// with scikit-learn.
+    /// Parity with scikit-learn on a small random problem (~1e-4 relative). Skips (saying so)
+    /// only when python3 with numpy and scikit-learn is absent, and never under
+    /// `BEDPOSE_REQUIRE_REFERENCES=1`; any other Python failure fails the test.
     #[test]
     fn baselines_match_sklearn() {
+        if !bedpose::core::reference::available("baselines_match_sklearn", &["numpy", "sklearn"]) {
+            return;
+        }
         // More samples than features (ridge's primal form), then fewer (its dual form).
         for (n, seed) in [(300, 11), (40, 12)] {
             let (x, y, q) = random_problem(n, 25, 64, seed);
@@ -272,11 +276,9 @@ mod tests {
             }
             for m in ["knn", "ridge", "kernel_ridge"] {
                 let (_, _, ours) = ours(m, &x, &y, &q, 1).expect("ours");
-                let Some((_, _, skl)) = sklearn("python3", m, dir.path(), 1).expect("sklearn ran")
-                else {
-                    eprintln!("skipped baselines_match_sklearn: python3 with scikit-learn is not available");
-                    return;
-                };
+                let (_, _, skl) = sklearn("python3", m, dir.path(), 1)
+                    .expect("sklearn_ref.py ran")
+                    .expect("scikit-learn was importable a moment ago");
                 let d = max_rel_diff(&ours, &skl);
                 eprintln!("{m} (n = {n}, d = 64) vs scikit-learn: max relative difference {d:e}");
                 assert!(d < 1e-4, "{m}: max rel diff {d}");

@@ -13,14 +13,35 @@ pub struct Args {
     /// The dataset folder to write (e.g. data/recorded).
     #[arg(long)]
     pub out: PathBuf,
-    /// Overwrite an existing dataset at --out.
+    /// Replace an existing dataset at --out (by renames: a kill leaves the old or the new one;
+    /// refused when the source lies inside --out).
     #[arg(long)]
     pub force: bool,
 }
 
+/// Test hook: with `BEDPOSE_IMPORT_PAUSE_AT=<stage>` (one of `import_original::STAGES`), the
+/// import prints `paused at <stage>` to stderr at that point and waits there until it is
+/// killed, so that a test can kill it at a known point (tests/hostile_import.rs).
+pub const PAUSE_ENV: &str = "BEDPOSE_IMPORT_PAUSE_AT";
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut log = |line: &str| eprintln!("{line}");
-    let imp = import_original::import(&args.folder, &args.out, args.force, &mut log)?;
+    let pause_at = std::env::var(PAUSE_ENV).ok();
+    let mut stage = |s: &str| {
+        if pause_at.as_deref() == Some(s) {
+            eprintln!("paused at {s}");
+            loop {
+                std::thread::sleep(std::time::Duration::from_secs(3600));
+            }
+        }
+    };
+    let imp = import_original::import_with_stages(
+        &args.folder,
+        &args.out,
+        args.force,
+        &mut log,
+        &mut stage,
+    )?;
     for w in &imp.warnings {
         eprintln!("warning: {w}");
     }

@@ -11,6 +11,7 @@ pub mod report;
 pub mod reproduce;
 pub mod run;
 pub mod simulate;
+pub mod verify;
 
 use clap::{Parser, Subcommand};
 
@@ -47,6 +48,8 @@ pub enum Command {
     Bench(bench::Args),
     /// Estimate one frame's pose with a trained ConvNet and print JSON.
     Predict(predict::Args),
+    /// Check dataset folders explicitly (manifest, every file's sha256, every array); one line per problem.
+    Verify(verify::Args),
 }
 
 /// Failures and bad arguments that the binary itself finds (the library's errors say for
@@ -125,5 +128,6 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Predict(a) => predict::run(a),
+        Command::Verify(a) => verify::run(a),
     }
 }

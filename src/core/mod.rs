@@ -11,6 +11,7 @@ pub mod pool;
 pub mod progress;
 pub mod reference;
 pub mod seed;
+pub mod test_hooks;
 pub mod toml_ext;
 
 pub use fs::write_atomic;

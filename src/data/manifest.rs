@@ -1,6 +1,6 @@
 //! `manifest.toml`: what made a dataset, its mat, its motions and its participants.
 
-use super::{DataError, MatGeometry};
+use super::{DataError, MatGeometry, MAX_ARRAY_BYTES, MAX_FRAMES, MAX_MANIFEST_BYTES};
 use crate::core::ParamError;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -59,16 +59,39 @@ pub struct Manifest {
 }
 
 impl Manifest {
+    /// Read and check `dir/manifest.toml` (at most [`MAX_MANIFEST_BYTES`]). A folder that an
+    /// interrupted [`Dataset::write`](super::Dataset::write) left without its dataset (the
+    /// previous one renamed to `<dir>.old-<pid>`) is put back first.
     pub fn read(dir: &Path) -> Result<Self, DataError> {
+        super::npz::recover_interrupted_write(dir);
         let path = dir.join("manifest.toml");
         if !path.exists() {
             return Err(DataError::NotADataset {
                 path: dir.to_path_buf(),
             });
         }
-        let text = std::fs::read_to_string(&path).map_err(|source| DataError::Io {
+        let io = |source| DataError::Io {
             path: path.clone(),
             source,
+        };
+        let file = std::fs::File::open(&path).map_err(io)?;
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(
+            &mut std::io::Read::take(file, MAX_MANIFEST_BYTES + 1),
+            &mut bytes,
+        )
+        .map_err(io)?;
+        if bytes.len() as u64 > MAX_MANIFEST_BYTES {
+            return Err(DataError::Manifest {
+                path,
+                msg: format!(
+                    "larger than the maximum of {MAX_MANIFEST_BYTES} bytes (`MAX_MANIFEST_BYTES`)"
+                ),
+            });
+        }
+        let text = String::from_utf8(bytes).map_err(|_| DataError::Manifest {
+            path: path.clone(),
+            msg: "not UTF-8 text".into(),
         })?;
         let m: Manifest = toml::from_str(&text).map_err(|e| DataError::Manifest {
             path: path.clone(),
@@ -107,6 +130,38 @@ impl Manifest {
             if !(p.weight_kg.is_finite() && p.weight_kg > 0.0) {
                 return Err(ParamError::new(key("weight_kg"), "must be positive"));
             }
+            if p.frames > MAX_FRAMES {
+                return Err(ParamError::new(
+                    key("frames"),
+                    format!(
+                        "{} exceeds the maximum of {MAX_FRAMES} frames (`MAX_FRAMES`)",
+                        p.frames
+                    ),
+                ));
+            }
+            // The pressure array, N × rows × cols float32, must stay within MAX_ARRAY_BYTES.
+            let bytes = self
+                .mat
+                .taxels()
+                .and_then(|t| t.checked_mul(p.frames))
+                .and_then(|n| n.checked_mul(4))
+                .map(|b| b as u64);
+            if bytes.is_none_or(|b| b > MAX_ARRAY_BYTES) {
+                return Err(ParamError::new(
+                    key("frames"),
+                    format!(
+                        "{} frames of {}×{} float32 taxels exceed the maximum of \
+                         {MAX_ARRAY_BYTES} bytes per array (`MAX_ARRAY_BYTES`)",
+                        p.frames, self.mat.rows, self.mat.cols
+                    ),
+                ));
+            }
+            if !p.sha256.is_empty() && !is_sha256_hex(&p.sha256) {
+                return Err(ParamError::new(
+                    key("sha256"),
+                    format!("`{}` is not 64 lowercase hex digits", p.sha256),
+                ));
+            }
         }
         Ok(())
     }
@@ -134,6 +189,11 @@ impl Manifest {
         let text = toml::to_string(self).unwrap_or_default();
         hex::encode(Sha256::digest(text.as_bytes()))
     }
+}
+
+/// 64 lowercase hex digits.
+pub(crate) fn is_sha256_hex(s: &str) -> bool {
+    s.len() == 64 && s.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'))
 }
 
 #[cfg(test)]

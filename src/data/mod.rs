@@ -10,7 +10,7 @@ pub mod npz;
 
 pub use frames::{FrameFilter, Frames};
 pub use manifest::{Manifest, MotionInfo, ParticipantInfo, Role};
-pub use npz::{Dataset, ParticipantData};
+pub use npz::{Dataset, HashCheck, ParticipantData, VERIFIED_FILE};
 
 use crate::core::ParamError;
 use serde::{Deserialize, Serialize};
@@ -160,7 +160,11 @@ impl MatGeometry {
     pub fn hinge_y_m(&self) -> f64 {
         self.row_to_y(self.head_rest_rows as f64 - 0.5)
     }
-    /// Check the geometry; the error's key is relative to the `[mat]` table.
+    /// Check the geometry; the error's key is relative to the `[mat]` table. Every product is
+    /// computed with checked arithmetic, so that a product that wraps around cannot pass, and
+    /// every size has an upper bound ([`MAX_MAT_TAXELS`], [`MAX_PADDED_TAXELS`], [`MAX_MAT_PAD`],
+    /// [`MAX_PITCH_M`], [`MAX_SATURATION`]), so that a hostile manifest fails here rather than in
+    /// an allocation far away.
     pub fn validate(&self) -> Result<(), ParamError> {
         if self.rows == 0 || self.cols == 0 {
             let key = if self.rows == 0 { "rows" } else { "cols" };
@@ -172,10 +176,69 @@ impl MatGeometry {
                 ),
             ));
         }
+        match self.rows.checked_mul(self.cols) {
+            None => {
+                return Err(ParamError::new(
+                    "rows",
+                    format!(
+                        "rows × cols = {} × {} overflows (at most {MAX_MAT_TAXELS} taxels, \
+                         `MAX_MAT_TAXELS`)",
+                        self.rows, self.cols
+                    ),
+                ))
+            }
+            Some(n) if n > MAX_MAT_TAXELS => {
+                return Err(ParamError::new(
+                    "rows",
+                    format!(
+                        "rows × cols = {} × {} = {n} taxels exceeds the maximum of \
+                         {MAX_MAT_TAXELS} (`MAX_MAT_TAXELS`)",
+                        self.rows, self.cols
+                    ),
+                ))
+            }
+            Some(_) => {}
+        }
+        if self.pad > MAX_MAT_PAD {
+            return Err(ParamError::new(
+                "pad",
+                format!(
+                    "{} taxels of padding exceeds the maximum of {MAX_MAT_PAD} (`MAX_MAT_PAD`)",
+                    self.pad
+                ),
+            ));
+        }
+        let padded = |n: usize| self.pad.checked_mul(2).and_then(|p2| n.checked_add(p2));
+        match padded(self.rows)
+            .zip(padded(self.cols))
+            .and_then(|(r, c)| r.checked_mul(c))
+        {
+            Some(n) if n <= MAX_PADDED_TAXELS => {}
+            n => {
+                let what = n.map_or("overflows".to_string(), |n| format!("= {n} taxels exceeds"));
+                return Err(ParamError::new(
+                    "pad",
+                    format!(
+                        "the padded grid (rows + 2·pad) × (cols + 2·pad) of {}×{} with pad {} \
+                         {what} the maximum of {MAX_PADDED_TAXELS} (`MAX_PADDED_TAXELS`)",
+                        self.rows, self.cols, self.pad
+                    ),
+                ));
+            }
+        }
         if !(self.pitch_m.is_finite() && self.pitch_m > 0.0) {
             return Err(ParamError::new(
                 "pitch_m",
                 format!("must be positive (got {})", self.pitch_m),
+            ));
+        }
+        if self.pitch_m > MAX_PITCH_M {
+            return Err(ParamError::new(
+                "pitch_m",
+                format!(
+                    "{} m exceeds the maximum taxel pitch of {MAX_PITCH_M} m (`MAX_PITCH_M`)",
+                    self.pitch_m
+                ),
             ));
         }
         if self.head_rest_rows > self.rows {
@@ -190,9 +253,54 @@ impl MatGeometry {
                 format!("must be positive (got {})", self.saturation),
             ));
         }
+        if self.saturation > MAX_SATURATION {
+            return Err(ParamError::new(
+                "saturation",
+                format!(
+                    "{} exceeds the maximum of {MAX_SATURATION} sensor units (`MAX_SATURATION`)",
+                    self.saturation
+                ),
+            ));
+        }
         Ok(())
     }
+
+    /// Taxels per frame, `rows × cols`; `None` when the product overflows.
+    pub fn taxels(&self) -> Option<usize> {
+        self.rows.checked_mul(self.cols)
+    }
 }
+
+/// Upper bound on a mat's `rows × cols` (taxels per frame, checked arithmetic). 10⁶ is 580 times
+/// the paper's 1728 taxels, and the same bound as the simulator's; a frame of 10⁶ taxels is
+/// already 4 MB of float32.
+pub const MAX_MAT_TAXELS: usize = 1_000_000;
+/// Upper bound on a mat's `pad` (zero taxels on every side of the working grid; 10 in the paper).
+pub const MAX_MAT_PAD: usize = 256;
+/// Upper bound on the padded grid, `(rows + 2·pad) × (cols + 2·pad)` taxels (checked
+/// arithmetic): the size of every padded image the features build per frame (84×47 = 3948 on
+/// the paper's mat).
+pub const MAX_PADDED_TAXELS: usize = 4_000_000;
+/// Upper bound on a mat's `pitch_m` (m between taxel centres; 0.0286 m in the paper).
+pub const MAX_PITCH_M: f64 = 1.0;
+/// Upper bound on a mat's `saturation` (sensor units; 100 in the paper).
+pub const MAX_SATURATION: f32 = 1.0e9;
+/// Upper bound on a participant's frame count (`frames` in the manifest, the first axis of every
+/// array of `p<ID>.npz`): 10⁷ frames is 350 times the paper's whole study.
+pub const MAX_FRAMES: usize = 10_000_000;
+/// Upper bound on the data of one array of a `p<ID>.npz` file, in bytes (its declared shape's
+/// element count × element size, checked arithmetic): 4 GiB, 340 times the `pressure` array of
+/// a cross-validation participant of the paper (1820 × 64 × 27 float32 = 12.6 MB). Reading an
+/// array holds up to about twice its size while it is decoded.
+pub const MAX_ARRAY_BYTES: u64 = 4 << 30;
+/// Upper bound on the header of one `.npy` member (its magic, version, length and dictionary),
+/// in bytes; NumPy itself refuses headers over 10,000 bytes by default.
+pub const MAX_NPY_HEADER_BYTES: usize = 65_536;
+/// Upper bound on the number of members of a `p<ID>.npz` file (the format has 8 arrays).
+pub const MAX_NPZ_MEMBERS: usize = 64;
+/// Upper bound on `manifest.toml`, in bytes (an imported dataset's manifest, with one row per
+/// source file and its warnings, is a few hundred kB).
+pub const MAX_MANIFEST_BYTES: u64 = 64 << 20;
 
 /// Errors of the dataset module: each names the file and, where it applies, the array.
 #[derive(Debug, thiserror::Error)]
@@ -216,6 +324,8 @@ pub enum DataError {
     Exists { path: PathBuf },
     #[error("{path}: folder exists and is not empty (and is not a dataset)")]
     NotEmpty { path: PathBuf },
+    #[error("{path}: exists and is not a folder")]
+    NotAFolder { path: PathBuf },
     #[error("{path}: cannot write: {source}")]
     Write {
         path: PathBuf,
@@ -223,6 +333,12 @@ pub enum DataError {
     },
     #[error("{path}: cannot encode: {msg}")]
     Encode { path: PathBuf, msg: String },
+    #[error("{path}: sha256 {actual} does not match the manifest's {expected} (the file changed after the manifest was written)")]
+    Checksum {
+        path: PathBuf,
+        expected: String,
+        actual: String,
+    },
     #[error("{path}: participant {id} is not in the dataset")]
     NoParticipant { id: u32, path: PathBuf },
     #[error("participant {id} has data but no manifest row")]

@@ -204,6 +204,16 @@ mod tests {
         assert!(Summary::of(&[]).is_none());
     }
 
+    /// Two-sided p of Student's t with 5 degrees of freedom in closed form, independent of statrs:
+    /// for odd ν, P(|T| < t) = (2/π)·(θ + sin θ·(cos θ + (2/3)·cos³θ)) with θ = atan(t/√5)
+    /// (Abramowitz & Stegun 26.7.3 for ν = 5). scipy gives 0.09811182125573019 for the samples
+    /// below (`scipy.stats.ttest_ind([1,2,3,4], [3,5,7]).pvalue`, SciPy 1.17.1, computed once).
+    fn p_df5(t: f64) -> f64 {
+        let th = (t.abs() / 5f64.sqrt()).atan();
+        let c = th.cos();
+        1.0 - 2.0 / std::f64::consts::PI * (th + th.sin() * (c + 2.0 / 3.0 * c.powi(3)))
+    }
+
     #[test]
     fn student_by_hand() {
         // a = 1,2,3,4 (mean 2.5, var 5/3); b = 3,5,7 (mean 5, var 4).
@@ -212,8 +222,10 @@ mod tests {
         let t = -2.5 / (91.0f64 / 60.0).sqrt();
         assert!(close(r.t, t, 1e-14), "{}", r.t);
         assert_eq!(r.df, 5.0);
-        // p for t = -2.0300..., df = 5: 0.09817... (scipy.stats.t.sf(2.03000, 5)·2 by hand-check below).
-        assert!(r.p > 0.05 && r.p < 0.15, "{}", r.p);
+        assert_eq!((r.n_a, r.n_b, r.mean_a, r.mean_b), (4, 3, 2.5, 5.0));
+        let p = p_df5(t);
+        assert!((p - 0.09811182125573019).abs() < 1e-12, "closed form {p}");
+        assert!((r.p - p).abs() < 1e-9, "p {} vs closed form {p}", r.p);
     }
 
     #[test]
@@ -279,12 +291,6 @@ mod tests {
     /// arrays; skipped when scipy is not importable.
     #[test]
     fn matches_scipy() {
-        let py = |code: &str| {
-            std::process::Command::new("python3")
-                .args(["-c", code])
-                .env("OPENBLAS_CORETYPE", "Haswell")
-                .output()
-        };
         if !crate::core::reference::available("matches_scipy", &["scipy"]) {
             return;
         }
@@ -299,10 +305,8 @@ mod tests {
         let code = format!(
             "import json, scipy.stats as st\na={a:?}\nb={b:?}\nc=b[:29]\nr=[st.ttest_ind(a,c,equal_var=True), st.ttest_ind(a,c,equal_var=False), st.ttest_rel(a,b)]\nprint(json.dumps([[float(x.statistic), float(x.df), float(x.pvalue)] for x in r]))"
         );
-        let o = py(&code).unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let want: Vec<[f64; 3]> =
-            serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
+            serde_json::from_str(crate::core::reference::run(&code, &[]).trim()).unwrap();
         let got = [
             student_t(&a, b_short).unwrap(),
             welch_t(&a, b_short).unwrap(),

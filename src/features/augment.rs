@@ -96,6 +96,16 @@ impl Default for AugmentSpec {
     }
 }
 
+/// Upper bound on `augment.shift_max_taxels` (the paper's 5). The shift sampler holds one
+/// weight per integer in ±max and is built per frame; 256 taxels is several mats wide.
+pub const MAX_SHIFT_TAXELS: i32 = 256;
+/// Upper bound on `augment.scale_max_steps` (the paper's 10): the scale sampler holds one weight
+/// per step in ±max; `scale_step × scale_max_steps < 0.9` bounds the scale itself.
+pub const MAX_SCALE_STEPS: i32 = 1000;
+/// Upper bound on `augment.noise_max` (the paper's 10 sensor units): the noise sampler holds
+/// 2·max weights and is built per frame; the paper's mat saturates at 100 units.
+pub const MAX_NOISE: i32 = 1000;
+
 impl AugmentSpec {
     /// No augmentation at all.
     pub fn none() -> Self {
@@ -108,6 +118,28 @@ impl AugmentSpec {
         }
     }
     pub fn validate(&self) -> Result<(), ParamError> {
+        for (key, v, max, name) in [
+            (
+                "shift_max_taxels",
+                self.shift_max_taxels,
+                MAX_SHIFT_TAXELS,
+                "MAX_SHIFT_TAXELS",
+            ),
+            (
+                "scale_max_steps",
+                self.scale_max_steps,
+                MAX_SCALE_STEPS,
+                "MAX_SCALE_STEPS",
+            ),
+            ("noise_max", self.noise_max, MAX_NOISE, "MAX_NOISE"),
+        ] {
+            if v > max {
+                return Err(ParamError::new(
+                    key,
+                    format!("{v} is more than allowed (at most {max}, `{name}`)"),
+                ));
+            }
+        }
         if !(self.shift_sigma_taxels.is_finite() && self.shift_sigma_taxels > 0.0) {
             return Err(ParamError::new("shift_sigma_taxels", "must be positive"));
         }

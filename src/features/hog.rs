@@ -34,19 +34,53 @@ impl Default for HogParams {
 /// L1 normalisation constant of skimage's `_hog_normalize_block`.
 pub const HOG_EPS: f64 = 1e-5;
 
+/// Upper bound on `hog.orientations` (bins over the unsigned 0–180°; the paper's 8): 180 is one
+/// bin per degree, finer than any gradient on a pressure image resolves, and keeps a typo such as
+/// 10¹¹ from reaching an allocation.
+pub const MAX_HOG_ORIENTATIONS: usize = 180;
+/// Upper bound on `hog.cell` (pixels per cell side; the paper's 4). The paper's upsampled image is
+/// 128×54 pixels: a cell of 256 pixels a side is twice its height, past any useful setting.
+pub const MAX_HOG_CELL: usize = 256;
+/// Upper bound on `hog.block` (cells per block side; the paper's 1). skimage's usual is 3.
+pub const MAX_HOG_BLOCK: usize = 16;
+/// Upper bound on the features of one block, `block² × orientations` (the paper's 8): every
+/// block position repeats them, so this bounds the feature vector to this many per cell.
+pub const MAX_HOG_BLOCK_FEATURES: usize = 4096;
+
 impl HogParams {
     pub fn validate(&self) -> Result<(), crate::core::ParamError> {
-        if self.orientations == 0 {
-            return Err(crate::core::ParamError::new(
-                "hog.orientations",
-                "must be ≥ 1",
+        use crate::core::ParamError;
+        let bounded = |key: &str, v: usize, max: usize, name: &str| {
+            if v == 0 {
+                Err(ParamError::new(key, "must be ≥ 1"))
+            } else if v > max {
+                Err(ParamError::new(
+                    key,
+                    format!("{v} is more than allowed (at most {max}, `{name}`)"),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        bounded(
+            "hog.orientations",
+            self.orientations,
+            MAX_HOG_ORIENTATIONS,
+            "MAX_HOG_ORIENTATIONS",
+        )?;
+        bounded("hog.cell", self.cell, MAX_HOG_CELL, "MAX_HOG_CELL")?;
+        bounded("hog.block", self.block, MAX_HOG_BLOCK, "MAX_HOG_BLOCK")?;
+        // Each factor is bounded: no overflow.
+        let per_block = self.block * self.block * self.orientations;
+        if per_block > MAX_HOG_BLOCK_FEATURES {
+            return Err(ParamError::new(
+                "hog.block",
+                format!(
+                    "block² × orientations = {}² × {} = {per_block} features per block is more \
+                     than allowed (at most {MAX_HOG_BLOCK_FEATURES}, `MAX_HOG_BLOCK_FEATURES`)",
+                    self.block, self.orientations
+                ),
             ));
-        }
-        if self.cell == 0 {
-            return Err(crate::core::ParamError::new("hog.cell", "must be ≥ 1"));
-        }
-        if self.block == 0 {
-            return Err(crate::core::ParamError::new("hog.block", "must be ≥ 1"));
         }
         Ok(())
     }

@@ -62,10 +62,25 @@ impl Default for KnnParams {
     }
 }
 
+/// Upper bound on `model.k` (neighbours per query; the paper's 10). Each query keeps k
+/// (distance, index) pairs and the search selects k of every training row's distances; more
+/// than 10⁴ neighbours is a mean over most of a fold's training set, and a typo such as 10¹⁸
+/// fails here at load time.
+pub const MAX_KNN_K: usize = 10_000;
+
 impl KnnParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         if self.k == 0 {
             return Err(ParamError::new("k", "must be ≥ 1"));
+        }
+        if self.k > MAX_KNN_K {
+            return Err(ParamError::new(
+                "k",
+                format!(
+                    "{} is more than allowed (at most {MAX_KNN_K}, `MAX_KNN_K`)",
+                    self.k
+                ),
+            ));
         }
         self.hog.validate()
     }

@@ -45,6 +45,7 @@ pub struct Provenance {
     pub data: Vec<String>,
     pub profiles: Vec<String>,
     pub epochs: Vec<String>,
+    /// The code versions (crate version + results epoch) of the units.
     pub revisions: Vec<String>,
     pub cut_down: bool,
     /// The short note for titles and captions.
@@ -76,20 +77,13 @@ pub fn provenance(c: &Collected) -> Provenance {
         if let Some(e) = r.epochs {
             epochs.insert(e);
         }
-        let rev = if r.provenance.git_revision.is_empty() {
-            r.code_version.clone()
-        } else {
-            r.provenance.git_revision.clone()
-        };
-        let rev = if rev.is_empty() {
+        // The code version (crate version + results epoch) decides the numbers; the git
+        // revision each unit ran at stays in its record, so that a rerun of the same revision
+        // writes this page byte for byte.
+        revisions.insert(if r.code_version.is_empty() {
             "unknown".to_string()
         } else {
-            rev
-        };
-        revisions.insert(if r.provenance.git_dirty {
-            format!("{rev} (dirty)")
-        } else {
-            rev
+            r.code_version.clone()
         });
     }
     let cut_down = profiles.iter().any(|p| p != "paper");
@@ -228,7 +222,11 @@ fn readme(c: &Collected, prov: &Provenance, body: &str, opts: &ReportOptions) ->
         }
     );
     let _ = writeln!(s, "| Folds run | {} in all |", c.n_folds());
-    let _ = writeln!(s, "| Code revision | {} |\n", prov.revisions.join(", "));
+    let _ = writeln!(
+        s,
+        "| Code version | {} (crate version + results epoch; each unit's `fold-<id>.json` records the git revision it ran at) |\n",
+        prov.revisions.join(", ")
+    );
     let _ = writeln!(
         s,
         "## Units reported\n\n| Row | Spec | Folds run | Fold ids |\n|---|---|---:|---|"

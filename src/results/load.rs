@@ -1,5 +1,7 @@
 //! Loading stored folds: a `fold-<id>.json` record with its sibling `fold-<id>.parquet` table,
 //! and finding every record under a folder (in sorted order, so reports are deterministic).
+//! The search never enters work folders: `<hash>.partial/` (a unit in progress),
+//! `<hash>.bad-<n>/` (a damaged unit moved aside), temporary `*.tmp*` folders, or hidden ones.
 
 use super::{PredictionTable, StoreError, UnitRecord};
 use std::path::{Path, PathBuf};
@@ -22,7 +24,16 @@ pub fn load_fold(json: &Path) -> Result<FoldResult, StoreError> {
     Ok(FoldResult { record, table })
 }
 
-/// Every `fold-*.json` under `dir`, sorted by path.
+/// Is `name` the name of a folder that holds no finished unit (a work folder, a damaged unit
+/// moved aside, a temporary or hidden folder)?
+pub fn is_work_folder(name: &str) -> bool {
+    name.starts_with('.')
+        || name.ends_with(".partial")
+        || name.contains(".bad-")
+        || name.contains(".tmp")
+}
+
+/// Every `fold-*.json` under `dir`, sorted by path, outside work folders ([`is_work_folder`]).
 pub fn scan_fold_records(dir: &Path) -> Result<Vec<PathBuf>, StoreError> {
     fn walk(d: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
         let mut entries: Vec<PathBuf> = std::fs::read_dir(d)?
@@ -31,7 +42,10 @@ pub fn scan_fold_records(dir: &Path) -> Result<Vec<PathBuf>, StoreError> {
         entries.sort();
         for p in entries {
             if p.is_dir() {
-                walk(&p, out)?;
+                let name = p.file_name().and_then(|n| n.to_str()).unwrap_or(".");
+                if !is_work_folder(name) {
+                    walk(&p, out)?;
+                }
             } else if p
                 .file_name()
                 .and_then(|n| n.to_str())
@@ -48,4 +62,26 @@ pub fn scan_fold_records(dir: &Path) -> Result<Vec<PathBuf>, StoreError> {
         msg: e.to_string(),
     })?;
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn work_folders_are_not_scanned() {
+        let d = tempfile::tempdir().unwrap();
+        for sub in [
+            "s/0123",
+            "s/0123.partial",
+            "s/0123.bad-1",
+            "s/checkpoint.tmp-3",
+            "s/.hidden",
+        ] {
+            std::fs::create_dir_all(d.path().join(sub)).unwrap();
+            std::fs::write(d.path().join(sub).join("fold-p9.json"), b"{}").unwrap();
+        }
+        let found = scan_fold_records(d.path()).unwrap();
+        assert_eq!(found, vec![d.path().join("s/0123/fold-p9.json")]);
+    }
 }

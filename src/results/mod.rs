@@ -1,15 +1,18 @@
 //! The results of the harness, below everything that makes or reads them: what a model returns
 //! for a fold ([`FoldOutput`]), the stored prediction table ([`PredictionTable`], one Parquet file
-//! per fold) and unit record ([`UnitRecord`], one JSON file per fold), and their reading and
-//! writing. The runner writes them, `eval` and `report` read them; this module depends only on
+//! per fold) and unit record ([`UnitRecord`], one JSON file per fold), the file manifest of a
+//! finished folder ([`UnitManifest`], `unit.json`), and their reading and writing. The runner writes them, `eval` and `report` read them; this module depends only on
 //! `data` and `core` (docs/data-format.md "Results format").
 
+pub mod hook;
 pub mod load;
+pub mod manifest;
 pub mod output;
 pub mod record;
 pub mod table;
 
 pub use load::{load_fold, scan_fold_records, FoldResult};
+pub use manifest::{verify_folder, FileEntry, UnitManifest, Unverified, MANIFEST_FILE};
 pub use output::{FoldOutput, LossPoint, McSamples, Timings};
 pub use record::{Provenance, Showcase, UnitRecord};
 pub use table::PredictionTable;

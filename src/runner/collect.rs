@@ -3,13 +3,143 @@
 //! results root) or results folders (scanned for `fold-*.json`). Every loaded fold is grouped into
 //! a row: (spec name, sweep point label). Order is deterministic: rows in input order then point
 //! order (specs) or sorted by (spec name, point) (folders); folds sorted by fold id.
+//!
+//! A scan never enters work folders (`<hash>.partial/`, `<hash>.bad-<n>/`, temporary or hidden
+//! ones). A unit folder with a file manifest (`unit.json`) must verify, or it is listed as
+//! "unverified" and left out; one without (written before manifests existed) is read as it is.
+//! Several units for the same (spec, point, fold) compete: if exactly one of them was written by
+//! this code version ([`super::code_version`]) it is chosen, and `missing` says so; otherwise the
+//! report refuses (bad input) naming the fold and the competing folders with their code versions.
 
 use super::RunnerError;
 use crate::eval::Method;
 use crate::report::input::{Collected, Row};
-use crate::results::{load_fold, scan_fold_records, FoldResult};
+use crate::results::{load_fold, scan_fold_records, verify_folder, FoldResult, MANIFEST_FILE};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// A fold found by scanning: where it was found (the input) and its unit folder.
+struct Found {
+    input: PathBuf,
+    dir: PathBuf,
+    fold: FoldResult,
+}
+
+/// Load every fold stored under `dir` (outside work folders); a unit folder with a manifest must
+/// verify against it.
+fn scan_folder(input: &Path, dir: &Path, c: &mut Collected) -> Result<Vec<Found>, RunnerError> {
+    let mut out = Vec::new();
+    for json in scan_fold_records(dir)? {
+        let unit_dir = json.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let mut expect_hash = None;
+        if unit_dir.join(MANIFEST_FILE).exists() {
+            let name = |ext: &str| {
+                json.with_extension(ext)
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            };
+            let (js, pq) = (name("json"), name("parquet"));
+            match verify_folder(&unit_dir, None, &[&js, &pq]) {
+                Ok(m) => expect_hash = Some(m.hash),
+                Err(why) => {
+                    c.missing.push(format!(
+                        "unverified: {}: {why}; not reported",
+                        unit_dir.display()
+                    ));
+                    continue;
+                }
+            }
+        }
+        match load_fold(&json) {
+            Ok(f) => {
+                if let Some(h) = expect_hash.filter(|h| *h != f.record.hash) {
+                    c.missing.push(format!(
+                        "unverified: {}: {MANIFEST_FILE} names unit {h}, the record unit {}; not reported",
+                        unit_dir.display(),
+                        f.record.hash
+                    ));
+                    continue;
+                }
+                out.push(Found {
+                    input: input.to_path_buf(),
+                    dir: unit_dir,
+                    fold: f,
+                })
+            }
+            Err(e) => c.missing.push(format!("unreadable: {e}")),
+        }
+    }
+    Ok(out)
+}
+
+fn point_name(spec: &str, point: &str) -> String {
+    if point.is_empty() {
+        spec.to_string()
+    } else {
+        format!("{spec} [{point}]")
+    }
+}
+
+/// One fold per (spec, point, fold id). Competing units: the one written by this code version if
+/// it is the only one (noted in `c.missing`), else a bad-input error naming them all.
+fn resolve(found: Vec<Found>, c: &mut Collected) -> Result<Vec<FoldResult>, RunnerError> {
+    let mut groups: BTreeMap<(String, String, String), Vec<Found>> = BTreeMap::new();
+    for f in found {
+        let r = &f.fold.record;
+        let g = groups
+            .entry((r.spec_name.clone(), r.point.clone(), r.fold_id.clone()))
+            .or_default();
+        // The same folder reached twice (an input given twice, or nested inputs).
+        if !g.iter().any(|h| h.dir == f.dir) {
+            g.push(f);
+        }
+    }
+    let current = super::code_version();
+    let mut out = Vec::new();
+    for ((spec, point, fold), mut g) in groups {
+        if g.len() == 1 {
+            out.extend(g.pop().map(|f| f.fold));
+            continue;
+        }
+        g.sort_by(|a, b| a.dir.cmp(&b.dir));
+        let list = |g: &[Found]| {
+            g.iter()
+                .map(|f| format!("{} (code {})", f.dir.display(), f.fold.record.code_version))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let what = point_name(&spec, &point);
+        let matching: Vec<usize> = (0..g.len())
+            .filter(|&i| g[i].fold.record.code_version == current)
+            .collect();
+        if let [i] = matching[..] {
+            let chosen = g.remove(i);
+            c.missing.push(format!(
+                "chose {} for {what} fold {fold}: of {} competing units it alone has this code version ({current}); ignored {}",
+                chosen.dir.display(),
+                g.len() + 1,
+                list(&g)
+            ));
+            out.push(chosen.fold);
+            continue;
+        }
+        return Err(RunnerError::Data {
+            path: g[0].input.clone(),
+            msg: format!(
+                "{what} fold {fold} has {} competing units: {}; {} this code version ({current}); keep one of them (move the others away) or report the spec file, which picks its current units by hash",
+                g.len(),
+                list(&g),
+                if matching.is_empty() {
+                    "none of them has"
+                } else {
+                    "more than one has"
+                }
+            ),
+        });
+    }
+    Ok(out)
+}
 
 fn method_of(f: &FoldResult) -> Option<Method> {
     Method::from_spec(&f.record.spec, &f.record.model_kind)
@@ -19,8 +149,8 @@ fn method_of(f: &FoldResult) -> Option<Method> {
 /// under `results_root`.
 pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, RunnerError> {
     let mut c = Collected::default();
-    // Folds found by scanning folders, grouped by (spec name, point).
-    let mut scanned: BTreeMap<(String, String), Vec<FoldResult>> = BTreeMap::new();
+    // Folds found by scanning folders.
+    let mut found: Vec<Found> = Vec::new();
     for input in inputs {
         if !input.exists() {
             return Err(RunnerError::Data {
@@ -29,15 +159,19 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Run
             });
         }
         if input.is_dir() {
-            for json in scan_fold_records(input)? {
-                match load_fold(&json) {
-                    Ok(f) => scanned
-                        .entry((f.record.spec_name.clone(), f.record.point.clone()))
-                        .or_default()
-                        .push(f),
-                    Err(e) => c.missing.push(format!("unreadable: {e}")),
-                }
+            let name = input
+                .canonicalize()
+                .ok()
+                .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+                .unwrap_or_default();
+            // Only the unit work folders: a results folder may well be called `.tmpXYZ`.
+            if name.ends_with(".partial") || name.contains(".bad-") {
+                return Err(RunnerError::Data {
+                    path: input.clone(),
+                    msg: "a work folder (an unfinished unit, or one moved aside), not results; give the results folder or a spec".into(),
+                });
             }
+            found.extend(scan_folder(input, input, &mut c)?);
         } else {
             let spec = crate::spec::load(input)?;
             if spec.points.len() > 1 || spec.points.iter().any(|p| !p.label.is_empty()) {
@@ -67,6 +201,15 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Run
                         let partly = of_point.iter().any(|u| u.cached);
                         for u in of_point {
                             if !u.cached {
+                                match u.cache_check() {
+                                    Ok(()) | Err(crate::results::Unverified::Absent) => {}
+                                    Err(why) => c.missing.push(format!(
+                                        "unverified: {what} fold {} (unit {}): {why}; `bedpose run {}` recomputes it",
+                                        u.fold_id,
+                                        u.hash,
+                                        input.display()
+                                    )),
+                                }
                                 if partly {
                                     c.missing.push(format!(
                                         "not run: {what} fold {} (unit {}; run `bedpose run {}`)",
@@ -105,17 +248,18 @@ pub fn collect(inputs: &[PathBuf], results_root: &Path) -> Result<Collected, Run
             }
         }
     }
+    let mut scanned: BTreeMap<(String, String), Vec<FoldResult>> = BTreeMap::new();
+    for f in resolve(found, &mut c)? {
+        scanned
+            .entry((f.record.spec_name.clone(), f.record.point.clone()))
+            .or_default()
+            .push(f);
+    }
     for ((spec_name, point), mut folds) in scanned {
         if !point.is_empty() {
             c.has_sweep = true;
         }
-        folds.sort_by(|a, b| {
-            a.record
-                .fold_id
-                .cmp(&b.record.fold_id)
-                .then(a.record.hash.cmp(&b.record.hash))
-        });
-        folds.dedup_by(|b, a| a.record.fold_id == b.record.fold_id);
+        folds.sort_by(|a, b| a.record.fold_id.cmp(&b.record.fold_id));
         if c.rows
             .iter()
             .any(|r| r.spec_name == spec_name && r.point == point)
@@ -143,39 +287,33 @@ fn scan_spec(
     results_root: &Path,
 ) -> Result<(), RunnerError> {
     let dir = results_root.join(&spec.name);
-    let jsons = if dir.is_dir() {
-        scan_fold_records(&dir)?
+    let mut found: Vec<Found> = if dir.is_dir() {
+        scan_folder(&dir, &dir, c)?
     } else {
         Vec::new()
     };
-    let mut found: Vec<FoldResult> = Vec::new();
-    for json in jsons {
-        match load_fold(&json) {
-            Ok(f) => found.push(f),
-            Err(e) => c.missing.push(format!("unreadable: {e}")),
-        }
-    }
     for point in &spec.points {
         let want = point.spec.identity_json();
-        let mut folds: Vec<FoldResult> = Vec::new();
-        for f in found
-            .iter()
-            .filter(|f| f.record.spec_name == spec.name && f.record.point == point.label)
-        {
-            if crate::spec::identity_of(f.record.spec.clone()) != want {
+        let mut current: Vec<Found> = Vec::new();
+        for f in std::mem::take(&mut found) {
+            let r = &f.fold.record;
+            if r.spec_name != spec.name || r.point != point.label {
+                found.push(f);
+                continue;
+            }
+            if crate::spec::identity_of(r.spec.clone()) != want {
                 c.missing.push(format!(
                     "stale: {} fold {} (unit {}) was run with another version of the spec; rerun `bedpose run {}`",
                     spec.name,
-                    f.record.fold_id,
-                    f.record.hash,
+                    r.fold_id,
+                    r.hash,
                     input.display()
                 ));
                 continue;
             }
-            if !folds.iter().any(|g| g.record.fold_id == f.record.fold_id) {
-                folds.push(f.clone());
-            }
+            current.push(f);
         }
+        let mut folds = resolve(current, c)?;
         folds.sort_by(|a, b| a.record.fold_id.cmp(&b.record.fold_id));
         if folds.is_empty() {
             let what = if point.label.is_empty() {
@@ -208,17 +346,106 @@ mod tests {
     use std::path::PathBuf;
 
     fn write(dir: &Path, spec_name: &str, point: &str, fold: &str, kind: &str) {
+        write_in(dir, spec_name, "hash", point, fold, kind, "");
+    }
+
+    /// A fold in `dir/<spec_name>/<folder>/`, written by code version `code`; returns the folder.
+    fn write_in(
+        dir: &Path,
+        spec_name: &str,
+        folder: &str,
+        point: &str,
+        fold: &str,
+        kind: &str,
+        code: &str,
+    ) -> PathBuf {
         let mut r = record(fold);
         r.spec_name = spec_name.into();
         r.point = point.into();
         r.model_kind = kind.into();
+        r.code_version = code.into();
+        r.hash = folder.into();
         r.spec = serde_json::json!({"model": {"kind": kind}});
-        let d = dir.join(spec_name).join("hash");
+        let d = dir.join(spec_name).join(folder);
         std::fs::create_dir_all(&d).unwrap();
         table(1.0, 2, &["supine"])
             .write_parquet(&d.join(format!("fold-{fold}.parquet")))
             .unwrap();
         r.write(&d.join(format!("fold-{fold}.json"))).unwrap();
+        d
+    }
+
+    #[test]
+    fn competing_units_for_one_fold_are_refused_naming_them() {
+        let tmp = tempfile::tempdir().unwrap();
+        let a = write_in(tmp.path(), "s", "aaaa", "", "p9", "knn", "0.0.1+epoch0");
+        let b = write_in(tmp.path(), "s", "bbbb", "", "p9", "knn", "0.0.2+epoch0");
+        write_in(tmp.path(), "s", "cccc", "", "p10", "knn", "0.0.2+epoch0");
+        let e = collect(&[tmp.path().to_path_buf()], tmp.path()).unwrap_err();
+        assert!(e.is_input());
+        let m = e.to_string();
+        for want in [
+            "s fold p9 has 2 competing units",
+            &format!("{} (code 0.0.1+epoch0)", a.display()),
+            &format!("{} (code 0.0.2+epoch0)", b.display()),
+        ] {
+            assert!(m.contains(want), "{want} in {m}");
+        }
+        // One of them by this code version: chosen, and said so.
+        let cur = super::super::code_version();
+        write_in(tmp.path(), "s", "bbbb", "", "p9", "knn", &cur);
+        let c = collect(&[tmp.path().to_path_buf()], tmp.path()).unwrap();
+        assert_eq!(c.rows.len(), 1);
+        assert_eq!(c.rows[0].fold_ids(), vec!["p10", "p9"]);
+        let p9 = c.rows[0]
+            .folds
+            .iter()
+            .find(|f| f.record.fold_id == "p9")
+            .unwrap();
+        assert_eq!(p9.record.hash, "bbbb");
+        assert!(
+            c.missing.len() == 1
+                && c.missing[0].contains(&format!("chose {}", b.display()))
+                && c.missing[0].contains(&a.display().to_string()),
+            "{:?}",
+            c.missing
+        );
+    }
+
+    #[test]
+    fn partial_folders_are_ignored_and_manifests_checked() {
+        let tmp = tempfile::tempdir().unwrap();
+        let done = write_in(tmp.path(), "s", "aaaa", "", "p9", "knn", "");
+        let partial = write_in(tmp.path(), "s", "bbbb.partial", "", "p9", "knn", "");
+        write_in(tmp.path(), "s", "cccc.bad-1", "", "p9", "knn", "");
+        let c = collect(&[tmp.path().to_path_buf()], tmp.path()).unwrap();
+        assert_eq!(c.n_folds(), 1);
+        assert!(c.missing.is_empty(), "{:?}", c.missing);
+        let e = collect(&[partial], tmp.path()).unwrap_err();
+        assert!(e.is_input() && e.to_string().contains("work folder"), "{e}");
+        // With a manifest the folder must verify.
+        crate::results::UnitManifest::of_folder(&done, "unit", "aaaa", "v")
+            .unwrap()
+            .write(&done)
+            .unwrap();
+        assert_eq!(
+            collect(&[tmp.path().to_path_buf()], tmp.path())
+                .unwrap()
+                .n_folds(),
+            1
+        );
+        let pq = done.join("fold-p9.parquet");
+        let bytes = std::fs::read(&pq).unwrap();
+        std::fs::write(&pq, &bytes[..bytes.len() / 2]).unwrap();
+        let c = collect(&[tmp.path().to_path_buf()], tmp.path()).unwrap();
+        assert_eq!(c.n_folds(), 0);
+        assert!(
+            c.missing.len() == 1
+                && c.missing[0].contains("unverified")
+                && c.missing[0].contains("fold-p9.parquet: size mismatch"),
+            "{:?}",
+            c.missing
+        );
     }
 
     #[test]

@@ -3,9 +3,13 @@
 //! so that a model's nested rayon stays inside its share); one unit's failure (error or panic) is
 //! reported and the others go on. Each unit is locked ([`super::lock`]), computes in its
 //! `<hash>.partial/` work folder (checkpoints survive an interruption and are reused), writes its
-//! Parquet and JSON there and is renamed into `<hash>/` at the end: a result folder is whole or
-//! absent. SIGINT sets a flag that `Progress::cancelled` reports; a cancelled unit writes nothing.
-//! A second SIGINT exits at once (130).
+//! Parquet and JSON there, then its file manifest (`unit.json`, last), and is renamed into
+//! `<hash>/` at the end: a result folder is whole or absent. A unit counts as cached only when its
+//! folder verifies against its manifest; one that does not is reported and recomputed, and
+//! publishing never deletes a finished unit: a verified folder already in place is kept (the work
+//! folder is discarded), an unverified one is moved aside to `<hash>.bad-<n>/`. SIGINT sets a
+//! flag that `Progress::cancelled` reports; a cancelled unit writes nothing. A second SIGINT exits
+//! at once (130).
 //!
 //! Stages (`PoseModel::stage`, the kinematic pre-training) run once on the design participants
 //! before the folds that need them, cached in `results/_stages/<name>-<hash>/` the same way. A
@@ -13,19 +17,22 @@
 //! the folds only; the stage's own parameters, e.g. `pretrain.stride`, subsample).
 //! Simulated datasets are materialised once into `data/sim-<hash>/` (or `$BEDPOSE_DATA_DIR`).
 
-use super::lock::{lock_wait, Holder};
-use super::plan::{plan_specs, sibling, DataRef, DataSource, PlannedStage, PlannedUnit};
+use super::lock::{lock_timeout_from_env, lock_wait, Holder};
+use super::plan::{
+    check_stage, plan_specs, sibling, DataRef, DataSource, PlannedStage, PlannedUnit,
+};
 use super::RunnerError;
 use crate::data::{Dataset, FrameFilter, Frames, Posture, Subset, N_MARKERS};
 use crate::models::{FoldInput, FoldOutput, ModelContext, Progress};
-use crate::results::{PredictionTable, Showcase, UnitRecord};
+use crate::results::hook::kill_point;
+use crate::results::{PredictionTable, Showcase, UnitManifest, UnitRecord, Unverified};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// How to run.
 #[derive(Clone, Debug)]
@@ -197,23 +204,32 @@ fn unit_label(u: &PlannedUnit) -> String {
     format!("{}{} fold {} ({})", u.spec_name, point, u.fold_id, u.hash)
 }
 
-fn holder_msg(what: &str, h: &Holder) -> String {
-    format!(
-        "{what}: locked by pid {} on {}; waiting",
-        h.pid,
-        if h.host.is_empty() { "?" } else { &h.host }
-    )
+fn holder_msg(what: &str, h: &Holder, lock_timeout: Duration) -> String {
+    if !h.host.is_empty() && h.host != super::lock::hostname() {
+        format!(
+            "{what}: locked by {}; waiting (given up after {:.0} s without a sign of life)",
+            h.describe(),
+            lock_timeout.as_secs_f64()
+        )
+    } else {
+        format!("{what}: locked by {}; waiting", h.describe())
+    }
 }
 
 /// Make sure a unit's dataset is on disk (simulating it once, under a lock) and load it.
-pub fn ensure_dataset(d: &DataRef, rep: &Reporter) -> Result<Dataset, UnitError> {
+pub fn ensure_dataset(
+    d: &DataRef,
+    rep: &Reporter,
+    lock_timeout: Duration,
+) -> Result<Dataset, UnitError> {
     match &d.source {
         DataSource::Simulated(params) => {
             // One simulating process per dataset; the others wait and then load it.
             let _lock = lock_wait(
                 &sibling(&d.dir, ".lock"),
-                &|h| rep.log(&holder_msg(&d.dir.display().to_string(), h)),
+                &|h| rep.log(&holder_msg(&d.dir.display().to_string(), h, lock_timeout)),
                 &interrupted,
+                lock_timeout,
             )
             .map_err(|source| UnitError::Lock {
                 path: d.dir.clone(),
@@ -355,15 +371,108 @@ fn panic_msg(p: Box<dyn std::any::Any + Send>) -> String {
         .unwrap_or_else(|| "panic".into())
 }
 
-/// Move a finished work folder into place: `dir` appears whole.
-fn publish(partial: &Path, dir: &Path) -> Result<(), UnitError> {
-    if dir.exists() {
-        std::fs::remove_dir_all(dir).map_err(io_err(dir))?;
+/// What [`publish`] did.
+#[derive(Clone, Debug, PartialEq)]
+enum Published {
+    /// The work folder is now the finished folder.
+    New,
+    /// A finished folder that verifies was already in place (another process finished first):
+    /// kept, and the work folder discarded.
+    KeptExisting,
+}
+
+/// The first `<dir><tag><n>` (n = 1, 2, …) that does not exist.
+fn free_sibling(dir: &Path, tag: &str) -> PathBuf {
+    (1u64..)
+        .map(|n| sibling(dir, &format!("{tag}{n}")))
+        .find(|p| std::fs::symlink_metadata(p).is_err())
+        .unwrap_or_else(|| sibling(dir, tag))
+}
+
+/// Move a finished work folder into place: `dir` appears whole. Never deletes a finished
+/// folder: one already at `dir` that verifies (`check`) is kept and `partial` discarded; one that
+/// does not verify is moved aside to `<dir>.bad-<n>` first.
+fn publish(
+    partial: &Path,
+    dir: &Path,
+    check: &dyn Fn(&Path) -> Result<(), Unverified>,
+    rep: &Reporter,
+    label: &str,
+) -> Result<Published, UnitError> {
+    for _ in 0..3 {
+        if std::fs::symlink_metadata(dir).is_ok() {
+            match check(dir) {
+                Ok(()) => {
+                    if let Err(e) = std::fs::remove_dir_all(partial) {
+                        rep.log(&format!(
+                            "{label}: could not remove {}: {e}",
+                            partial.display()
+                        ));
+                    }
+                    return Ok(Published::KeptExisting);
+                }
+                Err(why) => {
+                    let aside = free_sibling(dir, ".bad-");
+                    std::fs::rename(dir, &aside).map_err(io_err(dir))?;
+                    rep.log(&format!(
+                        "{label}: {} did not verify ({why}); moved it to {}",
+                        dir.display(),
+                        aside.display()
+                    ));
+                }
+            }
+        }
+        match std::fs::rename(partial, dir) {
+            Ok(()) => {
+                if let Some(parent) = dir.parent() {
+                    crate::core::fs::sync_dir(parent);
+                }
+                return Ok(Published::New);
+            }
+            // A folder appeared at `dir` meanwhile: look at it again.
+            Err(e)
+                if matches!(e.raw_os_error(), Some(libc::ENOTEMPTY) | Some(libc::EEXIST))
+                    && std::fs::symlink_metadata(dir).is_ok() => {}
+            Err(e) => {
+                return Err(UnitError::Io {
+                    path: dir.to_path_buf(),
+                    source: e,
+                })
+            }
+        }
     }
-    std::fs::rename(partial, dir).map_err(io_err(dir))?;
-    if let Some(parent) = dir.parent() {
-        crate::core::fs::sync_dir(parent);
+    Err(UnitError::Io {
+        path: dir.to_path_buf(),
+        source: std::io::Error::other("another folder keeps appearing in its place"),
+    })
+}
+
+/// Remove temporary files a killed atomic write left in a work folder (`.tmp*`, as
+/// `tempfile` names them), so that they are not published.
+fn remove_stray_temporaries(dir: &Path) {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let p = e.path();
+        let is_tmp = e
+            .file_name()
+            .to_str()
+            .is_some_and(|n| n.starts_with(".tmp"));
+        match e.file_type() {
+            Ok(t) if t.is_dir() => remove_stray_temporaries(&p),
+            Ok(t) if t.is_file() && is_tmp => {
+                let _ = std::fs::remove_file(&p);
+            }
+            _ => {}
+        }
     }
+}
+
+/// Write the file manifest of a finished work folder (last, just before publishing).
+fn seal(partial: &Path, kind: &str, hash: &str) -> Result<(), UnitError> {
+    remove_stray_temporaries(partial);
+    UnitManifest::of_folder(partial, kind, hash, &super::code_version())?.write(partial)?;
     Ok(())
 }
 
@@ -421,12 +530,14 @@ fn run_stage(
     ds: &Dataset,
     threads: usize,
     rep: &Reporter,
+    lock_timeout: Duration,
 ) -> Result<(), UnitError> {
     let label = format!("stage {} ({})", st.spec.name, st.hash);
     let Some(_lock) = lock_wait(
         &sibling(&st.dir, ".lock"),
-        &|h| rep.log(&holder_msg(&label, h)),
+        &|h| rep.log(&holder_msg(&label, h, lock_timeout)),
         &interrupted,
+        lock_timeout,
     )
     .map_err(|source| UnitError::Lock {
         path: st.dir.clone(),
@@ -435,8 +546,10 @@ fn run_stage(
     else {
         return Err(UnitError::Interrupted);
     };
-    if st.dir.join("stage.json").is_file() {
-        return Ok(());
+    match st.cache_check() {
+        Ok(()) => return Ok(()),
+        Err(Unverified::Absent) => {}
+        Err(why) => rep.log(&format!("stage {}: {why}; recomputing", st.hash)),
     }
     let partial = sibling(&st.dir, ".partial");
     std::fs::create_dir_all(&partial).map_err(io_err(&partial))?;
@@ -500,7 +613,13 @@ fn run_stage(
     let text = serde_json::to_string_pretty(&rec)?;
     let stage_json = partial.join("stage.json");
     crate::core::write_atomic(&stage_json, text.as_bytes()).map_err(io_err(&stage_json))?;
-    publish(&partial, &st.dir)?;
+    seal(&partial, "stage", &st.hash)?;
+    let check = |d: &Path| check_stage(d, &st.hash);
+    if publish(&partial, &st.dir, &check, rep, &label)? == Published::KeptExisting {
+        rep.log(&format!(
+            "{label}: finished by another run meanwhile; kept its folder"
+        ));
+    }
     rep.log(&format!(
         "{label}: done in {:.1} s",
         t0.elapsed().as_secs_f64()
@@ -515,6 +634,7 @@ fn run_unit(
     stage_dir: Option<&Path>,
     threads: usize,
     rep: &Reporter,
+    lock_timeout: Duration,
 ) -> UnitStatus {
     let label = unit_label(u);
     if interrupted() {
@@ -522,18 +642,23 @@ fn run_unit(
     }
     let lock = match lock_wait(
         &u.lock_path(),
-        &|h| rep.log(&holder_msg(&label, h)),
+        &|h| rep.log(&holder_msg(&label, h, lock_timeout)),
         &interrupted,
+        lock_timeout,
     ) {
         Ok(Some(g)) => g,
         Ok(None) => return UnitStatus::Interrupted,
+        Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
+            return UnitStatus::Failed(e.to_string())
+        }
         Err(e) => return UnitStatus::Failed(format!("{}: {e}", u.lock_path().display())),
     };
     if u.is_cached() {
         return UnitStatus::Cached;
     }
     let status = match compute_unit(u, ds, stage_dir, threads, rep, &label) {
-        Ok(()) => UnitStatus::Done,
+        Ok(Published::New) => UnitStatus::Done,
+        Ok(Published::KeptExisting) => UnitStatus::Cached,
         Err(_) if interrupted() => UnitStatus::Interrupted,
         Err(e) => UnitStatus::Failed(e.to_string()),
     };
@@ -548,7 +673,7 @@ fn compute_unit(
     threads: usize,
     rep: &Reporter,
     label: &str,
-) -> Result<(), UnitError> {
+) -> Result<Published, UnitError> {
     let partial = u.partial_dir();
     std::fs::create_dir_all(&partial).map_err(io_err(&partial))?;
     let train = Frames::gather(
@@ -650,8 +775,16 @@ fn compute_unit(
         showcase: showcases(&test, &out, &picks, ds),
     };
     table.write_parquet(&partial.join(format!("fold-{}.parquet", u.fold_id)))?;
+    kill_point("unit-parquet");
     record.write(&partial.join(format!("fold-{}.json", u.fold_id)))?;
-    publish(&partial, &u.dir)?;
+    kill_point("unit-record");
+    seal(&partial, "unit", &u.hash)?;
+    kill_point("unit-manifest");
+    let check = |d: &Path| super::plan::check_unit(d, &u.hash, &u.fold_id);
+    let published = publish(&partial, &u.dir, &check, rep, label)?;
+    if published == Published::KeptExisting {
+        return Ok(published);
+    }
     let mpjpe = if table.is_empty() {
         f64::NAN
     } else {
@@ -660,7 +793,7 @@ fn compute_unit(
     rep.log(&format!(
         "{label}: done in {wall:.1} s, MPJPE {mpjpe:.1} mm"
     ));
-    Ok(())
+    Ok(published)
 }
 
 /// Testing hook: `BEDPOSE_TEST_DELAY_MS` makes each unit wait that long (watching for SIGINT)
@@ -710,14 +843,24 @@ pub fn run_units(
     rep: &Reporter,
 ) -> Result<RunSummary, RunnerError> {
     install_signal_handler();
+    let lock_timeout = lock_timeout_from_env().map_err(|msg| RunnerError::Data {
+        path: PathBuf::from("BEDPOSE_LOCK_TIMEOUT"),
+        msg,
+    })?;
     let mut slots: Vec<Option<UnitOutcome>> = vec![None; units.len()];
     let mut pending: Vec<usize> = Vec::new();
     for (i, u) in units.iter().enumerate() {
-        if u.is_cached() {
-            rep.log(&format!("{}: cached", unit_label(u)));
-            slots[i] = Some(outcome(u, UnitStatus::Cached, 0.0));
-        } else {
-            pending.push(i);
+        match u.cache_check() {
+            Ok(()) => {
+                rep.log(&format!("{}: cached", unit_label(u)));
+                slots[i] = Some(outcome(u, UnitStatus::Cached, 0.0));
+            }
+            Err(why) => {
+                if why != Unverified::Absent {
+                    rep.log(&format!("unit {}: {why}; recomputing", u.hash));
+                }
+                pending.push(i);
+            }
         }
     }
     let cores = std::thread::available_parallelism()
@@ -732,7 +875,9 @@ pub fn run_units(
     for &i in &pending {
         let d = &units[i].data;
         if !datasets.contains_key(&d.dir) {
-            let r = ensure_dataset(d, rep).map(Arc::new).map_err(Arc::new);
+            let r = ensure_dataset(d, rep, lock_timeout)
+                .map(Arc::new)
+                .map_err(Arc::new);
             if let Err(e) = &r {
                 rep.log(&format!("dataset {}: {e}", d.dir.display()));
             }
@@ -748,7 +893,7 @@ pub fn run_units(
             continue;
         }
         let r = match datasets.get(&u.data.dir) {
-            Some(Ok(ds)) => run_stage(st, u, ds, cores, rep).map_err(Arc::new),
+            Some(Ok(ds)) => run_stage(st, u, ds, cores, rep, lock_timeout).map_err(Arc::new),
             Some(Err(e)) => Err(e.clone()),
             None => continue,
         };
@@ -779,9 +924,14 @@ pub fn run_units(
                         UnitStatus::Interrupted
                     }
                     (_, Some((_, Some(Err(e))))) => UnitStatus::Failed(format!("stage: {e}")),
-                    (Some(Ok(ds)), st) => {
-                        run_unit(u, ds, st.map(|(st, _)| st.dir.as_path()), threads, rep)
-                    }
+                    (Some(Ok(ds)), st) => run_unit(
+                        u,
+                        ds,
+                        st.map(|(st, _)| st.dir.as_path()),
+                        threads,
+                        rep,
+                        lock_timeout,
+                    ),
                     (None, _) => UnitStatus::Failed(format!(
                         "dataset {}: not prepared",
                         u.data.dir.display()

@@ -1,6 +1,8 @@
 //! Planning: spec files → sweep points × folds → units, each with a content hash and a
-//! results folder `results/<spec-name>/<hash>/`; a unit is cached when that folder holds its
-//! `fold-<id>.json` and `fold-<id>.parquet`. Nothing runs and nothing is simulated: the dataset's
+//! results folder `results/<spec-name>/<hash>/`; a unit is cached when that folder verifies
+//! against its file manifest (`unit.json`, [`crate::results::manifest`]): it names the unit's
+//! hash, lists `fold-<id>.json` and `fold-<id>.parquet`, and every file of the folder matches it
+//! (size and sha256). Nothing runs and nothing is simulated: the dataset's
 //! identity is the manifest's content hash for a folder and the `SimParams` hash for a simulated
 //! study (whose participants are drawn from the parameters alone).
 //!
@@ -12,6 +14,7 @@
 use super::RunnerError;
 use crate::data::{Manifest, Role};
 use crate::models::StageSpec;
+use crate::results::{verify_folder, Unverified};
 use crate::sim::SimParams;
 use crate::spec::{canonical_json, ExperimentSpec, FoldScheme, SpecError};
 use serde_json::json;
@@ -93,9 +96,20 @@ impl PlannedUnit {
     pub fn lock_path(&self) -> PathBuf {
         sibling(&self.dir, ".lock")
     }
-    /// Is the unit's folder complete?
+    /// Is the unit's folder complete and does it verify?
     pub fn is_cached(&self) -> bool {
-        unit_complete(&self.dir, &self.fold_id)
+        self.cache_check().is_ok()
+    }
+    /// Why the unit's folder is not a finished unit (`Unverified::Absent`: not computed).
+    pub fn cache_check(&self) -> Result<(), Unverified> {
+        check_unit(&self.dir, &self.hash, &self.fold_id)
+    }
+}
+
+impl PlannedStage {
+    /// Why the stage's folder is not a finished stage (`Unverified::Absent`: not computed).
+    pub fn cache_check(&self) -> Result<(), Unverified> {
+        check_stage(&self.dir, &self.hash)
     }
 }
 
@@ -106,9 +120,22 @@ pub fn sibling(dir: &Path, suffix: &str) -> PathBuf {
     PathBuf::from(s)
 }
 
-pub fn unit_complete(dir: &Path, fold_id: &str) -> bool {
-    dir.join(format!("fold-{fold_id}.json")).is_file()
-        && dir.join(format!("fold-{fold_id}.parquet")).is_file()
+/// Is `dir` the finished folder of unit `hash` (fold `fold_id`)? See [`check_unit`].
+pub fn unit_complete(dir: &Path, hash: &str, fold_id: &str) -> bool {
+    check_unit(dir, hash, fold_id).is_ok()
+}
+
+/// Check a unit folder against its manifest: it must name `hash`, list the fold's record and
+/// table, and match every file on disk.
+pub fn check_unit(dir: &Path, hash: &str, fold_id: &str) -> Result<(), Unverified> {
+    let json = format!("fold-{fold_id}.json");
+    let parquet = format!("fold-{fold_id}.parquet");
+    verify_folder(dir, Some(hash), &[&json, &parquet]).map(|_| ())
+}
+
+/// Check a stage folder against its manifest (which must list `stage.json`).
+pub fn check_stage(dir: &Path, hash: &str) -> Result<(), Unverified> {
+    verify_folder(dir, Some(hash), &["stage.json"]).map(|_| ())
 }
 
 /// sha256 of the canonical JSON of `v`, first [`HASH_LEN`] hex digits.
@@ -335,7 +362,7 @@ pub fn plan_stage(
         })
         .collect();
     let dir = results_root.join("_stages").join(format!("{safe}-{hash}"));
-    let cached = dir.join("stage.json").is_file();
+    let cached = check_stage(&dir, &hash).is_ok();
     Ok(Some(PlannedStage {
         spec: stage,
         hash,
@@ -352,6 +379,8 @@ pub fn plan_specs(
     results_root: &Path,
 ) -> Result<Vec<PlannedUnit>, RunnerError> {
     let mut units: Vec<PlannedUnit> = Vec::new();
+    // Hashed, so that planning a large sweep stays linear in its units.
+    let mut planned: std::collections::HashSet<PathBuf> = std::collections::HashSet::new();
     for path in spec_paths {
         let file = crate::spec::load(path)?;
         for point in &file.points {
@@ -361,12 +390,12 @@ pub fn plan_specs(
             for fold in folds_of(spec, &data, path)? {
                 let hash = short_hash(&unit_identity(spec, &data, &fold));
                 let dir = results_root.join(&spec.name).join(&hash);
-                if units.iter().any(|u| u.dir == dir) {
+                if !planned.insert(dir.clone()) {
                     // The same unit twice (a file given twice, or two points differing only in
                     // cosmetic keys): plan it once.
                     continue;
                 }
-                let cached = unit_complete(&dir, &fold.id);
+                let cached = unit_complete(&dir, &hash, &fold.id);
                 units.push(PlannedUnit {
                     spec_path: path.clone(),
                     spec_name: spec.name.clone(),

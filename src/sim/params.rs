@@ -367,6 +367,54 @@ impl Default for SimParams {
     }
 }
 
+/// Upper bound on `mat.rows` and on `mat.cols` (taxels along one side of the mat). The paper's
+/// mat is 64×27 and the resolution ablation doubles it; 4096 leaves room for any real mat while a
+/// typo (10¹¹) fails here instead of in an allocation far away.
+pub const MAX_MAT_SIDE: usize = 4096;
+/// Upper bound on `mat.rows × mat.cols` (taxels per frame; computed with checked arithmetic, so
+/// that a product that wraps around cannot pass). 10⁶ is 580 times the paper's 1728 taxels; a
+/// frame of 10⁶ taxels is already 4 MB of f32, times every frame of the study.
+pub const MAX_MAT_TAXELS: usize = 1_000_000;
+/// Upper bound on `mat.pad` (zero taxels added on every side of the working grid). The paper
+/// pads by 10; the augmentations shift by at most a few taxels, so 256 is generous while keeping
+/// the padded grid (and every image the features build on it) small.
+pub const MAX_MAT_PAD: usize = 256;
+/// Upper bound on the padded grid, `(rows + 2·pad) × (cols + 2·pad)` taxels (checked
+/// arithmetic): the size of every padded image the features and augmentations allocate per frame
+/// (84×47 = 3948 on the paper's mat; twice [`MAX_MAT_TAXELS`] leaves room for the usual pad on
+/// the largest mat).
+pub const MAX_PADDED_TAXELS: usize = 2_000_000;
+/// Upper bound on `bed.margin_taxels` (bed beyond the mat on every side, in taxel pitches; the
+/// paper's bed uses 12). 200 pitches is more than 5 m of bed at the paper's pitch.
+pub const MAX_BED_MARGIN_TAXELS: usize = 200;
+/// Upper bound on `sensor.subsamples` (sub-grid points per taxel side; the paper's 3). The
+/// contact grid grows with its square; 16² = 256 points per taxel is far past convergence.
+pub const MAX_SENSOR_SUBSAMPLES: usize = 16;
+/// Upper bound on the contact grid, `((rows + 2·margin)·subsamples) × ((cols +
+/// 2·margin)·subsamples)` sub-points (checked arithmetic): each simulating thread holds a few
+/// arrays of this length (the paper's grid has 264×153 = 40,392 points; 4·10⁶ is 100 times that,
+/// a few hundred MB per thread).
+pub const MAX_CONTACT_SUBPOINTS: usize = 4_000_000;
+/// Upper bound on `participants.n_design + participants.n_cv` (the paper has 17).
+pub const MAX_PARTICIPANTS: usize = 200;
+/// Participant ids (`participants.first_id` + index) stay below this (the paper's run 2–18).
+pub const MAX_PARTICIPANT_ID: usize = 250;
+/// Upper bound on each `motion.*_frames` count (frames of one motion pattern per side; the
+/// paper's largest is 200): every frame is simulated and stored.
+pub const MAX_FRAMES_PER_MOTION: usize = 100_000;
+/// Upper bound on the frames of one side of one participant, all motions and both uncertainty
+/// sets summed (checked arithmetic); a participant records both sides (the paper: 860 per side).
+pub const MAX_FRAMES_PER_SIDE: usize = 100_000;
+/// Upper bound on the pressure values of the whole study, participants × frames × taxels
+/// (checked arithmetic). The simulator holds the study in memory as f32 before writing it:
+/// 2·10⁹ values are 8 GB, 39 times the paper's study (29,890 frames × 1728 taxels), enough for
+/// the paper's protocol with the most participants allowed.
+pub const MAX_STUDY_PRESSURE_VALUES: usize = 2_000_000_000;
+/// Upper bound on `body.trunk_capsules` (side-by-side capsules per trunk segment; the paper's 3).
+pub const MAX_TRUNK_CAPSULES: usize = 9;
+/// Upper bound on `contact.overlap_iterations` (re-assignment rounds per frame; the paper's 3).
+pub const MAX_OVERLAP_ITERATIONS: usize = 20;
+
 /// The names `SimParams::preset` accepts.
 pub const PRESETS: [&str; 2] = ["paper", "tiny"];
 
@@ -426,13 +474,16 @@ impl SimParams {
             key: e.key,
             msg: e.reason,
         })?;
-        let p: SimParams =
-            toml::Value::Table(merged)
-                .try_into()
-                .map_err(|e: toml::de::Error| SimError::Param {
-                    key: String::new(),
-                    msg: e.message().to_string(),
-                })?;
+        let p: SimParams = match toml::Value::Table(merged).try_into() {
+            Ok(p) => p,
+            Err(e) => {
+                let e: toml::de::Error = e;
+                return Err(SimError::Param {
+                    key: bad_leaf(&base.to_table()?, t, "").unwrap_or_default(),
+                    msg: e.message().trim().replace('\n', " "),
+                });
+            }
+        };
         p.validate()?;
         Ok(p)
     }
@@ -479,6 +530,22 @@ impl SimParams {
                 }
             };
         }
+        macro_rules! at_most {
+            ($key:literal, $v:expr, $max:ident, $what:literal) => {
+                if $v > $max {
+                    return bad(
+                        $key,
+                        format!(
+                            "{} {} is more than this simulator allows (at most {}, `{}`)",
+                            $v,
+                            $what,
+                            $max,
+                            stringify!($max)
+                        ),
+                    );
+                }
+            };
+        }
         let m = &self.mat;
         if m.rows == 0 {
             return bad("mat.rows", "the mat needs at least one row (got 0)".into());
@@ -489,14 +556,39 @@ impl SimParams {
                 "the mat needs at least one column (got 0)".into(),
             );
         }
-        if m.rows * m.cols > 1_000_000 {
-            return bad(
-                "mat.rows",
-                format!(
-                    "{}×{} taxels is more than this simulator handles (10⁶)",
-                    m.rows, m.cols
-                ),
-            );
+        at_most!("mat.rows", m.rows, MAX_MAT_SIDE, "rows");
+        at_most!("mat.cols", m.cols, MAX_MAT_SIDE, "columns");
+        match m.rows.checked_mul(m.cols) {
+            Some(n) if n <= MAX_MAT_TAXELS => {}
+            _ => {
+                return bad(
+                    "mat.rows",
+                    format!(
+                        "mat.rows × mat.cols = {}×{} taxels is more than this simulator allows \
+                         (at most {MAX_MAT_TAXELS}, `MAX_MAT_TAXELS`)",
+                        m.rows, m.cols
+                    ),
+                )
+            }
+        }
+        at_most!("mat.pad", m.pad, MAX_MAT_PAD, "taxels of padding");
+        let padded = |n: usize| m.pad.checked_mul(2).and_then(|p2| n.checked_add(p2));
+        match padded(m.rows)
+            .zip(padded(m.cols))
+            .and_then(|(r, c)| r.checked_mul(c))
+        {
+            Some(n) if n <= MAX_PADDED_TAXELS => {}
+            _ => {
+                return bad(
+                    "mat.pad",
+                    format!(
+                        "the padded grid (rows + 2·pad) × (cols + 2·pad) of {}×{} with pad {} is \
+                         more than this simulator allows (at most {MAX_PADDED_TAXELS} taxels, \
+                         `MAX_PADDED_TAXELS`)",
+                        m.rows, m.cols, m.pad
+                    ),
+                )
+            }
         }
         pos!("mat.pitch_m", m.pitch_m);
         if m.pitch_m > 0.2 {
@@ -526,37 +618,60 @@ impl SimParams {
                 return bad(k, format!("must be within 0–80 degrees, got {v}"));
             }
         }
-        if b.margin_taxels > 200 {
-            return bad(
-                "bed.margin_taxels",
-                format!("{} is too large (≤ 200)", b.margin_taxels),
-            );
-        }
+        at_most!(
+            "bed.margin_taxels",
+            b.margin_taxels,
+            MAX_BED_MARGIN_TAXELS,
+            "taxels of margin"
+        );
         nonneg!("bed.head_clearance_m", b.head_clearance_m);
         if !b.seated_lumbar_before_hinge_m.is_finite() {
             return bad("bed.seated_lumbar_before_hinge_m", "must be finite".into());
         }
         let p = &self.participants;
-        if p.n_design + p.n_cv == 0 {
+        at_most!(
+            "participants.n_design",
+            p.n_design,
+            MAX_PARTICIPANTS,
+            "design participants"
+        );
+        at_most!(
+            "participants.n_cv",
+            p.n_cv,
+            MAX_PARTICIPANTS,
+            "cross-validation participants"
+        );
+        // Both are ≤ MAX_PARTICIPANTS: the sums below cannot overflow.
+        let n_all = p.n_design + p.n_cv;
+        if n_all == 0 {
             return bad(
                 "participants.n_cv",
                 "the study needs at least one participant".into(),
             );
         }
-        if p.n_design + p.n_cv > 200 {
-            return bad("participants.n_cv", "at most 200 participants".into());
+        if n_all > MAX_PARTICIPANTS {
+            return bad(
+                "participants.n_cv",
+                format!(
+                    "n_design + n_cv = {n_all} participants is more than this simulator allows \
+                     (at most {MAX_PARTICIPANTS}, `MAX_PARTICIPANTS`)"
+                ),
+            );
         }
-        if p.first_id as usize + p.n_design + p.n_cv > 250 {
-            return bad("participants.first_id", "ids must stay below 250".into());
+        if p.first_id as usize + n_all > MAX_PARTICIPANT_ID {
+            return bad(
+                "participants.first_id",
+                format!(
+                    "ids {}–{} must stay below {MAX_PARTICIPANT_ID} (`MAX_PARTICIPANT_ID`)",
+                    p.first_id,
+                    p.first_id as usize + n_all - 1
+                ),
+            );
         }
-        if p.n_female > p.n_design + p.n_cv {
+        if p.n_female > n_all {
             return bad(
                 "participants.n_female",
-                format!(
-                    "{} exceeds the {} participants",
-                    p.n_female,
-                    p.n_design + p.n_cv
-                ),
+                format!("{} exceeds the {} participants", p.n_female, n_all),
             );
         }
         pos!("participants.height_min_m", p.height_min_m);
@@ -658,10 +773,13 @@ impl SimParams {
                 format!("segment mass fractions must sum to 1 (±0.02), got {total:.4}"),
             );
         }
-        if !(1..=9).contains(&y.trunk_capsules) {
+        if !(1..=MAX_TRUNK_CAPSULES).contains(&y.trunk_capsules) {
             return bad(
                 "body.trunk_capsules",
-                format!("must be 1–9, got {}", y.trunk_capsules),
+                format!(
+                    "must be 1–{MAX_TRUNK_CAPSULES} (`MAX_TRUNK_CAPSULES`), got {}",
+                    y.trunk_capsules
+                ),
             );
         }
         nonneg!("body.lordosis_m", y.lordosis_m);
@@ -683,15 +801,47 @@ impl SimParams {
         nonneg!("contact.contact_gap_m", c.contact_gap_m);
         pos!("contact.max_sink_m", c.max_sink_m);
         pos!("contact.gravity_m_s2", c.gravity_m_s2);
-        if c.overlap_iterations > 20 {
-            return bad("contact.overlap_iterations", "at most 20".into());
-        }
+        at_most!(
+            "contact.overlap_iterations",
+            c.overlap_iterations,
+            MAX_OVERLAP_ITERATIONS,
+            "rounds"
+        );
         let s = &self.sensor;
-        if !(1..=16).contains(&s.subsamples) {
+        if !(1..=MAX_SENSOR_SUBSAMPLES).contains(&s.subsamples) {
             return bad(
                 "sensor.subsamples",
-                format!("must be 1–16, got {}", s.subsamples),
+                format!(
+                    "must be 1–{MAX_SENSOR_SUBSAMPLES} (`MAX_SENSOR_SUBSAMPLES`), got {}",
+                    s.subsamples
+                ),
             );
+        }
+        // Every factor is bounded above: the products cannot overflow, checked all the same.
+        let grid = |n: usize| {
+            self.bed
+                .margin_taxels
+                .checked_mul(2)
+                .and_then(|m2| n.checked_add(m2))
+                .and_then(|x| x.checked_mul(s.subsamples))
+        };
+        match grid(m.rows)
+            .zip(grid(m.cols))
+            .and_then(|(r, c)| r.checked_mul(c))
+        {
+            Some(n) if n <= MAX_CONTACT_SUBPOINTS => {}
+            _ => {
+                return bad(
+                    "sensor.subsamples",
+                    format!(
+                        "the contact grid ((rows + 2·margin)·subsamples) × ((cols + \
+                         2·margin)·subsamples) of {}×{} taxels, margin {}, {} subsamples is more \
+                         than this simulator allows (at most {MAX_CONTACT_SUBPOINTS} points, \
+                         `MAX_CONTACT_SUBPOINTS`)",
+                        m.rows, m.cols, self.bed.margin_taxels, s.subsamples
+                    ),
+                )
+            }
         }
         pos!("sensor.units_per_mmhg", s.units_per_mmhg);
         if !(s.crosstalk.is_finite() && (0.0..0.25).contains(&s.crosstalk)) {
@@ -707,27 +857,117 @@ impl SimParams {
         pos!("motion.cycle_s", mo.cycle_s);
         nonneg!("motion.sway_deg", mo.sway_deg);
         nonneg!("motion.sway_m", mo.sway_m);
-        let per_side = mo.arm_sweep_frames
-            + mo.elbow_flex_frames
-            + mo.arm_raised_frames
-            + mo.leg_air_frames.max(mo.leg_mat_frames)
-            + mo.seated_reach_frames
-            + mo.seated_knee_frames
-            + 2 * mo.uncertainty_frames_per_side;
+        for (k, v) in [
+            ("motion.arm_sweep_frames", mo.arm_sweep_frames),
+            ("motion.elbow_flex_frames", mo.elbow_flex_frames),
+            ("motion.arm_raised_frames", mo.arm_raised_frames),
+            ("motion.leg_air_frames", mo.leg_air_frames),
+            ("motion.leg_mat_frames", mo.leg_mat_frames),
+            ("motion.seated_reach_frames", mo.seated_reach_frames),
+            ("motion.seated_knee_frames", mo.seated_knee_frames),
+            (
+                "motion.uncertainty_frames_per_side",
+                mo.uncertainty_frames_per_side,
+            ),
+        ] {
+            if v > MAX_FRAMES_PER_MOTION {
+                return bad(
+                    k,
+                    format!(
+                        "{v} frames is more than this simulator allows (at most \
+                         {MAX_FRAMES_PER_MOTION}, `MAX_FRAMES_PER_MOTION`)"
+                    ),
+                );
+            }
+        }
+        // The frames of one side of a design and of a cv participant (checked arithmetic).
+        let sum = |xs: &[usize]| xs.iter().try_fold(0usize, |a, &x| a.checked_add(x));
+        let common = [
+            mo.arm_sweep_frames,
+            mo.elbow_flex_frames,
+            mo.arm_raised_frames,
+            mo.seated_reach_frames,
+            mo.seated_knee_frames,
+        ];
+        let design_side = sum(&common).and_then(|c| c.checked_add(mo.leg_mat_frames));
+        let cv_side = sum(&common)
+            .and_then(|c| c.checked_add(mo.leg_air_frames))
+            .and_then(|c| {
+                mo.uncertainty_frames_per_side
+                    .checked_mul(2)
+                    .and_then(|u| c.checked_add(u))
+            });
+        let (Some(design_side), Some(cv_side)) = (design_side, cv_side) else {
+            return bad(
+                "motion.arm_sweep_frames",
+                "the frame counts overflow when summed".into(),
+            );
+        };
+        let per_side = design_side.max(cv_side);
         if per_side == 0 {
             return bad(
                 "motion.arm_sweep_frames",
                 "every frame count is 0: the study would be empty".into(),
             );
         }
-        if per_side > 100_000 {
+        if per_side > MAX_FRAMES_PER_SIDE {
             return bad(
                 "motion.arm_sweep_frames",
-                "more than 200,000 frames per participant".into(),
+                format!(
+                    "{per_side} frames per side of a participant (all motions summed) is more \
+                     than this simulator allows (at most {MAX_FRAMES_PER_SIDE}, \
+                     `MAX_FRAMES_PER_SIDE`)"
+                ),
             );
+        }
+        // The whole study in memory: participants × frames × taxels (checked arithmetic).
+        let study = p
+            .n_design
+            .checked_mul(2 * design_side)
+            .zip(p.n_cv.checked_mul(2 * cv_side))
+            .and_then(|(d, c)| d.checked_add(c))
+            .and_then(|frames| frames.checked_mul(m.rows * m.cols));
+        match study {
+            Some(n) if n <= MAX_STUDY_PRESSURE_VALUES => {}
+            _ => {
+                return bad(
+                    "motion.arm_sweep_frames",
+                    format!(
+                        "the study's participants × frames × taxels is more pressure values \
+                         than this simulator allows (at most {MAX_STUDY_PRESSURE_VALUES}, \
+                         `MAX_STUDY_PRESSURE_VALUES`): fewer participants, frames or taxels"
+                    ),
+                )
+            }
         }
         Ok(())
     }
+}
+
+/// The dotted key of the first override in `t` (a leaf, under `prefix`) that on its own makes
+/// the preset's table `base` fail to deserialise: names the key of a type error.
+fn bad_leaf(base: &toml::Table, t: &toml::Table, prefix: &str) -> Option<String> {
+    for (k, v) in t {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        if let toml::Value::Table(sub) = v {
+            if let Some(found) = bad_leaf(base, sub, &key) {
+                return Some(found);
+            }
+            continue;
+        }
+        let mut one = base.clone();
+        if crate::core::toml_ext::set_dotted(&mut one, &key, v.clone()).is_err() {
+            return Some(key);
+        }
+        if toml::Value::Table(one).try_into::<SimParams>().is_err() {
+            return Some(key);
+        }
+    }
+    None
 }
 
 #[cfg(test)]
@@ -785,5 +1025,86 @@ mod tests {
         assert_eq!(a.hash(), b.hash());
         b.sensor.crosstalk += 0.01;
         assert_ne!(a.hash(), b.hash());
+    }
+
+    #[test]
+    fn size_bounds_are_named_and_checked_without_overflow() {
+        let err = |text: &str| {
+            let t: toml::Table = toml::from_str(text).unwrap();
+            SimParams::from_table(&t).unwrap_err().to_string()
+        };
+        for (text, key, reason) in [
+            ("[mat]\nrows = 100000000000", "`mat.rows`", "MAX_MAT_SIDE"),
+            ("[mat]\ncols = 100000000000", "`mat.cols`", "MAX_MAT_SIDE"),
+            (
+                "[mat]\nrows = 4294967296\ncols = 4294967296",
+                "`mat.rows`",
+                "MAX_MAT_SIDE",
+            ),
+            ("[mat]\nrows = 2000\ncols = 2000", "`mat.rows`", "MAX_MAT_TAXELS"),
+            ("[mat]\npad = 1000000000000", "`mat.pad`", "MAX_MAT_PAD"),
+            (
+                "[mat]\nrows = 1000\ncols = 1000\npad = 256",
+                "`mat.pad`",
+                "MAX_PADDED_TAXELS",
+            ),
+            ("[bed]\nmargin_taxels = 100000", "`bed.margin_taxels`", "MAX_BED_MARGIN_TAXELS"),
+            (
+                "[sensor]\nsubsamples = 100000",
+                "`sensor.subsamples`",
+                "MAX_SENSOR_SUBSAMPLES",
+            ),
+            (
+                "[mat]\nrows = 1000\ncols = 1000\n[sensor]\nsubsamples = 16",
+                "`sensor.subsamples`",
+                "MAX_CONTACT_SUBPOINTS",
+            ),
+            (
+                "[participants]\nn_cv = 9223372036854775807\nn_design = 9223372036854775807",
+                "`participants.n_design`",
+                "MAX_PARTICIPANTS",
+            ),
+            (
+                "[participants]\nn_cv = 150\nn_design = 150",
+                "`participants.n_cv`",
+                "MAX_PARTICIPANTS",
+            ),
+            (
+                "[participants]\nfirst_id = 4000000000",
+                "`participants.first_id`",
+                "MAX_PARTICIPANT_ID",
+            ),
+            (
+                "[motion]\nleg_air_frames = 9223372036854775807",
+                "`motion.leg_air_frames`",
+                "MAX_FRAMES_PER_MOTION",
+            ),
+            (
+                "[motion]\narm_sweep_frames = 60000\nelbow_flex_frames = 60000",
+                "`motion.arm_sweep_frames`",
+                "MAX_FRAMES_PER_SIDE",
+            ),
+            (
+                "[mat]\nrows = 1000\ncols = 1000\npad = 0\n[bed]\nmargin_taxels = 0\n[sensor]\nsubsamples = 1",
+                "`motion.arm_sweep_frames`",
+                "MAX_STUDY_PRESSURE_VALUES",
+            ),
+            ("[body]\ntrunk_capsules = 1000", "`body.trunk_capsules`", "MAX_TRUNK_CAPSULES"),
+            (
+                "[contact]\noverlap_iterations = 1000",
+                "`contact.overlap_iterations`",
+                "MAX_OVERLAP_ITERATIONS",
+            ),
+            // A type error names its key too.
+            ("[mat]\nrows = 1e11", "`mat.rows`", "expected integer"),
+            ("seed = -1", "`seed`", "u64"),
+        ] {
+            let e = err(text);
+            assert!(e.contains(key) && e.contains(reason), "{text}: {e}");
+        }
+        // The paper's protocol with the most participants allowed fits the study bound.
+        let t: toml::Table =
+            toml::from_str("[participants]\nn_design = 100\nn_cv = 100\nfirst_id = 2").unwrap();
+        SimParams::from_table(&t).unwrap();
     }
 }

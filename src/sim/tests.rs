@@ -1,9 +1,10 @@
 //! Physics checks of docs/simulator.md "Checks a simulator must pass", on single frames with an ideal
 //! sensor (no blur, noise, dead band, rounding or ceiling), and determinism of the study.
 
-use super::bed::Bed;
+use super::bed::{Bed, Plane};
 use super::body::{
-    neutral_pose, pose_body, Body, Dir, Elev, Placement, Pose, FOREARM, HAND, THORAX, UPPER_ARM,
+    neutral_pose, pose_body, Body, Dir, Elev, Placement, Pose, FOREARM, HAND, N_SEG, THORAX,
+    UPPER_ARM,
 };
 use super::contact::ContactSolver;
 use super::sensor::{image_force_n, read_mat, SensorModel};
@@ -21,24 +22,75 @@ fn frame(p: &SimParams, body: &Body, pose: &Pose, seated: bool) -> FrameOut {
     simulate_frame(p, body, 1.0, pose, seated, &ideal(), &mut cache, &mut rng)
 }
 
-fn sum_rows(img: &[f32], cols: usize, rows: std::ops::Range<usize>) -> f32 {
-    rows.map(|r| img[r * cols..(r + 1) * cols].iter().sum::<f32>())
-        .sum()
+/// One frame with an ideal sensor, and the integral (N) of the contact solver's pressure field:
+/// over the whole bed grid (mat and margin), and over the mat's taxels only.
+fn frame_and_field(p: &SimParams, body: &Body, pose: &Pose, seated: bool) -> (FrameOut, f64, f64) {
+    let mut cache = None;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let out = simulate_frame(p, body, 1.0, pose, seated, &ideal(), &mut cache, &mut rng);
+    let (_, bed, solver) = cache.expect("simulate_frame keeps its bed and solver");
+    let area = bed.sub_area_m2();
+    let total = solver.pressure_pa.iter().sum::<f64>() * area;
+    let mut on_mat = 0.0;
+    for r in 0..bed.mat.rows {
+        for c in 0..bed.mat.cols {
+            for a in 0..bed.ns {
+                for b in 0..bed.ns {
+                    on_mat += solver.pressure_pa[bed.mat_sub_index(r, c, a, b)];
+                }
+            }
+        }
+    }
+    (out, total, on_mat * area)
 }
 
+fn sum_rows_f64(img: &[f32], cols: usize, rows: std::ops::Range<usize>) -> f64 {
+    rows.map(|r| {
+        img[r * cols..(r + 1) * cols]
+            .iter()
+            .map(|v| *v as f64)
+            .sum::<f64>()
+    })
+    .sum()
+}
+
+/// The contact solver's force balance is exact to rounding (src/sim/contact.rs: Newton's method
+/// on the piecewise-linear force–sink curve, loads re-solved on the exclusive footprints): on a
+/// flat bed the carried normal forces plus the unsupported load are the body weight, the
+/// pressure field integrates to the carried forces, and with the whole body on the mat the ideal
+/// image (f32 taxels, each rounded by at most 2⁻²⁴ ≈ 6e-8 of itself) holds that force to 1e-7.
 #[test]
 fn supine_force_equals_body_weight() {
     let p = SimParams::default();
     for (h, w) in [(1.57, 45.0), (1.70, 70.0), (1.83, 94.0)] {
         let body = Body::new(h, w, &p.body);
-        let out = frame(&p, &body, &neutral_pose(0.0), false);
+        let (out, field, field_on_mat) = frame_and_field(&p, &body, &neutral_pose(0.0), false);
         let weight = body.weight_n(p.contact.gravity_m_s2);
+        let carried: f64 = out.summary.force_n.iter().sum();
         let f = image_force_n(&out.image, p.mat.pitch_m, 1.0);
         assert!(
-            (f / weight - 1.0).abs() < 0.03,
-            "{h} m {w} kg: mat force {f:.1} N, weight {weight:.1} N"
+            ((carried + out.summary.unsupported_n) / weight - 1.0).abs() < 1e-12,
+            "{h} m {w} kg: carried {carried} N + unsupported {} N, weight {weight} N",
+            out.summary.unsupported_n
         );
-        assert!(out.summary.unsupported_n < 1e-6 * weight);
+        assert!(
+            out.summary.unsupported_n < 1e-9 * weight,
+            "{h} m {w} kg: {} N unsupported",
+            out.summary.unsupported_n
+        );
+        assert!(
+            (field / carried - 1.0).abs() < 1e-9,
+            "{h} m {w} kg: pressure field {field} N, carried {carried} N"
+        );
+        assert!(
+            (field - field_on_mat).abs() <= 1e-9 * field,
+            "{h} m {w} kg: {} N of pressure beyond the mat's edge",
+            field - field_on_mat
+        );
+        assert!(
+            (f / weight - 1.0).abs() < 1e-7,
+            "{h} m {w} kg: mat force {f} N, weight {weight} N"
+        );
         // The contact area of a supine adult is a few tenths of a square metre.
         let area =
             out.image.iter().filter(|v| **v > 0.0).count() as f64 * p.mat.pitch_m * p.mat.pitch_m;
@@ -46,36 +98,74 @@ fn supine_force_equals_body_weight() {
     }
 }
 
+/// The head-rest share, exactly as src/sim/contact.rs states it: a segment on the head rest
+/// presses with L·cos β of the load L it carries, and its slope push adds L·sin²β on the flat
+/// section. Between the carried forces the balance holds to rounding (1e-12); the ideal image
+/// holds each part to f32 rounding (1e-7) when no pressure falls beyond the mat's edge.
 #[test]
 fn seated_head_rest_carries_the_normal_share() {
     let p = SimParams::default();
     let body = Body::new(1.75, 75.0, &p.body);
     let beta = p.bed.seated_angle_deg.to_radians();
-    let out = frame(&p, &body, &neutral_pose(p.bed.seated_angle_deg), true);
-    let cols = p.mat.cols;
-    let hr = p.mat.head_rest_rows;
-    let unit = super::sensor::PA_PER_MMHG * p.mat.pitch_m * p.mat.pitch_m;
-    let f_hr = sum_rows(&out.image, cols, 0..hr) as f64 * unit;
-    let f_flat = sum_rows(&out.image, cols, hr..p.mat.rows) as f64 * unit;
+    let (out, field, field_on_mat) =
+        frame_and_field(&p, &body, &neutral_pose(p.bed.seated_angle_deg), true);
     let weight = body.weight_n(p.contact.gravity_m_s2);
+    let s = &out.summary;
+    assert!(
+        s.unsupported_n < 1e-9 * weight,
+        "{} N unsupported",
+        s.unsupported_n
+    );
+    let on_hr = |k: &usize| s.plane[*k] == Plane::HeadRest;
+    let hr_sum: f64 = (0..N_SEG).filter(on_hr).map(|k| s.force_n[k]).sum();
+    let flat_sum: f64 = (0..N_SEG).filter(|k| !on_hr(k)).map(|k| s.force_n[k]).sum();
     // The head rest presses with L·cos β of the load L resting on it; the flat section carries
     // the rest of the weight plus the slope's push L·sin²β.
-    let l_hr = f_hr / beta.cos();
+    let l_hr = hr_sum / beta.cos();
     assert!(
         l_hr > 0.25 * weight && l_hr < 0.75 * weight,
         "load on the head rest {l_hr:.1} N of {weight:.1} N"
     );
     let expect_flat = weight - l_hr + l_hr * beta.sin().powi(2);
     assert!(
-        (f_flat / expect_flat - 1.0).abs() < 0.03,
-        "flat {f_flat:.1} N, expected {expect_flat:.1} N"
+        ((flat_sum + s.unsupported_n) / expect_flat - 1.0).abs() < 1e-12,
+        "carried on the flat section {flat_sum} N, expected {expect_flat} N"
+    );
+    // The pressure field integrates to the carried forces, all of it on the mat.
+    assert!(
+        (field / (hr_sum + flat_sum) - 1.0).abs() < 1e-9,
+        "field {field} N vs carried {} N",
+        hr_sum + flat_sum
+    );
+    assert!(
+        (field - field_on_mat).abs() <= 1e-9 * field,
+        "{} N beyond the mat's edge",
+        field - field_on_mat
+    );
+    // The image: head-rest rows and flat rows hold those forces to f32 rounding.
+    let cols = p.mat.cols;
+    let hr = p.mat.head_rest_rows;
+    let unit = super::sensor::PA_PER_MMHG * p.mat.pitch_m * p.mat.pitch_m;
+    let f_hr = sum_rows_f64(&out.image, cols, 0..hr) * unit;
+    let f_flat = sum_rows_f64(&out.image, cols, hr..p.mat.rows) * unit;
+    assert!(
+        (f_hr / hr_sum - 1.0).abs() < 1e-7,
+        "head-rest rows {f_hr} N, carried on the head rest {hr_sum} N"
+    );
+    assert!(
+        (f_flat / expect_flat - 1.0).abs() < 1e-7,
+        "flat rows {f_flat} N, expected {expect_flat} N"
     );
     // And the sensed total differs from the weight: the mat senses normal forces.
     let total = f_hr + f_flat;
     let expect_total = weight - l_hr + l_hr * (beta.cos() + beta.sin().powi(2));
     assert!(
-        (total / expect_total - 1.0).abs() < 0.03,
-        "total {total:.1} vs {expect_total:.1}"
+        (total / expect_total - 1.0).abs() < 1e-7,
+        "total {total} vs {expect_total}"
+    );
+    assert!(
+        (total / weight - 1.0).abs() > 0.01,
+        "total {total} N, weight {weight} N"
     );
 }
 
@@ -91,6 +181,28 @@ fn raised_forearm_leaves_no_pressure_and_loads_the_upper_arm() {
     };
     let a = frame(&p, &body, &rest, false);
     let b = frame(&p, &body, &raised, false);
+    // A solver reused from the resting frame leaves none of its pressure in the next frame.
+    {
+        let mut cache = None;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let _ = simulate_frame(&p, &body, 1.0, &rest, false, &ideal(), &mut cache, &mut rng);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let again = simulate_frame(
+            &p,
+            &body,
+            1.0,
+            &raised,
+            false,
+            &ideal(),
+            &mut cache,
+            &mut rng,
+        );
+        let diff = again.image.iter().zip(&b.image).position(|(x, y)| x != y);
+        assert!(
+            diff.is_none(),
+            "a reused solver differs from a fresh one at taxel {diff:?}"
+        );
+    }
     assert!(a.contact[FOREARM[0]] && a.contact[HAND[0]]);
     assert!(!b.contact[FOREARM[0]] && !b.contact[HAND[0]]);
     // No pressure where the resting forearm and hand lay (taxels beyond the elbow).
@@ -136,7 +248,14 @@ fn raised_forearm_leaves_no_pressure_and_loads_the_upper_arm() {
     );
     let fa = image_force_n(&a.image, p.mat.pitch_m, 1.0);
     let fb = image_force_n(&b.image, p.mat.pitch_m, 1.0);
-    assert!((fa - fb).abs() < 0.02 * fa, "{fa} vs {fb}");
+    // Both images hold the whole weight (the balance is exact; the image rounds to f32).
+    let weight = body.weight_n(g0);
+    for (what, f) in [("resting", fa), ("raised", fb)] {
+        assert!(
+            (f / weight - 1.0).abs() < 1e-7,
+            "{what} forearm: mat force {f} N, weight {weight} N"
+        );
+    }
 
     // A whole arm in the air loads the thorax (the double inverted pendulum).
     let mut up = rest;
@@ -342,7 +461,23 @@ fn sensor_quantises_saturates_and_dead_bands() {
     };
     read_mat(&bed, &field, &model, &mut rng, &mut out, &mut scratch);
     assert!((out[30 * 27 + 11] - 0.05 * 42.4).abs() < 1e-4);
-    let _ = ContactSolver::new(&bed);
+    // A fresh contact solver holds an empty pressure field over the whole bed grid (mat and
+    // margin), and the mat reads nothing from it.
+    let solver = ContactSolver::new(&bed);
+    assert_eq!(solver.pressure_pa.len(), bed.grid_rows * bed.grid_cols);
+    assert!(solver.pressure_pa.iter().all(|v| *v == 0.0));
+    read_mat(
+        &bed,
+        &solver.pressure_pa,
+        &model,
+        &mut rng,
+        &mut out,
+        &mut scratch,
+    );
+    assert!(
+        out.iter().all(|v| *v == 0.0),
+        "an empty field reads as zeros"
+    );
 }
 
 #[test]

@@ -5,39 +5,43 @@
 
 use super::diagnostics::{join_key, locate, param_err, reword, section};
 use super::schema::{
-    valid_name, DataSpec, ExperimentSpec, FoldsSpec, SpecFile, SpecPoint, TOP_KEYS,
+    check_train_bounds, valid_name, DataSpec, ExperimentSpec, FoldsSpec, SpecFile, SpecPoint,
+    MAX_HOG_FEATURES, TOP_KEYS,
 };
 use super::sweep::{check_distinct, point, point_count, sweep_axes};
 use super::SpecError;
-use crate::core::did_you_mean;
+use crate::core::{did_you_mean, ParamError};
 use crate::features::augment::AugmentSpec;
 use crate::models::train_spec::TrainSpec;
 use crate::models::ModelSpec;
+use crate::sim::SimParams;
 use serde::Deserialize;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Component, Path, PathBuf};
 
 /// Load, merge, expand and check a spec file: every point resolved, every value validated.
 pub fn load(path: &Path) -> Result<SpecFile, SpecError> {
-    let mut origins = Origins::default();
-    let mut table = load_raw(path, &mut Vec::new(), &mut origins)?;
+    let (mut table, origins) = load_raw(path, &mut Reader::default())?;
     let file_of = |key: &str| origins.file_of(key, path);
     let default_name = default_name(path);
     let axes = match table.remove("sweep") {
         Some(s) => sweep_axes(&s, &file_of)?,
         None => Vec::new(),
     };
-    let mut points = Vec::new();
-    for i in 0..point_count(&axes) {
+    let n_points = point_count(&axes, &file_of)?;
+    let mut points = Vec::with_capacity(n_points);
+    let mut sims = SimCache::new();
+    for i in 0..n_points {
         let (label, t) = point(&table, &axes, i, &file_of)?;
-        let spec = resolve_point(&t, path, &default_name, &file_of).map_err(|e| match e {
-            SpecError::Key { file, key, reason } if !label.is_empty() => SpecError::Key {
-                file,
-                key,
-                reason: format!("{reason} (sweep point {label})"),
-            },
-            other => other,
-        })?;
+        let spec =
+            resolve_point(&t, path, &default_name, &file_of, &mut sims).map_err(|e| match e {
+                SpecError::Key { file, key, reason } if !label.is_empty() => SpecError::Key {
+                    file,
+                    key,
+                    reason: format!("{reason} (sweep point {label})"),
+                },
+                other => other,
+            })?;
         points.push(SpecPoint { label, spec });
     }
     check_distinct(&points, &file_of)?;
@@ -78,11 +82,31 @@ pub fn default_name(path: &Path) -> String {
         .unwrap_or_else(|| "spec".into())
 }
 
+/// Upper bound on how deep includes nest below the spec given to [`load()`] (a base that
+/// includes a base …). Real specs use one to three levels; 16 is generous, and with it a
+/// malicious chain fails fast at the level it passes the bound.
+pub const MAX_INCLUDE_DEPTH: usize = 16;
+
+/// Upper bound on the distinct files one [`load()`] reads (the spec and every file it includes,
+/// directly or not; each is read once however often it is included).
+pub const MAX_INCLUDED_FILES: usize = 256;
+
+/// Upper bound on the size of one spec file in bytes. Specs are a few hundred bytes and a
+/// 10,000-point sweep is under 100 kB; 4 MiB leaves room for generated specs while a spec
+/// pointed at a huge (or endless) file fails instead of being read into memory.
+pub const MAX_SPEC_BYTES: u64 = 4 << 20;
+
 /// Where each dotted key of the merged table came from (for error messages).
-#[derive(Default, Debug)]
+#[derive(Default, Debug, Clone)]
 struct Origins(BTreeMap<String, PathBuf>);
 
 impl Origins {
+    /// Lay `later` over these origins: its keys were set after ours.
+    fn overlay(&mut self, later: &Origins) {
+        for (k, f) in &later.0 {
+            self.0.insert(k.clone(), f.clone());
+        }
+    }
     fn record(&mut self, prefix: &str, t: &toml::Table, file: &Path) {
         for (k, v) in t {
             let key = if prefix.is_empty() {
@@ -124,14 +148,74 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
     (line, col)
 }
 
-/// Read `path` and its includes into one raw table.
-fn load_raw(
-    path: &Path,
-    stack: &mut Vec<PathBuf>,
-    origins: &mut Origins,
-) -> Result<toml::Table, SpecError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| SpecError::file(path, format!("cannot read the spec: {e}")))?;
+/// The state of one [`load()`]'s reading: the include stack (for cycles and depth) and every
+/// file read so far, by canonical path, with its merged table and the origins of its keys, so
+/// that a file included many times (a diamond, or a chain that includes each level twice) is
+/// read and merged once.
+#[derive(Default)]
+struct Reader {
+    stack: Vec<PathBuf>,
+    memo: HashMap<PathBuf, (toml::Table, Origins)>,
+    /// How many files were read from disk (for the tests).
+    #[cfg(test)]
+    reads: usize,
+}
+
+/// Read a spec file's text, refusing files over [`MAX_SPEC_BYTES`] without reading them whole.
+fn read_spec_text(path: &Path) -> Result<String, SpecError> {
+    use std::io::Read;
+    let cannot = |e: std::io::Error| SpecError::file(path, format!("cannot read the spec: {e}"));
+    let f = std::fs::File::open(path).map_err(cannot)?;
+    let mut bytes = Vec::new();
+    f.take(MAX_SPEC_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(cannot)?;
+    if bytes.len() as u64 > MAX_SPEC_BYTES {
+        return Err(SpecError::file(
+            path,
+            format!(
+                "the spec is larger than {MAX_SPEC_BYTES} bytes (`MAX_SPEC_BYTES`): not a spec"
+            ),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        SpecError::file(
+            path,
+            format!(
+                "cannot read the spec: not UTF-8 (byte {})",
+                e.utf8_error().valid_up_to()
+            ),
+        )
+    })
+}
+
+/// Read `path` and its includes into one raw table, with the file that set each key.
+fn load_raw(path: &Path, r: &mut Reader) -> Result<(toml::Table, Origins), SpecError> {
+    let canon = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+    if r.stack.contains(&canon) {
+        return Err(SpecError::key(
+            path,
+            "include",
+            "includes itself (an include cycle)",
+        ));
+    }
+    if let Some(done) = r.memo.get(&canon) {
+        return Ok(done.clone());
+    }
+    if r.memo.len() >= MAX_INCLUDED_FILES {
+        return Err(SpecError::file(
+            path,
+            format!(
+                "the spec and its includes are more than {MAX_INCLUDED_FILES} files \
+                 (`MAX_INCLUDED_FILES`)"
+            ),
+        ));
+    }
+    let text = read_spec_text(path)?;
+    #[cfg(test)]
+    {
+        r.reads += 1;
+    }
     let mut table: toml::Table = toml::from_str(&text).map_err(|e| {
         let at = e.span().map(|s| {
             let (l, c) = line_col(&text, s.start);
@@ -171,35 +255,62 @@ fn load_raw(
             ))
         }
     };
-    let canon = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
-    if stack.contains(&canon) {
+    if !includes.is_empty() && r.stack.len() >= MAX_INCLUDE_DEPTH {
         return Err(SpecError::key(
             path,
             "include",
-            "includes itself (an include cycle)",
+            format!(
+                "includes nest more than {MAX_INCLUDE_DEPTH} levels deep \
+                 (`MAX_INCLUDE_DEPTH`; this file is at level {})",
+                r.stack.len()
+            ),
         ));
     }
-    stack.push(canon);
+    r.stack.push(canon.clone());
     let dir = path.parent().unwrap_or(Path::new(""));
     let mut merged = toml::Table::new();
+    let mut origins = Origins::default();
     for inc in includes {
         let inc_path = dir.join(&inc);
         if !inc_path.is_file() {
-            stack.pop();
+            r.stack.pop();
             return Err(SpecError::key(
                 path,
                 "include",
                 format!("no such file `{}`", inc_path.display()),
             ));
         }
-        let mut base = load_raw(&inc_path, stack, origins)?;
+        let (mut base, base_origins) = match load_raw(&inc_path, r) {
+            Ok(x) => x,
+            Err(e) => {
+                r.stack.pop();
+                return Err(e);
+            }
+        };
         base.remove("name");
         crate::core::toml_ext::merge(&mut merged, base);
+        origins.overlay(&base_origins);
     }
-    stack.pop();
+    r.stack.pop();
     origins.record("", &table, path);
     crate::core::toml_ext::merge(&mut merged, table);
-    Ok(merged)
+    r.memo.insert(canon, (merged.clone(), origins.clone()));
+    Ok((merged, origins))
+}
+
+/// The simulated studies already resolved by one [`load()`], by their `simulate` table (as
+/// JSON): the points of a sweep mostly share one, and resolving it is most of a point's cost.
+type SimCache = HashMap<String, Result<Option<SimParams>, ParamError>>;
+
+/// `data.simulate_params()`, once per distinct table.
+fn simulate_params(data: &DataSpec, sims: &mut SimCache) -> Result<Option<SimParams>, ParamError> {
+    let Some(t) = &data.simulate else {
+        return Ok(None);
+    };
+    let key = serde_json::to_string(t).unwrap_or_default();
+    sims.entry(key)
+        .or_insert_with(|| data.simulate_params())
+        .clone()
 }
 
 /// Deserialise and check one experiment point from its merged raw table.
@@ -208,6 +319,7 @@ fn resolve_point(
     file: &Path,
     default_name: &str,
     file_of: &dyn Fn(&str) -> PathBuf,
+    sims: &mut SimCache,
 ) -> Result<ExperimentSpec, SpecError> {
     for k in table.keys() {
         if !TOP_KEYS.contains(&k.as_str()) {
@@ -264,7 +376,10 @@ fn resolve_point(
             "missing: give `[data] simulate = { preset = \"…\" }` or `[data] dataset = \"folder\"`",
         ));
     }
-    data.validate().map_err(|e| param_err(e, "data", file_of))?;
+    let sim = data
+        .validate_fields()
+        .and_then(|()| simulate_params(&data, sims))
+        .map_err(|e| param_err(e, "data", file_of))?;
     let kinds = ModelSpec::KINDS.map(|k| format!("`{k}`")).join(", ");
     let model_v = table.get("model").ok_or_else(|| {
         SpecError::key(
@@ -351,7 +466,11 @@ fn resolve_point(
     let train: TrainSpec = section(table, "train", file_of)?;
     train
         .validate()
+        .and_then(|()| check_train_bounds(&train))
         .map_err(|e| param_err(e, "train", file_of))?;
+    if let Some(sim) = &sim {
+        check_hog_size(sim, &model).map_err(|e| param_err(e, "", file_of))?;
+    }
     Ok(ExperimentSpec {
         name,
         description,
@@ -363,6 +482,41 @@ fn resolve_point(
         folds,
         train,
     })
+}
+
+/// The HOG baselines' feature vector on a simulated study's mat (known at load time): at most
+/// [`MAX_HOG_FEATURES`] features and at least one whole block. The key is relative to the
+/// spec's top level.
+fn check_hog_size(sim: &SimParams, model: &ModelSpec) -> Result<(), ParamError> {
+    let hog = match model {
+        ModelSpec::Knn(p) => &p.hog,
+        ModelSpec::Ridge(p) => &p.hog,
+        ModelSpec::KernelRidge(p) => &p.hog,
+        _ => return Ok(()),
+    };
+    // The baselines' HOG sees the pressure upsampled 2× (128×54 on the paper's mat).
+    let (h, w) = (2 * sim.mat.rows, 2 * sim.mat.cols);
+    let n = hog.n_features(h, w);
+    if n == 0 {
+        return Err(ParamError::new(
+            "model.hog.cell",
+            format!(
+                "the {h}×{w} HOG image holds no whole block of {}×{} cells of {}×{} pixels",
+                hog.block, hog.block, hog.cell, hog.cell
+            ),
+        ));
+    }
+    if n > MAX_HOG_FEATURES {
+        return Err(ParamError::new(
+            "model.hog",
+            format!(
+                "{n} HOG features per {h}×{w} image is more than allowed (at most \
+                 {MAX_HOG_FEATURES}, `MAX_HOG_FEATURES`): a larger cell, fewer orientations or \
+                 a smaller block"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -480,6 +634,176 @@ mod tests {
         let e = load(&p).unwrap_err().to_string();
         assert!(
             e.contains("key `model.k`: expected a non-negative integer, got string \"five\""),
+            "{e}"
+        );
+    }
+
+    /// `dir/l0.toml` … `dir/l{levels}.toml`, each including the level below it twice (level 0
+    /// is a valid spec); returns the top file.
+    fn double_chain(dir: &Path, levels: usize) -> PathBuf {
+        write(dir, "l0.toml", BASE);
+        for l in 1..=levels {
+            write(
+                dir,
+                &format!("l{l}.toml"),
+                &format!("include = [\"l{0}.toml\", \"l{0}.toml\"]\n", l - 1),
+            );
+        }
+        dir.join(format!("l{levels}.toml"))
+    }
+
+    #[test]
+    fn each_file_is_read_once_per_load_and_depth_is_capped() {
+        let d = tempfile::tempdir().unwrap();
+        // At the depth bound: 2¹⁶ includes without memoisation, 17 reads with it.
+        let top = double_chain(d.path(), MAX_INCLUDE_DEPTH);
+        let mut r = Reader::default();
+        let t0 = std::time::Instant::now();
+        let (table, origins) = load_raw(&top, &mut r).unwrap();
+        assert_eq!(r.reads, MAX_INCLUDE_DEPTH + 1);
+        assert!(t0.elapsed().as_secs_f64() < 1.0, "{:?}", t0.elapsed());
+        assert_eq!(table["seed"].as_integer(), Some(3));
+        assert!(origins.file_of("seed", &top).ends_with("l0.toml"));
+        let s = load(&top).unwrap();
+        assert_eq!(s.points.len(), 1);
+        // One level deeper (and 28 levels): refused at the level that passes the bound, fast.
+        for levels in [MAX_INCLUDE_DEPTH + 1, 28] {
+            let sub = d.path().join(format!("deep{levels}"));
+            let top = double_chain(&sub, levels);
+            let t0 = std::time::Instant::now();
+            let e = load(&top).unwrap_err().to_string();
+            assert!(t0.elapsed().as_secs_f64() < 1.0, "{:?}", t0.elapsed());
+            assert!(
+                e.contains("key `include`")
+                    && e.contains(&format!("more than {MAX_INCLUDE_DEPTH} levels"))
+                    && e.contains("MAX_INCLUDE_DEPTH"),
+                "{e}"
+            );
+        }
+        // A cycle through a memoised diamond is still a cycle.
+        write(
+            d.path(),
+            "c1.toml",
+            "include = [\"c2.toml\", \"c2.toml\"]\n",
+        );
+        write(d.path(), "c2.toml", "include = \"c1.toml\"\n");
+        let e = load(&d.path().join("c1.toml")).unwrap_err().to_string();
+        assert!(e.contains("key `include`") && e.contains("cycle"), "{e}");
+    }
+
+    #[test]
+    fn a_diamond_keeps_the_merge_order_and_the_origins() {
+        let d = tempfile::tempdir().unwrap();
+        write(
+            d.path(),
+            "b.toml",
+            &format!("{BASE}[train]\nepochs = 5\nbatch = 0\n"),
+        );
+        write(
+            d.path(),
+            "x.toml",
+            "include = \"b.toml\"\n[train]\nepochs = 6\n",
+        );
+        write(d.path(), "y.toml", "include = \"b.toml\"\n");
+        // y (and through it b again) is merged after x: b's epochs wins, as without the memo.
+        let p = write(
+            d.path(),
+            "top.toml",
+            "include = [\"x.toml\", \"y.toml\"]\n[train]\nbatch = 3\n",
+        );
+        let s = load(&p).unwrap();
+        assert_eq!(
+            (s.points[0].spec.train.epochs, s.points[0].spec.train.batch),
+            (5, 3)
+        );
+        let p = write(
+            d.path(),
+            "top2.toml",
+            "include = [\"x.toml\", \"y.toml\"]\n",
+        );
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("b.toml") && e.contains("key `train.batch`"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn huge_files_are_refused_unread() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("huge.toml");
+        let f = std::fs::File::create(&p).unwrap();
+        f.set_len(MAX_SPEC_BYTES + 1).unwrap();
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("huge.toml") && e.contains("MAX_SPEC_BYTES"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn size_bounds_are_checked_at_load_time() {
+        let d = tempfile::tempdir().unwrap();
+        let sim = |extra: &str| {
+            format!("[data]\nsimulate = {{ preset = \"tiny\", {extra} }}\n[model]\nkind = \"mean_pose\"\n")
+        };
+        let knn = |extra: &str| {
+            format!(
+                "[data]\nsimulate = {{ preset = \"tiny\" }}\n[model]\nkind = \"knn\"\n{extra}\n"
+            )
+        };
+        let cases: Vec<(String, &str, &str)> = vec![
+            (sim("mat = { rows = 100000000000 }"), "key `data.simulate.mat.rows`", "MAX_MAT_SIDE"),
+            (
+                sim("mat = { rows = 4294967296, cols = 4294967296 }"),
+                "key `data.simulate.mat.rows`",
+                "MAX_MAT_SIDE",
+            ),
+            (sim("mat = { rows = 4096, cols = 4096 }"), "key `data.simulate.mat.rows`", "MAX_MAT_TAXELS"),
+            (sim("mat = { pad = 1000000000000 }"), "key `data.simulate.mat.pad`", "MAX_MAT_PAD"),
+            (sim("mat = { rows = 1.5 }"), "key `data.simulate.mat.rows`", "got float"),
+            (sim("participants = { n_cv = 1000000 }"), "key `data.simulate.participants.n_cv`", "MAX_PARTICIPANTS"),
+            (sim("motion = { arm_sweep_frames = 1000000000 }"), "key `data.simulate.motion.arm_sweep_frames`", "MAX_FRAMES_PER_MOTION"),
+            (sim("sensor = { subsamples = 100000 }"), "key `data.simulate.sensor.subsamples`", "MAX_SENSOR_SUBSAMPLES"),
+            (knn("hog = { orientations = 100000000000 }"), "key `model.hog.orientations`", "MAX_HOG_ORIENTATIONS"),
+            (knn("hog = { orientations = 180, block = 4, cell = 1 }"), "key `model.hog`", "MAX_HOG_FEATURES"),
+            (knn("hog = { cell = 200 }"), "key `model.hog.cell`", "no whole block"),
+            (knn("k = 1000000000000000000"), "key `model.k`", "MAX_KNN_K"),
+            (format!("{BASE}[train]\nepochs = 1000000000000\n"), "key `train.epochs`", "MAX_TRAIN_EPOCHS"),
+            (format!("{BASE}[train]\nbatch = 1000000000\n"), "key `train.batch`", "MAX_TRAIN_BATCH"),
+            (format!("{BASE}[augment]\nshift_max_taxels = 2000000000\n"), "key `augment.shift_max_taxels`", "MAX_SHIFT_TAXELS"),
+            (
+                "[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"direct\"\nmc_passes = 1000000\n".into(),
+                "key `model.mc_passes`",
+                "MAX_MC_PASSES",
+            ),
+            (
+                "[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"kinematic\"\npretrain = { epochs = 1000000000 }\n".into(),
+                "key `model.pretrain.epochs`",
+                "MAX_PRETRAIN_EPOCHS",
+            ),
+            (
+                "[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"kinematic\"\npretrain = { stride = 1000000000000 }\n".into(),
+                "key `model.pretrain.stride`",
+                "MAX_PRETRAIN_STRIDE",
+            ),
+        ];
+        for (i, (text, key, reason)) in cases.into_iter().enumerate() {
+            let p = write(d.path(), &format!("c{i}.toml"), &text);
+            let e = load(&p).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("c{i}.toml")) && e.contains(key) && e.contains(reason),
+                "case {i}: {e}"
+            );
+        }
+        let p = write(
+            d.path(),
+            "stride.toml",
+            "[data]\nsimulate = { preset = \"tiny\" }\ntest_stride = 1000000000000\n[model]\nkind = \"mean_pose\"\n",
+        );
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("key `data.test_stride`") && e.contains("MAX_FRAME_STRIDE"),
             "{e}"
         );
     }

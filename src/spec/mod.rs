@@ -20,6 +20,15 @@
 //! - `diagnostics`: [`SpecError`] and the wording of every error;
 //! - `sweep`: `[sweep]` axes, their expansion into points and the points' labels.
 //!
+//! Bounds: every size-like value has a documented upper bound, a named `MAX_…` constant checked
+//! at load time (with checked arithmetic for products), so that a hostile spec fails here, in
+//! bounded time and memory, with the key and the bound, instead of aborting on an allocation
+//! later: the sweep's points ([`MAX_SWEEP_POINTS`]) and axes, the include depth
+//! ([`MAX_INCLUDE_DEPTH`]; each file is read once per [`load()`]), the files and their size, the
+//! strides, `[train]`'s epochs and batch, the HOG feature vector on a simulated mat; the
+//! sections' own bounds sit beside their `validate()` (`features::hog`, `features::augment`,
+//! `models::knn`, `models::convnet`) and the simulator's in `sim::params`.
+//!
 //! Units: none of its own; the sections carry theirs in their key names.
 
 mod diagnostics;
@@ -28,11 +37,13 @@ mod schema;
 mod sweep;
 
 pub use diagnostics::SpecError;
-pub use load::{default_name, load};
+pub use load::{default_name, load, MAX_INCLUDED_FILES, MAX_INCLUDE_DEPTH, MAX_SPEC_BYTES};
 pub use schema::{
-    identity_of, valid_fold_id, valid_name, DataSpec, ExperimentSpec, FoldDef, FoldScheme,
-    FoldsSpec, SpecFile, SpecPoint, TOP_KEYS,
+    check_train_bounds, identity_of, valid_fold_id, valid_name, DataSpec, ExperimentSpec, FoldDef,
+    FoldScheme, FoldsSpec, SpecFile, SpecPoint, MAX_FRAME_STRIDE, MAX_HOG_FEATURES,
+    MAX_TRAIN_BATCH, MAX_TRAIN_EPOCHS, TOP_KEYS,
 };
+pub use sweep::{MAX_SWEEP_AXES, MAX_SWEEP_POINTS};
 
 pub use crate::core::{canonical_json, did_you_mean};
 pub use crate::models::train_spec::{Backend, TrainSpec};

@@ -6,10 +6,12 @@
 //! a [`ParamError`] keyed relative to the section; [`super::load()`] makes the key dotted and
 //! names the file.
 
+use super::diagnostics::reword;
 use crate::core::ParamError;
 use crate::features::augment::AugmentSpec;
 use crate::models::train_spec::TrainSpec;
 use crate::models::ModelSpec;
+use crate::sim::{SimError, SimParams};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -39,7 +41,16 @@ impl Default for DataSpec {
 }
 
 impl DataSpec {
+    /// Check every value, the simulated study's parameters included ([`Self::simulate_params`]).
     pub fn validate(&self) -> Result<(), ParamError> {
+        self.validate_fields()?;
+        self.simulate_params()?;
+        Ok(())
+    }
+
+    /// [`Self::validate`] without resolving `simulate` (which [`super::load()`] does once per
+    /// distinct table).
+    pub(super) fn validate_fields(&self) -> Result<(), ParamError> {
         match (&self.simulate, &self.dataset) {
             (Some(_), Some(_)) => {
                 return Err(ParamError::new(
@@ -55,15 +66,88 @@ impl DataSpec {
             }
             _ => {}
         }
-        if self.train_stride == 0 {
-            return Err(ParamError::new("train_stride", "must be ≥ 1"));
-        }
-        if self.test_stride == 0 {
-            return Err(ParamError::new("test_stride", "must be ≥ 1"));
+        for (key, v) in [
+            ("train_stride", self.train_stride),
+            ("test_stride", self.test_stride),
+        ] {
+            if v == 0 {
+                return Err(ParamError::new(key, "must be ≥ 1"));
+            }
+            if v > MAX_FRAME_STRIDE {
+                return Err(ParamError::new(
+                    key,
+                    format!(
+                        "{v} is more than allowed (at most {MAX_FRAME_STRIDE}, `MAX_FRAME_STRIDE`)"
+                    ),
+                ));
+            }
         }
         Ok(())
     }
+
+    /// The simulator's parameters of `simulate = {…}` (None for a dataset folder), resolved and
+    /// checked against every bound of `sim::params`, so that a bad simulated study fails at
+    /// load time; the error's key is under `simulate`.
+    pub fn simulate_params(&self) -> Result<Option<SimParams>, ParamError> {
+        let Some(t) = &self.simulate else {
+            return Ok(None);
+        };
+        SimParams::from_table(t).map(Some).map_err(|e| match e {
+            SimError::Param { key, msg } if key.is_empty() => {
+                ParamError::new("simulate", reword(&msg))
+            }
+            SimError::Param { key, msg } => {
+                ParamError::new(format!("simulate.{key}"), reword(&msg))
+            }
+            other => ParamError::new("simulate", other.to_string()),
+        })
+    }
 }
+
+/// Upper bound on `data.train_stride` and `data.test_stride` (keep every n-th frame). A stride
+/// past a participant's frame count keeps one frame; 10⁶ is five times the most frames the
+/// simulator makes per participant, so no real stride is refused.
+pub const MAX_FRAME_STRIDE: usize = 1_000_000;
+
+/// Upper bound on `train.epochs` (the paper trains for 300). 10⁵ epochs is generous; a typo of
+/// 10¹² epochs fails here, at load time, instead of running for ever.
+pub const MAX_TRAIN_EPOCHS: usize = 100_000;
+
+/// Upper bound on `train.batch` (images per training batch; the paper's 128). One batch of the
+/// 3×128×54 f32 network input is 83 kB per image, so 8192 images are 680 MB of input before the
+/// activations: larger batches would abort on allocation rather than train.
+pub const MAX_TRAIN_BATCH: usize = 8192;
+
+/// The size bounds of `[train]` (owned by the spec: `TrainSpec::validate` checks the rest),
+/// keyed relative to `[train]`.
+pub fn check_train_bounds(t: &TrainSpec) -> Result<(), ParamError> {
+    if t.epochs > MAX_TRAIN_EPOCHS {
+        return Err(ParamError::new(
+            "epochs",
+            format!(
+                "{} is more than allowed (at most {MAX_TRAIN_EPOCHS}, `MAX_TRAIN_EPOCHS`)",
+                t.epochs
+            ),
+        ));
+    }
+    if t.batch > MAX_TRAIN_BATCH {
+        return Err(ParamError::new(
+            "batch",
+            format!(
+                "{} is more than allowed (at most {MAX_TRAIN_BATCH}, `MAX_TRAIN_BATCH`)",
+                t.batch
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Upper bound on the length of one image's HOG feature vector, checked at load time for a
+/// simulated study (whose mat is known then; a dataset folder's mat is not read at load time).
+/// The paper's setting gives 3328; the baselines hold frames × features in f64, so 2·10⁵
+/// features (60 times the paper's) are 1.6 MB per frame, 6.4 GB for a 4000-frame fold: room for
+/// any ablation, while `orientations = 10¹¹` fails here instead of aborting on allocation.
+pub const MAX_HOG_FEATURES: usize = 200_000;
 
 /// How the folds are formed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]

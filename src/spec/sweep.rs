@@ -130,9 +130,55 @@ fn render(v: &toml::Value) -> String {
     }
 }
 
-/// How many points the axes make: the product of their lengths (1 without a sweep).
-pub(super) fn point_count(axes: &[Axis]) -> usize {
-    axes.iter().map(|a| a.1.len()).product()
+/// Upper bound on the points of one spec's `[sweep]` (the product of its axes' lengths,
+/// computed with checked arithmetic so that a product that wraps around cannot pass). The
+/// ablations sweep a few to a few dozen points; 10,000 is generous, and a sweep past it would
+/// plan more units than anyone runs, so it fails at load time.
+pub const MAX_SWEEP_POINTS: usize = 10_000;
+
+/// Upper bound on the axes (swept keys) of one `[sweep]`: every point sets every axis, so the
+/// work of expanding is points × axes. The point bound already leaves at most 13 axes of two or
+/// more values; 256 leaves room for single-valued axes.
+pub const MAX_SWEEP_AXES: usize = 256;
+
+/// How many points the axes make: the product of their lengths (1 without a sweep), checked
+/// against [`MAX_SWEEP_POINTS`] and [`MAX_SWEEP_AXES`].
+pub(super) fn point_count(
+    axes: &[Axis],
+    file_of: &dyn Fn(&str) -> PathBuf,
+) -> Result<usize, SpecError> {
+    let product = axes
+        .iter()
+        .try_fold(1usize, |n, a| n.checked_mul(a.1.len()));
+    match product {
+        Some(n) if n <= MAX_SWEEP_POINTS => {}
+        _ => {
+            let shown = match product {
+                Some(n) => n.to_string(),
+                None => format!("{} or more", usize::MAX as u128 + 1),
+            };
+            return Err(SpecError::key(
+                &file_of("sweep"),
+                "sweep",
+                format!(
+                    "{} axes make {shown} points (the product of their lengths), more than \
+                     allowed (at most {MAX_SWEEP_POINTS}, `MAX_SWEEP_POINTS`)",
+                    axes.len()
+                ),
+            ));
+        }
+    }
+    if axes.len() > MAX_SWEEP_AXES {
+        return Err(SpecError::key(
+            &file_of("sweep"),
+            "sweep",
+            format!(
+                "{} swept keys is more than allowed (at most {MAX_SWEEP_AXES}, `MAX_SWEEP_AXES`)",
+                axes.len()
+            ),
+        ));
+    }
+    Ok(product.unwrap_or(0))
 }
 
 /// Point `i` (of [`point_count`]): its label and `table` with every swept key set to its value.
@@ -163,24 +209,48 @@ pub(super) fn point(
     Ok((label.join(","), t))
 }
 
-/// Two points that resolve to the same experiment are a mistake in the sweep.
+/// Two points that resolve to the same experiment, or that share a label, are a mistake in the
+/// sweep. Both checks hash (linear in the points): a point's experiment by a hash of its
+/// serialised resolved spec (equal specs serialise alike; equal hashes are confirmed by
+/// comparing the specs), its label as is.
 pub(super) fn check_distinct(
     points: &[SpecPoint],
     file_of: &dyn Fn(&str) -> PathBuf,
 ) -> Result<(), SpecError> {
-    for i in 0..points.len() {
-        for j in 0..i {
-            if points[i].spec == points[j].spec {
-                return Err(SpecError::key(
-                    &file_of("sweep"),
-                    "sweep",
-                    format!(
-                        "points `{}` and `{}` resolve to the same experiment",
-                        points[j].label, points[i].label
-                    ),
-                ));
-            }
+    use std::collections::HashMap;
+    use std::hash::{Hash, Hasher};
+    let mut specs: HashMap<u64, Vec<usize>> = HashMap::with_capacity(points.len());
+    let mut labels: HashMap<&str, usize> = HashMap::with_capacity(points.len());
+    for (i, p) in points.iter().enumerate() {
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        serde_json::to_string(&p.spec)
+            .unwrap_or_default()
+            .hash(&mut h);
+        let same = specs.entry(h.finish()).or_default();
+        if let Some(&j) = same.iter().find(|&&j| points[j].spec == p.spec) {
+            return Err(SpecError::key(
+                &file_of("sweep"),
+                "sweep",
+                format!(
+                    "points `{}` and `{}` resolve to the same experiment",
+                    points[j].label, p.label
+                ),
+            ));
         }
+        same.push(i);
+        if let Some(&j) = labels.get(p.label.as_str()) {
+            return Err(SpecError::key(
+                &file_of("sweep"),
+                "sweep",
+                format!(
+                    "points {} and {} have the same label `{}` (give distinct [sweep.labels])",
+                    j + 1,
+                    i + 1,
+                    p.label
+                ),
+            ));
+        }
+        labels.insert(&p.label, i);
     }
     Ok(())
 }
@@ -260,5 +330,108 @@ mod tests {
             &format!("{text}\"model.k\" = [\"x\"]\n"),
         );
         assert!(load(&p).unwrap_err().to_string().contains("not swept"));
+    }
+
+    /// A `[sweep]` of one axis per entry of `lens`, with values 1..=len, over keys that any
+    /// positive integer makes valid, so that every point is a distinct, valid experiment.
+    fn axes(lens: &[usize]) -> String {
+        let keys = [
+            "train.epochs",
+            "train.batch",
+            "seed",
+            "train.checkpoint_every",
+            "data.train_stride",
+        ];
+        let mut s = String::from("[sweep]\n");
+        for (a, &n) in lens.iter().enumerate() {
+            let vals: Vec<String> = (1..=n).map(|v| v.to_string()).collect();
+            s.push_str(&format!("\"{}\" = [{}]\n", keys[a], vals.join(", ")));
+        }
+        s
+    }
+
+    #[test]
+    fn sweep_point_count_is_checked_and_capped() {
+        use super::MAX_SWEEP_POINTS;
+        let d = tempfile::tempdir().unwrap();
+        // 64 two-valued axes: 2⁶⁴ points, which wraps to 0 without checked arithmetic.
+        let mut text = format!("{BASE}[sweep]\n");
+        for a in 0..64 {
+            text.push_str(&format!("\"description{a}\" = [\"x\", \"y\"]\n"));
+        }
+        let p = write(d.path(), "wrap.toml", &text);
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("key `sweep`")
+                && e.contains("18446744073709551616 or more")
+                && e.contains(&MAX_SWEEP_POINTS.to_string())
+                && e.contains("MAX_SWEEP_POINTS"),
+            "{e}"
+        );
+        // 10⁵ points: refused by the cap before any point is resolved.
+        let p = write(
+            d.path(),
+            "big.toml",
+            &format!("{BASE}{}", axes(&[10, 10, 10, 10, 10])),
+        );
+        let t0 = std::time::Instant::now();
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("key `sweep`") && e.contains("100000 points"),
+            "{e}"
+        );
+        assert!(t0.elapsed().as_secs_f64() < 1.0, "{:?}", t0.elapsed());
+    }
+
+    #[test]
+    fn a_sweep_at_the_cap_loads_in_linear_time() {
+        let d = tempfile::tempdir().unwrap();
+        // 10⁴ points, all distinct.
+        let p = write(
+            d.path(),
+            "cap.toml",
+            &format!("{BASE}{}", axes(&[10, 10, 10, 10])),
+        );
+        let t0 = std::time::Instant::now();
+        let s = load(&p).unwrap();
+        let took = t0.elapsed();
+        assert_eq!(s.points.len(), super::MAX_SWEEP_POINTS);
+        // Generous for a debug build on a loaded machine; the quadratic check took minutes.
+        assert!(took.as_secs_f64() < 10.0, "{took:?}");
+        // The duplicate checks alone, on the loaded points: linear (hashed).
+        let t0 = std::time::Instant::now();
+        super::check_distinct(&s.points, &|_| p.clone()).unwrap();
+        assert!(t0.elapsed().as_secs_f64() < 2.0, "{:?}", t0.elapsed());
+        // A duplicate far apart is found, and so is a repeated label.
+        let mut pts = s.points.clone();
+        pts[9_999].spec = pts[0].spec.clone();
+        let e = super::check_distinct(&pts, &|_| p.clone())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("same experiment") && e.contains(&pts[9_999].label),
+            "{e}"
+        );
+        let mut pts = s.points.clone();
+        pts[9_999].label = pts[3].label.clone();
+        let e = super::check_distinct(&pts, &|_| p.clone())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("same label") && e.contains("points 4 and 10000"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn repeated_sweep_labels_are_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let text = format!("{BASE}[sweep]\n\"train.epochs\" = [1, 2]\n[sweep.labels]\n\"train.epochs\" = [\"a\", \"a\"]\n");
+        let p = write(d.path(), "l.toml", &text);
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("key `sweep`") && e.contains("same label `train.epochs=a`"),
+            "{e}"
+        );
     }
 }

@@ -21,8 +21,13 @@
 //!   `height_m` = the pseudoheights of §5.5; weight and sex are not in the files (placeholders,
 //!   recorded as unknown in the manifest's `params`).
 //!
-//! Everything is read and checked before anything is written; the dataset is then written
-//! atomically by [`Dataset::write`].
+//! Everything is read and checked before anything is written; the dataset is then written by
+//! [`Dataset::write`] into a staging folder beside `--out` and moved into place by renames, so
+//! that a kill at any moment leaves either the old or the new dataset at `--out` (see [`import`]).
+//!
+//! Hostile input is refused with exit 2 in time and memory linear in the input: the pickle
+//! reader's limits are in [`pickle`]; here [`MAX_FILE_BYTES`] bounds a file and
+//! [`MAX_NAME_FRAME_COUNT`] a count read from a file name.
 
 pub mod pickle;
 
@@ -49,6 +54,16 @@ pub const PSEUDOHEIGHT_M: [f64; 18] = [
 pub const WEIGHT_PLACEHOLDER_KG: f64 = 70.0;
 /// The dict keys the importer needs; the others (pseudo-markers, IK angles, …) are not used.
 pub const REQUIRED_KEYS: [&str; 3] = ["images", "markers_xyz_m", "bed_angle_deg"];
+
+/// Largest `trainval_*.p` file read (bytes). The largest recorded file is about 400 MB (1670
+/// images of about 250 KB in protocol 0) and reading one takes about three times its size in
+/// memory; 2 GiB leaves five times the largest file. Raise it here on a machine with the memory.
+pub const MAX_FILE_BYTES: u64 = 2 << 30;
+
+/// Largest frame count a file name may give per movement token (`trainval_<count><movement>_…`).
+/// The study's largest is 200; a million frames of 3948 values would be a file far above
+/// [`MAX_FILE_BYTES`]. Counts are added with checked arithmetic, so no name can wrap a total.
+pub const MAX_NAME_FRAME_COUNT: usize = 1_000_000;
 
 /// The movements of the original study (docs/original-code.md §1.2; docs/simulator.md "Motion patterns").
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -141,15 +156,17 @@ pub enum FileKind {
 }
 
 /// Read a file name such as `trainval_200rlh1_115rlh2_75rlh3_150rll_sit175rlh_sit120rll.p`.
-pub fn parse_file_name(name: &str) -> FileKind {
+/// A name that does not follow the pattern gives `Images(None)` (the bed-angle fallback); a
+/// count above [`MAX_NAME_FRAME_COUNT`] is an error (the message says which count).
+pub fn parse_file_name(name: &str) -> Result<FileKind, String> {
     let Some(stem) = name
         .strip_prefix("trainval_")
         .and_then(|s| s.strip_suffix(".p"))
     else {
-        return FileKind::Images(None);
+        return Ok(FileKind::Images(None));
     };
     if stem.ends_with("_HOGshift") || stem.contains("HOG") {
-        return FileKind::HogFeatures;
+        return Ok(FileKind::HogFeatures);
     }
     let tokens: Vec<&str> = stem.split('_').collect();
     let single = tokens.len() == 1;
@@ -160,8 +177,17 @@ pub fn parse_file_name(name: &str) -> FileKind {
             None => (false, *t),
         };
         let ndig = rest.bytes().take_while(|b| b.is_ascii_digit()).count();
-        let Ok(count) = rest[..ndig].parse::<usize>() else {
-            return FileKind::Images(None);
+        if ndig == 0 {
+            return Ok(FileKind::Images(None));
+        }
+        let digits = &rest[..ndig];
+        let count = match digits.parse::<usize>() {
+            Ok(c) if c <= MAX_NAME_FRAME_COUNT => c,
+            _ => {
+                return Err(format!(
+                    "the file name's frame count {digits} (token `{t}`) exceeds the limit MAX_NAME_FRAME_COUNT = {MAX_NAME_FRAME_COUNT} (the study's largest count is 200)"
+                ))
+            }
         };
         let code = &rest[ndig..];
         let (movement, subset, total) = match (sit, code) {
@@ -174,7 +200,7 @@ pub fn parse_file_name(name: &str) -> FileKind {
             (false, "rllair") => (Movement::LegAir, Subset::Main, false),
             (true, "rlh") => (Movement::SeatedArm, Subset::Main, false),
             (true, "rll") => (Movement::SeatedLeg, Subset::Main, false),
-            _ => return FileKind::Images(None),
+            _ => return Ok(FileKind::Images(None)),
         };
         let posture = if sit {
             Posture::Seated
@@ -194,7 +220,7 @@ pub fn parse_file_name(name: &str) -> FileKind {
             left,
         });
     }
-    FileKind::Images(Some(segs))
+    Ok(FileKind::Images(Some(segs)))
 }
 
 /// Errors of the importer: each names the file (or folder) and what is wrong.
@@ -205,15 +231,20 @@ pub enum ImportError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{path}: not a readable pickle of the supported subset: {source}")]
+    /// The reader's error is part of the message (not a `source`, which would print it twice).
+    #[error("{path}: not a readable pickle of the supported subset: {error}")]
     Pickle {
         path: PathBuf,
-        source: pickle::PickleError,
+        /// Boxed: the reader's errors carry the limit they hit, and `Result`s stay small.
+        error: Box<pickle::PickleError>,
     },
     #[error("{path}: {msg}")]
     Content { path: PathBuf, msg: String },
     #[error("{path}: {msg}")]
     Folder { path: PathBuf, msg: String },
+    /// `--out` would replace (delete) the folder the import reads.
+    #[error("{src}: the source lies inside --out {out}; writing the dataset there would delete it (choose an --out outside the source)")]
+    SourceInsideOut { src: PathBuf, out: PathBuf },
     #[error(transparent)]
     Write(#[from] DataError),
 }
@@ -289,22 +320,27 @@ pub fn convert_file(
             ),
         ));
     };
-    let keys: Vec<String> = items
-        .iter()
-        .map(|(k, _)| k.as_str().unwrap_or_else(|| format!("<{}>", k.type_name())))
-        .collect();
+    // The keys the file has, for the message (at most 20 of them: a dict may be huge).
+    let keys = || {
+        let mut shown: Vec<String> = items
+            .iter()
+            .take(20)
+            .map(|(k, _)| {
+                let k = k.as_str().unwrap_or_else(|| format!("<{}>", k.type_name()));
+                format!("`{}`", k.chars().take(40).collect::<String>())
+            })
+            .collect();
+        if items.len() > 20 {
+            shown.push(format!("… ({} keys in all)", items.len()));
+        }
+        shown.join(", ")
+    };
     let mut lists = Vec::new();
     for key in REQUIRED_KEYS {
         let v = top.get(key).ok_or_else(|| {
             content(
                 path,
-                format!(
-                    "missing key `{key}` (the file has {})",
-                    keys.iter()
-                        .map(|k| format!("`{k}`"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
+                format!("missing key `{key}` (the file has {})", keys()),
             )
         })?;
         let Value::List(l) = v else {
@@ -333,14 +369,16 @@ pub fn convert_file(
     }
     let (pr, pc) = (mat.rows + 2 * PAD, mat.cols + 2 * PAD);
     let sat = mat.saturation as f64;
+    // Grown as frames pass their checks: `n` entries need not be images at all, so nothing is
+    // reserved from `n` alone.
     let mut out = FileFrames {
         n,
-        pressure: Vec::with_capacity(n * mat.rows * mat.cols),
-        markers_m: Vec::with_capacity(n * N_MARKERS * 3),
-        bed_angle_deg: Vec::with_capacity(n),
-        posture: Vec::with_capacity(n),
-        motion: Vec::with_capacity(n),
-        subset: Vec::with_capacity(n),
+        pressure: Vec::new(),
+        markers_m: Vec::new(),
+        bed_angle_deg: Vec::new(),
+        posture: Vec::new(),
+        motion: Vec::new(),
+        subset: Vec::new(),
         layout: String::new(),
         padding_nonzero_frames: 0,
     };
@@ -410,9 +448,13 @@ pub fn convert_file(
         FileKind::Images(Some(s)) => Some(s.clone()),
         _ => None,
     };
-    let expected: Option<usize> = segs
-        .as_ref()
-        .map(|s| s.iter().map(|g| g.right + g.left).sum());
+    // Checked sums: `None` also when a name's counts do not fit (they are bounded, but the
+    // number of tokens is not).
+    let expected: Option<usize> = segs.as_ref().and_then(|s| {
+        s.iter().try_fold(0usize, |acc, g| {
+            acc.checked_add(g.right)?.checked_add(g.left)
+        })
+    });
     match (&segs, expected) {
         (Some(segs), Some(e)) if e == n => {
             for g in segs {
@@ -431,6 +473,7 @@ pub fn convert_file(
                 Some(e) => {
                     format!("the file name's frame counts add up to {e}, but it holds {n} images")
                 }
+                None if segs.is_some() => "the file name's frame counts overflow".into(),
                 None => {
                     "the file name does not follow the trainval_<count><movement>_… pattern".into()
                 }
@@ -535,6 +578,59 @@ fn subject_folders(
 /// Read and check every `trainval_*.p` file under `src`; writes nothing.
 /// `log` receives one progress line per file.
 pub fn read_folder(src: &Path, log: &mut dyn FnMut(&str)) -> Result<Imported, ImportError> {
+    read_folder_outside(src, None, log)
+}
+
+/// Read one file of at most [`MAX_FILE_BYTES`] (checked before and while reading).
+fn read_limited(path: &Path) -> Result<Vec<u8>, ImportError> {
+    use std::io::Read;
+    let io = |source| ImportError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let f = std::fs::File::open(path).map_err(io)?;
+    let len = f.metadata().map_err(io)?.len();
+    let too_big = |len: &str| ImportError::Content {
+        path: path.to_path_buf(),
+        msg: format!(
+            "the file is {len} bytes, more than the limit MAX_FILE_BYTES = {MAX_FILE_BYTES} \
+             (5× the largest recorded file; raise it in src/data/import_original/mod.rs on a \
+             machine with more memory)"
+        ),
+    };
+    if len > MAX_FILE_BYTES {
+        return Err(too_big(&len.to_string()));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    f.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        // The file grew while it was read.
+        return Err(too_big(&format!("more than {MAX_FILE_BYTES}")));
+    }
+    Ok(bytes)
+}
+
+/// The canonical form of `path`, or of its parent joined with its name when it does not exist.
+fn canonical(path: &Path) -> Option<PathBuf> {
+    if let Ok(p) = path.canonicalize() {
+        return Some(p);
+    }
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    Some(parent.canonicalize().ok()?.join(path.file_name()?))
+}
+
+/// [`read_folder`], refusing any source file that lies inside `forbidden` (the `--out` folder
+/// that writing will replace), whichever links lead there.
+fn read_folder_outside(
+    src: &Path,
+    forbidden: Option<(&Path, &Path)>,
+    log: &mut dyn FnMut(&str),
+) -> Result<Imported, ImportError> {
     let mat = MatGeometry::paper();
     let mut warnings = Vec::new();
     if !src.is_dir() {
@@ -575,7 +671,7 @@ pub fn read_folder(src: &Path, log: &mut dyn FnMut(&str)) -> Result<Imported, Im
         }
         // Main-set files first (by name), then the leg-in-air and leg-on-mat test sets.
         let rank = |n: &str| match parse_file_name(n) {
-            FileKind::Images(Some(s))
+            Ok(FileKind::Images(Some(s)))
                 if !s.is_empty() && s.iter().all(|g| g.subset != Subset::Main) =>
             {
                 s[0].subset as u8
@@ -592,13 +688,18 @@ pub fn read_folder(src: &Path, log: &mut dyn FnMut(&str)) -> Result<Imported, Im
                 .unwrap_or(&path)
                 .to_string_lossy()
                 .to_string();
-            let bytes = std::fs::read(&path).map_err(|source| ImportError::Io {
-                path: path.clone(),
-                source,
-            })?;
+            if let Some((out, out_canon)) = forbidden {
+                if canonical(&path).is_some_and(|p| p.starts_with(out_canon)) {
+                    return Err(ImportError::SourceInsideOut {
+                        src: path.clone(),
+                        out: out.to_path_buf(),
+                    });
+                }
+            }
+            let kind = parse_file_name(&name).map_err(|msg| content(&path, msg))?;
+            let bytes = read_limited(&path)?;
             let sha256 = sha256_hex(&bytes);
             let nbytes = bytes.len() as u64;
-            let kind = parse_file_name(&name);
             if kind == FileKind::HogFeatures {
                 log(&format!("{rel}: baseline HOG features, skipped"));
                 files.push(SourceFile {
@@ -615,7 +716,7 @@ pub fn read_folder(src: &Path, log: &mut dyn FnMut(&str)) -> Result<Imported, Im
             }
             let top = pickle::from_slice(&bytes).map_err(|source| ImportError::Pickle {
                 path: path.clone(),
-                source,
+                error: Box::new(source),
             })?;
             drop(bytes);
             let (ff, w) = convert_file(&path, &top, &kind, &mat)?;
@@ -788,19 +889,149 @@ fn build_manifest(
     }
 }
 
-/// Read `src` completely, then write the dataset to `out` (atomically). Returns what was written.
+/// Read `src` completely, then write the dataset to `out`. Returns what was written.
 pub fn import(
     src: &Path,
     out: &Path,
     force: bool,
     log: &mut dyn FnMut(&str),
 ) -> Result<Imported, ImportError> {
+    import_with_stages(src, out, force, log, &mut |_| {})
+}
+
+/// The points of [`import_with_stages`] at which `stage` is called, in order:
+/// every source file read and checked (nothing written yet), the new dataset complete in its
+/// staging folder, the new dataset at `--out` (the old one, if any, not yet removed).
+pub const STAGES: [&str; 3] = ["read", "written", "swapped"];
+
+/// The staging folder of a run with process id `pid` for the dataset `out`: a hidden sibling,
+/// so that it lies on the same file system (renames) and a kill leaves nothing else behind.
+fn staging_dir(out: &Path, pid: u32) -> Option<PathBuf> {
+    let name = out.file_name()?.to_string_lossy().to_string();
+    Some(out.with_file_name(format!(".{name}.import-{pid}")))
+}
+
+/// Remove the staging folders that killed runs left beside `out` in `parent` (their process
+/// is gone). A run killed between the two renames of the fallback left `--out` missing and the
+/// old dataset in its staging folder: that dataset is put back first.
+fn remove_stale_staging(out: &Path, parent: &Path) {
+    let Some(name) = out.file_name() else {
+        return;
+    };
+    let prefix = format!(".{}.import-", name.to_string_lossy());
+    let Ok(rd) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let file_name = e.file_name().to_string_lossy().to_string();
+        let Some(pid) = file_name
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<i32>().ok())
+        else {
+            continue;
+        };
+        if pid as u32 != std::process::id() && !process_alive(pid) {
+            let old = e.path().join("old");
+            if !out.exists() && old.join("manifest.toml").is_file() {
+                let _ = std::fs::rename(&old, out);
+            }
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+}
+
+fn process_alive(pid: i32) -> bool {
+    if pid <= 0 {
+        return false;
+    }
+    // SAFETY: signal 0 only checks that the process exists; nothing is sent.
+    let rc = unsafe { libc::kill(pid, 0) };
+    rc == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+}
+
+/// Swap two directory entries atomically (Linux `renameat2(RENAME_EXCHANGE)`). `Ok(false)` when
+/// the platform or file system cannot, so that the caller falls back to two renames.
+#[cfg(target_os = "linux")]
+fn exchange(a: &Path, b: &Path) -> std::io::Result<bool> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| {
+        std::ffi::CString::new(p.as_os_str().as_bytes())
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))
+    };
+    let (ca, cb) = (c(a)?, c(b)?);
+    // SAFETY: both arguments are NUL-terminated paths that outlive the call.
+    let rc = unsafe {
+        libc::renameat2(
+            libc::AT_FDCWD,
+            ca.as_ptr(),
+            libc::AT_FDCWD,
+            cb.as_ptr(),
+            libc::RENAME_EXCHANGE,
+        )
+    };
+    if rc == 0 {
+        return Ok(true);
+    }
+    let e = std::io::Error::last_os_error();
+    match e.raw_os_error() {
+        Some(libc::EINVAL | libc::ENOSYS | libc::EOPNOTSUPP) => Ok(false),
+        _ => Err(e),
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn exchange(_: &Path, _: &Path) -> std::io::Result<bool> {
+    Ok(false)
+}
+
+/// [`import`], calling `stage` at each point of [`STAGES`] (the binary uses it as a test hook).
+///
+/// `--out` is replaced by renames only: the dataset is written by [`Dataset::write`] into
+/// `<parent>/.<name>.import-<pid>/new`, then exchanged with `--out` in one atomic
+/// `renameat2(RENAME_EXCHANGE)` (Linux), and the old dataset removed with the staging folder.
+/// A kill at any point leaves `--out` as it was or complete with the new dataset, and at most a
+/// staging folder, which the next import beside the same `--out` removes. Where the exchange is
+/// not available, the old dataset is first renamed into the staging folder, then the new one to
+/// `--out`: a kill between those two renames leaves `--out` missing and the old dataset in
+/// `<parent>/.<name>.import-<pid>/old`.
+///
+/// The source is never deleted: a source folder inside `--out` is refused before anything is
+/// read, a source file that links into `--out` before it is read.
+pub fn import_with_stages(
+    src: &Path,
+    out: &Path,
+    force: bool,
+    log: &mut dyn FnMut(&str),
+    stage: &mut dyn FnMut(&str),
+) -> Result<Imported, ImportError> {
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    // First, so that a dataset an interrupted run left aside is back before --out is judged.
+    remove_stale_staging(out, parent);
+    // `None` when --out's parent does not exist yet: then nothing can lie inside it.
+    let out_canon = canonical(out);
+    if let (Some(oc), Ok(sc)) = (&out_canon, src.canonicalize()) {
+        if sc.starts_with(oc) {
+            return Err(ImportError::SourceInsideOut {
+                src: src.to_path_buf(),
+                out: out.to_path_buf(),
+            });
+        }
+    }
     // Fail before reading hundreds of megabytes if the output cannot be written anyway.
     if out.join("manifest.toml").exists() && !force {
         return Err(DataError::Exists {
             path: out.to_path_buf(),
         }
         .into());
+    }
+    if out.exists() && !out.is_dir() {
+        return Err(ImportError::Folder {
+            path: out.to_path_buf(),
+            msg: "exists and is not a folder: not overwritten".into(),
+        });
     }
     if !out.join("manifest.toml").exists()
         && out
@@ -813,9 +1044,43 @@ pub fn import(
             msg: "exists, is not empty and is not a dataset: not overwritten".into(),
         });
     }
-    let mut imp = read_folder(src, log)?;
-    imp.manifest = Dataset::write(out, &imp.manifest, &imp.participants, force)?;
-    Ok(imp)
+    let forbidden = out_canon.as_deref().map(|c| (out, c));
+    let mut imp = read_folder_outside(src, forbidden, log)?;
+    stage("read");
+    std::fs::create_dir_all(parent).map_err(|source| DataError::Write {
+        path: parent.to_path_buf(),
+        source,
+    })?;
+    let staging = staging_dir(out, std::process::id()).ok_or_else(|| ImportError::Folder {
+        path: out.to_path_buf(),
+        msg: "--out must end in a folder name".into(),
+    })?;
+    let wr = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ImportError::Write(DataError::Write { path, source })
+    };
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(wr(&staging))?;
+    }
+    std::fs::create_dir(&staging).map_err(wr(&staging))?;
+    let result = (|| {
+        let new = staging.join("new");
+        imp.manifest = Dataset::write(&new, &imp.manifest, &imp.participants, false)?;
+        stage("written");
+        let replaced = out.exists();
+        if replaced && !exchange(&new, out).map_err(wr(out))? {
+            // No atomic exchange here: old aside, new in place (a short window without --out).
+            std::fs::rename(out, staging.join("old")).map_err(wr(out))?;
+            std::fs::rename(&new, out).map_err(wr(out))?;
+        } else if !replaced {
+            std::fs::rename(&new, out).map_err(wr(out))?;
+        }
+        stage("swapped");
+        Ok(())
+    })();
+    // The staging folder now holds the old dataset, or a partial new one after a failure.
+    let _ = std::fs::remove_dir_all(&staging);
+    result.map(|()| imp)
 }
 
 #[cfg(test)]
@@ -826,6 +1091,7 @@ mod tests {
     fn file_names_of_the_paper() {
         let FileKind::Images(Some(s)) =
             parse_file_name("trainval_200rlh1_115rlh2_75rlh3_150rll_sit175rlh_sit120rll.p")
+                .unwrap()
         else {
             panic!()
         };
@@ -839,26 +1105,27 @@ mod tests {
         assert_eq!(supine, 1080);
         assert_eq!(s[4].movement, Movement::SeatedArm);
         let FileKind::Images(Some(s)) =
-            parse_file_name("trainval_200rlh1_115rlh2_75rlh3_175rllair.p")
+            parse_file_name("trainval_200rlh1_115rlh2_75rlh3_175rllair.p").unwrap()
         else {
             panic!()
         };
         assert_eq!(s.iter().map(|g| g.right + g.left).sum::<usize>(), 1130);
         assert!(s.iter().all(|g| g.subset == Subset::Main));
         assert_eq!(s[3].movement, Movement::LegAir);
-        let FileKind::Images(Some(s)) = parse_file_name("trainval_sit175rlh_sit120rll.p") else {
+        let FileKind::Images(Some(s)) = parse_file_name("trainval_sit175rlh_sit120rll.p").unwrap()
+        else {
             panic!()
         };
         assert_eq!(s.iter().map(|g| g.right + g.left).sum::<usize>(), 590);
         assert!(s.iter().all(|g| g.posture == Posture::Seated));
-        let FileKind::Images(Some(s)) = parse_file_name("trainval_50rllsnow.p") else {
+        let FileKind::Images(Some(s)) = parse_file_name("trainval_50rllsnow.p").unwrap() else {
             panic!()
         };
         assert_eq!(
             (s[0].right, s[0].left, s[0].subset),
             (25, 25, Subset::LegMat)
         );
-        let FileKind::Images(Some(s)) = parse_file_name("trainval_50rllair.p") else {
+        let FileKind::Images(Some(s)) = parse_file_name("trainval_50rllair.p").unwrap() else {
             panic!()
         };
         assert_eq!(
@@ -866,17 +1133,25 @@ mod tests {
             (25, 25, Subset::LegAir)
         );
         assert_eq!(
-            parse_file_name("trainval_200rlh1_115rlh2_75rlh3_150rll_HOGshift.p"),
+            parse_file_name("trainval_200rlh1_115rlh2_75rlh3_150rll_HOGshift.p").unwrap(),
             FileKind::HogFeatures
         );
         assert_eq!(
-            parse_file_name("trainval_head100.p"),
+            parse_file_name("trainval_head100.p").unwrap(),
             FileKind::Images(None)
         );
         assert_eq!(
-            parse_file_name("trainval_100head.p"),
+            parse_file_name("trainval_100head.p").unwrap(),
             FileKind::Images(None)
         );
+        // Counts near 2^63 (or beyond usize) are refused, never wrapped.
+        let e = parse_file_name("trainval_9223372036854775807rlh1_3rlh3.p").unwrap_err();
+        assert!(
+            e.contains("9223372036854775807") && e.contains("MAX_NAME_FRAME_COUNT"),
+            "{e}"
+        );
+        assert!(parse_file_name("trainval_99999999999999999999999rll.p").is_err());
+        assert!(parse_file_name(&format!("trainval_{MAX_NAME_FRAME_COUNT}rll.p")).is_ok());
     }
 
     #[test]
@@ -922,7 +1197,7 @@ mod tests {
     fn convert_crops_and_assigns_segments() {
         let mat = MatGeometry::paper();
         let p = Path::new("x/trainval_1rlh1.p");
-        let kind = parse_file_name("trainval_1rlh1.p");
+        let kind = parse_file_name("trainval_1rlh1.p").unwrap();
         let (ff, w) = convert_file(p, &frame_dict(2, 3948, 7.0), &kind, &mat).unwrap();
         assert!(w.is_empty(), "{w:?}");
         assert_eq!(ff.pressure.len(), 2 * 64 * 27);
@@ -946,7 +1221,7 @@ mod tests {
     fn convert_refuses_bad_content() {
         let mat = MatGeometry::paper();
         let p = Path::new("dir/trainval_1rlh1.p");
-        let kind = parse_file_name("trainval_1rlh1.p");
+        let kind = parse_file_name("trainval_1rlh1.p").unwrap();
         let e = convert_file(p, &frame_dict(2, 3900, 7.0), &kind, &mat)
             .unwrap_err()
             .to_string();

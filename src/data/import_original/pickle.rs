@@ -16,9 +16,69 @@
 //! - `numpy` `ndarray` and `dtype`;
 //! - `_codecs` `encode` (Python 3 writes `bytes` as `_codecs.encode(str, 'latin1')` in protocols
 //!   0–2), and `__builtin__`/`builtins` `bytes` (the empty `bytes` of Python 3, protocols 0–2).
+//!
+//! Hostile input: every resource the reader spends is bounded by the input's length and by the
+//! `MAX_*` limits below, each checked *before* it allocates, so that any byte string is refused
+//! (with its byte offset, the opcode and the limit) in time and memory linear in its length;
+//! nothing recurses deeper than [`MAX_NESTING`] (neither building, converting nor dropping):
+//! - memo ids must be dense ([`MAX_MEMO_SKIPPED_IDS`], [`MAX_MEMO_ENTRIES`]); a GET of an id
+//!   never stored is refused;
+//! - containers nest at most [`MAX_NESTING`] deep, measured while parsing; a list or dict can
+//!   only be changed before it is placed inside another object (what every pickler writes), so
+//!   the measured depths are exact and reference cycles cannot be built except a container
+//!   holding itself, which the conversion refuses;
+//! - the stack and MARK frames hold at most [`MAX_STACK_OBJECTS`] objects;
+//! - dicts are hashed (insertion order kept), keys are at most [`MAX_KEY_BYTES`];
+//! - a declared length (strings, bytes, long ints) is checked against the rest of the input and
+//!   [`MAX_OBJECT_BYTES`]; an array's shape against its data and [`MAX_ARRAY_ELEMENTS`], with
+//!   checked products;
+//! - shared references cannot multiply the result beyond about twice the input's length.
 
 use std::cell::{Cell, RefCell};
+use std::collections::HashMap;
 use std::rc::Rc;
+
+/// Highest memo id plus one (protocol 0 `PUT`, `BINPUT`, `LONG_BINPUT`, `MEMOIZE`). Why this
+/// value: a recorded file memoises one numpy scalar per taxel, 1670 images × 3948 taxels ≈ 6.6
+/// million ids for the largest file (plus a few per frame); 2^25 ≈ 33.5 million leaves five
+/// times that, and the memo's table stays under 1.4 GB even when a pickle uses every id.
+/// Raise it (here) only for files with more memoised objects.
+pub const MAX_MEMO_ENTRIES: usize = 1 << 25;
+
+/// Memo ids one pickle may leave unused in total. Picklers number the memo densely (CPython:
+/// `len(memo)`, cPickle from 1, pure-Python `pickle` skips one id for its keep-alive list), so
+/// a new id is the next one or a few above; a hostile pickle that writes ids 4096, 8192, … would
+/// otherwise make the memo table grow by thousands of slots per 5-byte opcode.
+pub const MAX_MEMO_SKIPPED_IDS: u64 = 256;
+
+/// Deepest nesting of lists, tuples and dicts (a container of scalars is depth 1). The recorded
+/// files nest 3 deep (dict → list of images → list of scalars), an array's state tuple 2; CPython
+/// itself cannot pickle beyond its recursion limit (1000). 200 keeps every recursive walk here
+/// (conversion, key hashing, dropping) far inside the smallest thread stack (2 MiB).
+pub const MAX_NESTING: usize = 200;
+
+/// Objects on the unpickler's stack and MARK frames together. Picklers keep it small (protocol 0
+/// appends item by item, protocols 1+ in batches of 1000); the bound keeps a run of 1-byte `DUP`
+/// or `MARK` opcodes from costing 40 bytes of memory per input byte. A single tuple of more
+/// than a million items is refused.
+pub const MAX_STACK_OBJECTS: usize = 1 << 20;
+
+/// Largest dict key, in bytes of text plus one per atom. The recorded files' keys are names of at
+/// most 23 characters; the bound keeps hashing a key cheap whatever the pickle shares.
+pub const MAX_KEY_BYTES: usize = 256;
+
+/// Largest declared length of one string, bytes object or long integer. The largest object of a
+/// recorded file is an array's raw data (3948 × 8 bytes); a file re-saved with all of a
+/// participant's images as one float64 array would hold 1670 × 3948 × 8 ≈ 53 MB. 1 GiB leaves
+/// twenty times that.
+pub const MAX_OBJECT_BYTES: usize = 1 << 30;
+
+/// Most elements of one numpy array (the product of its shape, checked): 2^28, a 2 GiB float64
+/// array, forty times the largest array a re-saved recorded file could hold.
+pub const MAX_ARRAY_ELEMENTS: usize = 1 << 28;
+
+/// Most dimensions of one numpy array (numpy's own limit was 32 until numpy 2).
+pub const MAX_ARRAY_DIMS: usize = 32;
 
 /// Errors of the pickle reader; every variant carries the byte offset of the opcode.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -42,6 +102,16 @@ pub enum PickleError {
         pos: usize,
         opcode: String,
         msg: String,
+    },
+    /// A documented limit (`limit` names the `pub const` of this module) was exceeded.
+    #[error("byte {pos}: opcode {opcode}: {what} exceeds the limit {limit} = {max} ({why})")]
+    Limit {
+        pos: usize,
+        opcode: String,
+        what: String,
+        limit: &'static str,
+        max: u64,
+        why: String,
     },
 }
 
@@ -263,6 +333,7 @@ pub fn from_slice(data: &[u8]) -> Result<Value, PickleError> {
         pos: 0,
         stack: Vec::new(),
         metastack: Vec::new(),
+        meta_items: 0,
         memo: Memo::default(),
     };
     let top = m.run()?;
@@ -280,7 +351,7 @@ pub fn from_slice(data: &[u8]) -> Result<Value, PickleError> {
     }
     // Each output node needs at least one input byte unless it is shared through the memo;
     // the budget stops a pickle that multiplies shared references from exhausting memory.
-    let mut budget = 2 * data.len() + 1024;
+    let mut budget = data.len().saturating_mul(2).saturating_add(1024);
     to_value(&top, 0, &mut budget).map_err(|msg| PickleError::Malformed {
         pos: data.len(),
         opcode: "STOP".into(),
@@ -334,14 +405,85 @@ enum Obj {
     Float(f64),
     Str(Rc<str>),
     Bytes(Rc<[u8]>),
-    List(Rc<RefCell<Vec<Obj>>>),
-    Tuple(Rc<[Obj]>),
-    Dict(Rc<RefCell<Vec<(Obj, Obj)>>>),
+    List(Rc<List>),
+    Tuple(Rc<Tuple>),
+    Dict(Rc<Dict>),
     Global(Global),
     DType(Rc<Cell<DType>>),
     /// An array made by `_reconstruct`; `None` until BUILD gives it its state.
     Array(Rc<RefCell<Option<NdArray>>>),
     Scalar(NdScalar),
+}
+
+/// A tuple and its nesting depth (exact: tuples never change).
+#[derive(Debug)]
+struct Tuple {
+    items: Vec<Obj>,
+    depth: u32,
+}
+
+/// Depth and placement of a mutable container. `placed` is set when the container is put inside
+/// another object; from then on it may not change, so every depth measured is final.
+#[derive(Debug)]
+struct Nest {
+    depth: Cell<u32>,
+    placed: Cell<bool>,
+}
+
+impl Nest {
+    fn new(depth: u32) -> Self {
+        Self {
+            depth: Cell::new(depth),
+            placed: Cell::new(false),
+        }
+    }
+}
+
+#[derive(Debug)]
+struct List {
+    items: RefCell<Vec<Obj>>,
+    nest: Nest,
+}
+
+/// A dict: its entries in insertion order and a hash index of their keys.
+#[derive(Debug)]
+struct Dict {
+    map: RefCell<DictMap>,
+    nest: Nest,
+}
+
+#[derive(Debug, Default)]
+struct DictMap {
+    entries: Vec<(Obj, Obj)>,
+    index: HashMap<Key, usize>,
+}
+
+/// A dict key reduced to Python's equality: numbers compare by value (`1 == 1.0 == True`),
+/// `str` and `bytes` by content, tuples element by element.
+#[derive(Debug, PartialEq, Eq, Hash)]
+enum Key {
+    None,
+    /// Every integral number (ints, bools, integral floats below 1e38).
+    Int(i128),
+    /// Other floats, by their bits.
+    Float(u64),
+    Str(Rc<str>),
+    Bytes(Rc<[u8]>),
+    Tuple(Vec<Key>),
+}
+
+fn float_key(f: f64) -> Key {
+    if f.is_finite() && f.fract() == 0.0 && f.abs() < 1e38 {
+        Key::Int(f as i128)
+    } else {
+        Key::Float(f.to_bits())
+    }
+}
+
+/// Why a key was refused.
+enum KeyError {
+    Unhashable(String),
+    TooLarge,
 }
 
 impl Obj {
@@ -376,69 +518,108 @@ impl Obj {
             _ => None,
         }
     }
-    /// Python-style key equality for the hashable kinds a dict key can have here.
-    fn key_eq(&self, other: &Obj) -> bool {
-        match (self, other) {
-            (Self::Str(a), Self::Str(b)) => a == b,
-            (Self::Bytes(a), Self::Bytes(b)) => a == b,
-            (Self::None, Self::None) => true,
-            (Self::Tuple(a), Self::Tuple(b)) => {
-                a.len() == b.len() && a.iter().zip(b.iter()).all(|(x, y)| x.key_eq(y))
-            }
-            (a, b) => match (a.num(), b.num()) {
-                (Some(x), Some(y)) => x == y,
-                _ => false,
+    /// Nesting depth: 0 for a scalar, 1 + the deepest item for a container.
+    fn depth(&self) -> u32 {
+        match self {
+            Self::Tuple(t) => t.depth,
+            Self::List(l) => l.nest.depth.get(),
+            Self::Dict(d) => d.nest.depth.get(),
+            _ => 0,
+        }
+    }
+    /// Record that this object now lies inside another one.
+    fn mark_placed(&self) {
+        match self {
+            Self::List(l) => l.nest.placed.set(true),
+            Self::Dict(d) => d.nest.placed.set(true),
+            _ => {}
+        }
+    }
+    /// The dict key of this object; `budget` counts [`MAX_KEY_BYTES`] down.
+    fn key(&self, budget: &mut usize) -> Result<Key, KeyError> {
+        let cost = match self {
+            Self::Str(s) => s.len() + 1,
+            Self::Bytes(b) => b.len() + 1,
+            _ => 1,
+        };
+        if *budget < cost {
+            return Err(KeyError::TooLarge);
+        }
+        *budget -= cost;
+        Ok(match self {
+            Self::None => Key::None,
+            Self::Bool(b) => Key::Int(*b as i128),
+            Self::Int(i) => Key::Int(*i as i128),
+            Self::Float(f) => float_key(*f),
+            Self::Scalar(s) => match s.value {
+                ScalarValue::Bool(b) => Key::Int(b as i128),
+                ScalarValue::Int(i) => Key::Int(i as i128),
+                ScalarValue::UInt(u) => Key::Int(u as i128),
+                ScalarValue::Float(f) => float_key(f),
             },
-        }
-    }
-    fn num(&self) -> Option<f64> {
-        match self {
-            Self::Bool(b) => Some(*b as u8 as f64),
-            Self::Int(i) => Some(*i as f64),
-            Self::Float(f) => Some(*f),
-            Self::Scalar(s) => Some(s.value.as_f64()),
-            _ => None,
-        }
-    }
-    fn hashable(&self) -> bool {
-        match self {
-            Self::List(_) | Self::Dict(_) | Self::Array(_) => false,
-            Self::Tuple(t) => t.iter().all(|x| x.hashable()),
-            _ => true,
-        }
+            Self::Str(s) => Key::Str(s.clone()),
+            Self::Bytes(b) => Key::Bytes(b.clone()),
+            Self::Tuple(t) => Key::Tuple(
+                t.items
+                    .iter()
+                    .map(|x| x.key(budget))
+                    .collect::<Result<_, _>>()?,
+            ),
+            other => return Err(KeyError::Unhashable(other.type_name())),
+        })
     }
 }
 
-/// The memo: dense ids (what picklers write) in a vector, sparse ones in a map, so that a
-/// hostile id cannot make us allocate a huge vector.
+/// The memo: ids are dense (what picklers write), so a vector indexed by id; the ids a pickle
+/// skips are counted against [`MAX_MEMO_SKIPPED_IDS`].
 #[derive(Default)]
 struct Memo {
-    dense: Vec<Option<Obj>>,
-    sparse: std::collections::BTreeMap<u64, Obj>,
+    slots: Vec<Option<Obj>>,
+    /// Ids stored (what MEMOIZE uses as the next id, as CPython's `len(memo)`).
     count: u64,
+    skipped: u64,
 }
 
+/// A memo id refused: (what, limit, max, why).
+type MemoRefusal = (String, &'static str, u64, String);
+
 impl Memo {
-    fn put(&mut self, id: u64, obj: Obj) {
-        let fresh = if (id as usize) < self.dense.len() {
-            self.dense[id as usize].replace(obj).is_none()
-        } else if id <= self.dense.len() as u64 + 4096 && id < (1 << 40) {
-            self.dense.resize(id as usize + 1, None);
-            self.dense[id as usize] = Some(obj);
-            true
-        } else {
-            self.sparse.insert(id, obj).is_none()
-        };
-        if fresh {
-            self.count += 1;
+    fn put(&mut self, id: u64, obj: Obj) -> Result<(), MemoRefusal> {
+        if id >= MAX_MEMO_ENTRIES as u64 {
+            return Err((
+                format!("memo id {id}"),
+                "MAX_MEMO_ENTRIES",
+                MAX_MEMO_ENTRIES as u64,
+                "more memoised objects than any recorded file has".into(),
+            ));
         }
+        let next = self.slots.len() as u64;
+        if id < next {
+            if self.slots[id as usize].replace(obj).is_none() {
+                self.count += 1;
+            }
+            return Ok(());
+        }
+        let skip = id - next;
+        if self.skipped + skip > MAX_MEMO_SKIPPED_IDS {
+            return Err((
+                format!(
+                    "memo id {id} (the next id is {next}; {} ids skipped so far, this one skips {skip})",
+                    self.skipped
+                ),
+                "MAX_MEMO_SKIPPED_IDS",
+                MAX_MEMO_SKIPPED_IDS,
+                "memo ids must be dense, as every pickler writes them".into(),
+            ));
+        }
+        self.skipped += skip;
+        self.slots.resize(id as usize + 1, None);
+        self.slots[id as usize] = Some(obj);
+        self.count += 1;
+        Ok(())
     }
     fn get(&self, id: u64) -> Option<Obj> {
-        if (id as usize) < self.dense.len() {
-            self.dense[id as usize].clone()
-        } else {
-            self.sparse.get(&id).cloned()
-        }
+        self.slots.get(usize::try_from(id).ok()?).cloned().flatten()
     }
 }
 
@@ -447,6 +628,8 @@ struct Machine<'a> {
     pos: usize,
     stack: Vec<Obj>,
     metastack: Vec<Vec<Obj>>,
+    /// Objects and frames held by `metastack` (counted against [`MAX_STACK_OBJECTS`]).
+    meta_items: usize,
     memo: Memo,
 }
 
@@ -540,6 +723,25 @@ impl<'a> Machine<'a> {
         }
     }
 
+    fn limit(
+        &self,
+        at: usize,
+        op: u8,
+        what: impl Into<String>,
+        limit: &'static str,
+        max: usize,
+        why: impl Into<String>,
+    ) -> PickleError {
+        PickleError::Limit {
+            pos: at,
+            opcode: opname(op),
+            what: what.into(),
+            limit,
+            max: max as u64,
+            why: why.into(),
+        }
+    }
+
     fn take(&mut self, n: usize, at: usize, op: u8) -> Result<&'a [u8], PickleError> {
         if self.data.len() - self.pos < n {
             return Err(self.truncated(at, op));
@@ -577,7 +779,18 @@ impl<'a> Machine<'a> {
         let b = self.take(8, at, op)?;
         Ok(u64::from_le_bytes(b.try_into().expect("8 bytes")))
     }
+    /// A declared length: at most [`MAX_OBJECT_BYTES`] and what is left of the input.
     fn len_arg(&mut self, n: u64, at: usize, op: u8) -> Result<usize, PickleError> {
+        if n > MAX_OBJECT_BYTES as u64 {
+            return Err(self.limit(
+                at,
+                op,
+                format!("the declared length {n} bytes"),
+                "MAX_OBJECT_BYTES",
+                MAX_OBJECT_BYTES,
+                "no object of a recorded file comes near it",
+            ));
+        }
         if n > (self.data.len() - self.pos) as u64 {
             return Err(self.truncated(at, op));
         }
@@ -599,7 +812,95 @@ impl<'a> Machine<'a> {
             .metastack
             .pop()
             .ok_or_else(|| self.bad(at, op, "no MARK to pop to"))?;
+        self.meta_items -= outer.len() + 1;
         Ok(std::mem::replace(&mut self.stack, outer))
+    }
+
+    /// The depth of a container of `items`, checked against [`MAX_NESTING`].
+    fn depth_of(&self, at: usize, op: u8, items: &[Obj]) -> Result<u32, PickleError> {
+        let d = 1 + items.iter().map(Obj::depth).max().unwrap_or(0);
+        if d as usize > MAX_NESTING {
+            return Err(self.limit(
+                at,
+                op,
+                format!("objects nested {d} deep"),
+                "MAX_NESTING",
+                MAX_NESTING,
+                "the recorded files nest 3 deep",
+            ));
+        }
+        Ok(d)
+    }
+    fn new_tuple(&self, at: usize, op: u8, items: Vec<Obj>) -> Result<Obj, PickleError> {
+        let depth = self.depth_of(at, op, &items)?;
+        items.iter().for_each(Obj::mark_placed);
+        Ok(Obj::Tuple(Rc::new(Tuple { items, depth })))
+    }
+    fn new_list(&self, at: usize, op: u8, items: Vec<Obj>) -> Result<Obj, PickleError> {
+        let depth = self.depth_of(at, op, &items)?;
+        items.iter().for_each(Obj::mark_placed);
+        Ok(Obj::List(Rc::new(List {
+            items: RefCell::new(items),
+            nest: Nest::new(depth),
+        })))
+    }
+    /// Before `items` go into a container: it must not lie inside another object yet (then its
+    /// depth could change behind its parents' backs), and its new depth must be within limits.
+    fn grow(
+        &self,
+        at: usize,
+        op: u8,
+        nest: &Nest,
+        kind: &str,
+        items: &[Obj],
+    ) -> Result<(), PickleError> {
+        if nest.placed.get() {
+            return Err(self.bad(
+                at,
+                op,
+                format!("{} to a {kind} that already lies inside another object (a reference cycle or a shared {kind} changed after use: not supported)", opname(op)),
+            ));
+        }
+        let d = self.depth_of(at, op, items)?.max(nest.depth.get());
+        nest.depth.set(d);
+        items.iter().for_each(Obj::mark_placed);
+        Ok(())
+    }
+    fn dict_set(&self, at: usize, op: u8, d: &Dict, k: Obj, v: Obj) -> Result<(), PickleError> {
+        let mut budget = MAX_KEY_BYTES;
+        let key = k.key(&mut budget).map_err(|e| match e {
+            KeyError::Unhashable(t) => self.bad(at, op, format!("a {t} cannot be a dict key")),
+            KeyError::TooLarge => self.limit(
+                at,
+                op,
+                format!("a dict key (a {})", k.type_name()),
+                "MAX_KEY_BYTES",
+                MAX_KEY_BYTES,
+                "the recorded files' keys are short names",
+            ),
+        })?;
+        let mut m = d.map.borrow_mut();
+        let DictMap { entries, index } = &mut *m;
+        match index.entry(key) {
+            std::collections::hash_map::Entry::Occupied(e) => entries[*e.get()].1 = v,
+            std::collections::hash_map::Entry::Vacant(e) => {
+                e.insert(entries.len());
+                entries.push((k, v));
+            }
+        }
+        Ok(())
+    }
+    fn memo_put(&mut self, at: usize, op: u8, id: u64, obj: Obj) -> Result<(), PickleError> {
+        self.memo
+            .put(id, obj)
+            .map_err(|(what, limit, max, why)| PickleError::Limit {
+                pos: at,
+                opcode: opname(op),
+                what,
+                limit,
+                max,
+                why,
+            })
     }
     fn text_arg(&mut self, at: usize, op: u8) -> Result<String, PickleError> {
         let line = self.line(at, op)?;
@@ -618,6 +919,17 @@ impl<'a> Machine<'a> {
                 });
             };
             self.pos += 1;
+            // Every opcode adds at most one object or frame, so this bounds them all.
+            if self.stack.len() + self.meta_items >= MAX_STACK_OBJECTS {
+                return Err(self.limit(
+                    at,
+                    op,
+                    "the objects on the stack and in MARK frames",
+                    "MAX_STACK_OBJECTS",
+                    MAX_STACK_OBJECTS,
+                    "picklers keep the stack small",
+                ));
+            }
             match op {
                 0x80 => {
                     let v = self.u8_arg(at, op)?;
@@ -652,6 +964,7 @@ impl<'a> Machine<'a> {
                 }
                 b'(' => {
                     let s = std::mem::take(&mut self.stack);
+                    self.meta_items += s.len() + 1;
                     self.metastack.push(s);
                 }
                 b'0' => {
@@ -797,10 +1110,14 @@ impl<'a> Machine<'a> {
                         std::str::from_utf8(b).map_err(|_| self.bad(at, op, "not valid UTF-8"))?;
                     self.stack.push(Obj::Str(s.into()));
                 }
-                b')' => self.stack.push(Obj::Tuple(Rc::from(Vec::new()))),
+                b')' => {
+                    let t = self.new_tuple(at, op, Vec::new())?;
+                    self.stack.push(t);
+                }
                 b't' => {
                     let items = self.pop_mark(at, op)?;
-                    self.stack.push(Obj::Tuple(items.into()));
+                    let t = self.new_tuple(at, op, items)?;
+                    self.stack.push(t);
                 }
                 0x85..=0x87 => {
                     let n = (op - 0x84) as usize;
@@ -808,34 +1125,45 @@ impl<'a> Machine<'a> {
                         return Err(self.bad(at, op, format!("needs {n} objects on the stack")));
                     }
                     let items = self.stack.split_off(self.stack.len() - n);
-                    self.stack.push(Obj::Tuple(items.into()));
+                    let t = self.new_tuple(at, op, items)?;
+                    self.stack.push(t);
                 }
-                b']' => self
-                    .stack
-                    .push(Obj::List(Rc::new(RefCell::new(Vec::new())))),
-                b'l' => {
-                    let items = self.pop_mark(at, op)?;
-                    self.stack.push(Obj::List(Rc::new(RefCell::new(items))));
+                b']' | b'l' => {
+                    let items = if op == b'l' {
+                        self.pop_mark(at, op)?
+                    } else {
+                        Vec::new()
+                    };
+                    let l = self.new_list(at, op, items)?;
+                    self.stack.push(l);
                 }
-                b'}' => self
-                    .stack
-                    .push(Obj::Dict(Rc::new(RefCell::new(Vec::new())))),
-                b'd' => {
-                    let items = self.pop_mark(at, op)?;
+                b'}' | b'd' => {
+                    let items = if op == b'd' {
+                        self.pop_mark(at, op)?
+                    } else {
+                        Vec::new()
+                    };
                     if items.len() % 2 != 0 {
                         return Err(self.bad(at, op, "odd number of items for a dict"));
                     }
-                    let d = Rc::new(RefCell::new(Vec::new()));
+                    let d = Rc::new(Dict {
+                        map: RefCell::new(DictMap::default()),
+                        nest: Nest::new(1),
+                    });
+                    self.grow(at, op, &d.nest, "dict", &items)?;
                     let mut it = items.into_iter();
                     while let (Some(k), Some(v)) = (it.next(), it.next()) {
-                        dict_set(&d, k, v).map_err(|m| self.bad(at, op, m))?;
+                        self.dict_set(at, op, &d, k, v)?;
                     }
                     self.stack.push(Obj::Dict(d));
                 }
                 b'a' => {
                     let v = self.pop(at, op)?;
                     match self.top(at, op)? {
-                        Obj::List(l) => l.borrow_mut().push(v),
+                        Obj::List(l) => {
+                            self.grow(at, op, &l.nest, "list", std::slice::from_ref(&v))?;
+                            l.items.borrow_mut().push(v)
+                        }
                         other => {
                             return Err(self.bad(
                                 at,
@@ -851,7 +1179,10 @@ impl<'a> Machine<'a> {
                 b'e' => {
                     let items = self.pop_mark(at, op)?;
                     match self.top(at, op)? {
-                        Obj::List(l) => l.borrow_mut().extend(items),
+                        Obj::List(l) => {
+                            self.grow(at, op, &l.nest, "list", &items)?;
+                            l.items.borrow_mut().extend(items)
+                        }
                         other => {
                             return Err(self.bad(
                                 at,
@@ -870,7 +1201,8 @@ impl<'a> Machine<'a> {
                     match self.top(at, op)? {
                         Obj::Dict(d) => {
                             let d = d.clone();
-                            dict_set(&d, k, v).map_err(|m| self.bad(at, op, m))?
+                            self.grow(at, op, &d.nest, "dict", &[k.clone(), v.clone()])?;
+                            self.dict_set(at, op, &d, k, v)?
                         }
                         other => {
                             return Err(self.bad(
@@ -902,9 +1234,10 @@ impl<'a> Machine<'a> {
                             ))
                         }
                     };
+                    self.grow(at, op, &d.nest, "dict", &items)?;
                     let mut it = items.into_iter();
                     while let (Some(k), Some(v)) = (it.next(), it.next()) {
-                        dict_set(&d, k, v).map_err(|m| self.bad(at, op, m))?;
+                        self.dict_set(at, op, &d, k, v)?;
                     }
                 }
                 b'p' => {
@@ -913,7 +1246,7 @@ impl<'a> Machine<'a> {
                         self.bad(at, op, "memo id must be a non-negative integer")
                     })?;
                     let t = self.top(at, op)?.clone();
-                    self.memo.put(id as u64, t);
+                    self.memo_put(at, op, id as u64, t)?;
                 }
                 b'q' | b'r' => {
                     let id = if op == b'q' {
@@ -922,12 +1255,12 @@ impl<'a> Machine<'a> {
                         self.u32_arg(at, op)? as u64
                     };
                     let t = self.top(at, op)?.clone();
-                    self.memo.put(id, t);
+                    self.memo_put(at, op, id, t)?;
                 }
                 0x94 => {
                     let t = self.top(at, op)?.clone();
                     let id = self.memo.count;
-                    self.memo.put(id, t);
+                    self.memo_put(at, op, id, t)?;
                 }
                 b'g' | b'h' | b'j' => {
                     let id = match op {
@@ -1051,6 +1384,7 @@ impl<'a> Machine<'a> {
                 ),
             ));
         };
+        let args = &args.items;
         let wrong =
             |m: &Self, what: &str| m.bad(at, op, format!("{}: arguments must be {what}", g.name()));
         match g {
@@ -1130,6 +1464,7 @@ impl<'a> Machine<'a> {
                 let Obj::Tuple(st) = &state else {
                     return Err(self.bad(at, op, "numpy dtype state must be a tuple"));
                 };
+                let st = &st.items;
                 if !(8..=9).contains(&st.len()) || !matches!(st[0].as_int(), Some(3 | 4)) {
                     return Err(self.bad(at, op, "numpy dtype state must be (3 or 4, byteorder, None, None, None, elsize, alignment, flags[, metadata])"));
                 }
@@ -1162,6 +1497,7 @@ impl<'a> Machine<'a> {
                 let Obj::Tuple(st) = &state else {
                     return Err(self.bad(at, op, "numpy array state must be a tuple"));
                 };
+                let st = &st.items;
                 let st: &[Obj] = match st.len() {
                     5 if st[0].as_int() == Some(1) => &st[1..],
                     4 => &st[..],
@@ -1198,8 +1534,18 @@ impl<'a> Machine<'a> {
                         ))
                     }
                 };
-                let mut dims = Vec::with_capacity(shape.len());
-                for s in shape.iter() {
+                if shape.items.len() > MAX_ARRAY_DIMS {
+                    return Err(self.limit(
+                        at,
+                        op,
+                        format!("a numpy array of {} dimensions", shape.items.len()),
+                        "MAX_ARRAY_DIMS",
+                        MAX_ARRAY_DIMS,
+                        "numpy's own limit",
+                    ));
+                }
+                let mut dims = Vec::with_capacity(shape.items.len());
+                for s in shape.items.iter() {
                     match s.as_int() {
                         Some(v) if v >= 0 => dims.push(v as usize),
                         _ => {
@@ -1211,10 +1557,26 @@ impl<'a> Machine<'a> {
                         }
                     }
                 }
-                if dims.len() > 32 {
-                    return Err(self.bad(at, op, "numpy array has more than 32 dimensions"));
+                // Empty whenever a dimension is 0 (as numpy), else the checked product.
+                let n = if dims.contains(&0) {
+                    Some(0)
+                } else {
+                    dims.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d))
+                };
+                if n.is_none_or(|n| n > MAX_ARRAY_ELEMENTS) {
+                    return Err(self.limit(
+                        at,
+                        op,
+                        format!(
+                            "a numpy array of shape {:?} ({} elements)",
+                            dims,
+                            n.map_or("more than 2^64".into(), |n| n.to_string())
+                        ),
+                        "MAX_ARRAY_ELEMENTS",
+                        MAX_ARRAY_ELEMENTS,
+                        "the largest recorded array has 3948",
+                    ));
                 }
-                let n = dims.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
                 let nbytes = n.and_then(|n| n.checked_mul(dt.size));
                 if nbytes != Some(raw.len()) {
                     return Err(self.bad(
@@ -1225,7 +1587,7 @@ impl<'a> Machine<'a> {
                 }
                 let mut data: Vec<ScalarValue> =
                     raw.chunks_exact(dt.size).map(|c| dt.decode(c)).collect();
-                if fortran && dims.len() > 1 {
+                if fortran && dims.len() > 1 && !data.is_empty() {
                     data = fortran_to_c(&data, &dims);
                 }
                 *a.borrow_mut() = Some(NdArray {
@@ -1245,19 +1607,6 @@ impl<'a> Machine<'a> {
             )),
         }
     }
-}
-
-fn dict_set(d: &Rc<RefCell<Vec<(Obj, Obj)>>>, k: Obj, v: Obj) -> Result<(), String> {
-    if !k.hashable() {
-        return Err(format!("a {} cannot be a dict key", k.type_name()));
-    }
-    let mut d = d.borrow_mut();
-    if let Some(slot) = d.iter_mut().find(|(ek, _)| ek.key_eq(&k)) {
-        slot.1 = v;
-    } else {
-        d.push((k, v));
-    }
-    Ok(())
 }
 
 /// Reorder column-major data of shape `dims` into row-major.
@@ -1406,9 +1755,13 @@ fn raw_unicode_escape_decode(s: &[u8]) -> Result<String, String> {
     Ok(out)
 }
 
+/// Convert to a [`Value`]. Depths are exact while parsing, so only a container that holds
+/// itself can reach [`MAX_NESTING`] here; `budget` bounds the nodes made.
 fn to_value(o: &Obj, depth: usize, budget: &mut usize) -> Result<Value, String> {
-    if depth > 200 {
-        return Err("objects nested more than 200 deep (or a reference cycle)".into());
+    if depth > MAX_NESTING {
+        return Err(format!(
+            "objects nested more than MAX_NESTING = {MAX_NESTING} deep (a reference cycle)"
+        ));
     }
     let cost = match o {
         Obj::Array(a) => a.borrow().as_ref().map_or(1, |a| a.len() + 1),
@@ -1433,12 +1786,12 @@ fn to_value(o: &Obj, depth: usize, budget: &mut usize) -> Result<Value, String> 
         Obj::Float(f) => Value::Float(*f),
         Obj::Str(s) => Value::Str(s.to_string()),
         Obj::Bytes(b) => Value::Bytes(b.to_vec()),
-        Obj::List(l) => Value::List(conv(&l.borrow(), budget)?),
-        Obj::Tuple(t) => Value::Tuple(conv(t, budget)?),
+        Obj::List(l) => Value::List(conv(&l.items.borrow(), budget)?),
+        Obj::Tuple(t) => Value::Tuple(conv(&t.items, budget)?),
         Obj::Dict(d) => {
-            let d = d.borrow();
-            let mut out = Vec::with_capacity(d.len());
-            for (k, v) in d.iter() {
+            let d = d.map.borrow();
+            let mut out = Vec::with_capacity(d.entries.len());
+            for (k, v) in d.entries.iter() {
                 out.push((
                     to_value(k, depth + 1, budget)?,
                     to_value(v, depth + 1, budget)?,
@@ -1848,8 +2201,16 @@ mod tests {
             Err(PickleError::Truncated { .. })
         ));
         assert!(matches!(
-            load(&[b'X', 0xff, 0xff, 0xff, 0x7f]),
+            load(&[b'X', 0xff, 0xff, 0xff, 0x3f]),
             Err(PickleError::Truncated { .. })
+        ));
+        // A declared 2 GiB string: over MAX_OBJECT_BYTES before the input is even looked at.
+        assert!(matches!(
+            load(&[b'X', 0xff, 0xff, 0xff, 0x7f]),
+            Err(PickleError::Limit {
+                limit: "MAX_OBJECT_BYTES",
+                ..
+            })
         ));
         assert!(err(b"Sabc\n.").contains("quoted"));
         assert!(err(b"S'\\x4'\n.").contains("\\x escape"));
@@ -1874,6 +2235,186 @@ mod tests {
         assert!(err(&p).contains("expands to far more objects"));
         // A list that contains itself.
         assert!(err(b"(lp0\ng0\na.").contains("nested more than"));
+    }
+
+    fn limit_of(b: &[u8]) -> (&'static str, usize) {
+        match load(b) {
+            Err(PickleError::Limit { limit, pos, .. }) => (limit, pos),
+            other => panic!("expected a limit, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn memo_ids_must_be_dense() {
+        // cPickle's ids from 1, pure-Python's one skipped id: fine.
+        assert_eq!(
+            load(b"(lp1\nI5\na0g1\n.").unwrap(),
+            Value::List(vec![Value::Int(5)])
+        );
+        let mut p = vec![0x80, 2, b'N'];
+        for k in 1..10u32 {
+            p.push(b'r');
+            p.extend((k * 4096).to_le_bytes());
+        }
+        p.push(b'.');
+        assert_eq!(limit_of(&p), ("MAX_MEMO_SKIPPED_IDS", 3));
+        // Skips add up over a pickle.
+        let mut p = vec![0x80, 2, b'N'];
+        for k in 0..10u32 {
+            p.push(b'r');
+            p.extend((k * 100).to_le_bytes());
+        }
+        p.push(b'.');
+        assert_eq!(limit_of(&p).0, "MAX_MEMO_SKIPPED_IDS");
+        let mut p = vec![0x80, 2, b'N', b'r'];
+        p.extend((MAX_MEMO_ENTRIES as u32).to_le_bytes());
+        p.push(b'.');
+        assert_eq!(limit_of(&p).0, "MAX_MEMO_ENTRIES");
+        assert!(err(b"I1\np99999999999\n.").contains("MAX_MEMO_ENTRIES"));
+        // An id may be stored again (Python allows it), and a GET of a gap is refused.
+        assert_eq!(load(b"I1\np0\n0I2\np0\n0g0\n.").unwrap(), Value::Int(2));
+        assert!(err(b"I1\np2\n0g1\n.").contains("memo id 1 was never stored"));
+    }
+
+    #[test]
+    fn nesting_is_bounded_while_parsing() {
+        let deep = |n: usize| {
+            let mut p = vec![0x80, 2, b')'];
+            p.extend(std::iter::repeat_n(0x85u8, n));
+            p.push(b'.');
+            p
+        };
+        // MAX_NESTING levels are fine, one more is refused at its opcode.
+        assert!(load(&deep(MAX_NESTING - 1)).is_ok());
+        assert_eq!(
+            limit_of(&deep(MAX_NESTING)),
+            ("MAX_NESTING", 2 + MAX_NESTING)
+        );
+        // Millions of levels: refused early, nothing deep is ever built or dropped.
+        assert_eq!(limit_of(&deep(3_000_000)).0, "MAX_NESTING");
+        // Lists through MARK … LIST, and through APPEND.
+        let mut p = vec![b'('; 1000];
+        p.push(b']');
+        p.extend(vec![b'l'; 1000]);
+        p.push(b'.');
+        assert_eq!(limit_of(&p).0, "MAX_NESTING");
+        let mut p = b"]".repeat(1000);
+        p.extend(b"a".repeat(999));
+        p.push(b'.');
+        assert_eq!(limit_of(&p).0, "MAX_NESTING");
+        // A list may not change once inside another (else the depths measured go stale).
+        let e = err(b"(lp0\n(lp1\nag1\nI1\na.");
+        assert!(e.contains("already lies inside another object"), "{e}");
+        let e = err(b"(dp0\nS'k'\n(lp1\nsg1\nI1\na.");
+        assert!(e.contains("already lies inside another object"), "{e}");
+        // A shared list that is complete before it is used twice is fine.
+        let v = load(b"(lp0\n(lp1\nI7\naag1\na.").unwrap();
+        let inner = Value::List(vec![Value::Int(7)]);
+        assert_eq!(v, Value::List(vec![inner.clone(), inner]));
+    }
+
+    #[test]
+    fn stack_objects_are_bounded() {
+        let mut p = vec![b'N'];
+        p.extend(vec![b'2'; MAX_STACK_OBJECTS + 10]);
+        p.push(b'.');
+        assert_eq!(limit_of(&p).0, "MAX_STACK_OBJECTS");
+        let mut p = vec![b'('; MAX_STACK_OBJECTS + 10];
+        p.push(b'.');
+        assert_eq!(limit_of(&p).0, "MAX_STACK_OBJECTS");
+    }
+
+    #[test]
+    fn dict_keys_hash_like_python() {
+        // 1, 1.0 and True are one key; 'k' and b'k' are two; tuples by content.
+        let v = load(b"(I1\nI10\nF1.0\nI11\nI01\nI12\nVk\nI1\nS'k'\nI2\n(I1\nS'a'\ntI3\n(F1.0\nS'a'\ntI4\nd.")
+            .unwrap();
+        let Value::Dict(items) = &v else { panic!() };
+        assert_eq!(items.len(), 4, "{items:?}");
+        assert_eq!(
+            items[0],
+            (Value::Int(1), Value::Int(12)),
+            "the first key kept"
+        );
+        assert_eq!(items[3].1, Value::Int(4));
+        // 2^53 + 1 and 2.0^53 are different keys (no rounding through f64).
+        let v = load(b"(I9007199254740993\nI1\nF9007199254740992.0\nI2\nd.").unwrap();
+        let Value::Dict(items) = &v else { panic!() };
+        assert_eq!(items.len(), 2);
+        // Unhashable and oversized keys.
+        assert!(err(b"(d(dI1\ns.").contains("a dict cannot be a dict key"));
+        let big = format!("(dV{}\nI1\ns.", "x".repeat(MAX_KEY_BYTES));
+        assert_eq!(limit_of(big.as_bytes()).0, "MAX_KEY_BYTES");
+        // A tuple key that shares itself 2^40 times is cut off by the same budget.
+        let mut q = vec![0x80, 2, b'K', 1, b'q', 0];
+        for i in 0..40u8 {
+            q.extend([b'h', i, b'h', i, 0x86, b'q', i + 1, b'0']);
+        }
+        q.extend([b'}', b'h', 40, b'K', 1, b's', b'.']);
+        assert_eq!(limit_of(&q).0, "MAX_KEY_BYTES");
+        // 200 000 distinct keys in linear time.
+        let mut p = vec![0x80, 2, b'}'];
+        for b in 0..200 {
+            p.push(b'(');
+            for i in 0..1000 {
+                let k = format!("k{}", b * 1000 + i);
+                p.push(b'U');
+                p.push(k.len() as u8);
+                p.extend(k.as_bytes());
+                p.extend([b'K', 1]);
+            }
+            p.push(b'u');
+        }
+        p.push(b'.');
+        let t = std::time::Instant::now();
+        let Value::Dict(items) = load(&p).unwrap() else {
+            panic!()
+        };
+        assert_eq!(items.len(), 200_000);
+        assert_eq!(items[199_999].0, Value::Bytes(b"k199999".to_vec()));
+        assert!(t.elapsed().as_secs() < 5, "{:?}", t.elapsed());
+    }
+
+    #[test]
+    fn array_shapes_are_checked_before_allocating() {
+        let array = |shape: &[u8], data: &[u8]| {
+            let mut p = vec![0x80, 2];
+            p.extend(b"cnumpy.core.multiarray\n_reconstruct\ncnumpy\nndarray\n");
+            p.extend([b'K', 0, 0x85, b'U', 1, b'b', 0x87, b'R', b'(', b'K', 1]);
+            p.extend(shape);
+            p.extend(b"cnumpy\ndtype\nU\x02f8K\x00K\x01\x87R");
+            p.extend(b"(K\x03U\x01<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tb");
+            p.extend([0x88, b'U', data.len() as u8]);
+            p.extend(data);
+            p.extend([b't', b'b', b'.']);
+            p
+        };
+        let long1 = |v: u64| {
+            let mut b = vec![0x8a, 9];
+            b.extend(v.to_le_bytes());
+            b.push(0);
+            b
+        };
+        let mut shape = long1(1 << 40);
+        shape.extend(long1(1 << 40));
+        shape.push(0x86);
+        assert_eq!(limit_of(&array(&shape, &[0; 8])).0, "MAX_ARRAY_ELEMENTS");
+        let mut shape = long1(1 << 29);
+        shape.push(0x85);
+        assert_eq!(limit_of(&array(&shape, &[0; 8])).0, "MAX_ARRAY_ELEMENTS");
+        // A zero dimension beside huge ones (Fortran order): empty, no overflowing strides.
+        let mut shape = long1(1 << 40);
+        shape.extend(long1(1 << 40));
+        shape.extend([b'K', 0, 0x87]);
+        let Value::Array(a) = load(&array(&shape, &[])).unwrap() else {
+            panic!()
+        };
+        assert!(a.is_empty());
+        let shape: Vec<u8> = std::iter::repeat_n([b'K', 1], 33).flatten().collect();
+        let mut s = vec![b'('];
+        s.extend(shape);
+        s.push(b't');
+        assert_eq!(limit_of(&array(&s, &[0; 8])).0, "MAX_ARRAY_DIMS");
     }
 
     #[test]

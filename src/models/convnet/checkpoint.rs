@@ -1,14 +1,28 @@
-//! Checkpoints and finished trainings in a work folder. A checkpoint (`checkpoint.npz` with the
-//! weights and Adam's moments, `checkpoint.json` with [`CkptState`]: Adam's step, the position
-//! (epoch, batch) and the loss curve so far) lets an interrupted training resume exactly where
-//! it stopped; `trained.json` ([`Trained`]) marks the weights file beside it as the finished
-//! result of one training identity, after which the checkpoint is dropped.
+//! Checkpoints and finished trainings in a work folder.
+//!
+//! A checkpoint is one folder, `checkpoint/`, holding `checkpoint.npz` (the weights and Adam's
+//! moments) and `checkpoint.json` ([`CkptState`]: the training identity, Adam's step, the position
+//! (epoch, batch) and the loss curve so far, plus the size and sha256 of the `.npz`). It is one
+//! atomic unit: both files are written and synced into a fresh `checkpoint.tmp-<n>/`, the previous
+//! `checkpoint/` is renamed to `checkpoint.old-<n>/`, the new folder renamed to `checkpoint/`, the
+//! old one deleted. A kill at any point leaves at least one complete folder; loading considers
+//! `checkpoint/`, `checkpoint.tmp-*/` and `checkpoint.old-*/`, keeps those whose `.npz` matches
+//! its `checkpoint.json` and whose identity is the current one, and resumes from the one furthest
+//! on (training is deterministic, so any complete checkpoint of the identity is a correct place to
+//! resume from). New weights are therefore never paired with an older optimiser state. The
+//! checkpoint files of older versions (`checkpoint.npz` + `checkpoint.json` beside each other,
+//! written by two renames) cannot be told complete and are ignored.
+//!
+//! `trained.json` ([`Trained`]) marks the weights file beside it as the finished result of one
+//! training identity (with the file's size and sha256), after which the checkpoint is dropped.
 
 use super::net::{self, Weights};
 use super::optimiser::Adam;
 use crate::models::{LossPoint, ModelError};
+use crate::results::hook::kill_point;
+use crate::results::manifest::file_digest;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Resumable training state (checkpoint.json).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -23,8 +37,83 @@ pub struct CkptState {
     pub epoch_seconds: f64,
 }
 
-pub(super) const CKPT_JSON: &str = "checkpoint.json";
-pub(super) const CKPT_NPZ: &str = "checkpoint.npz";
+/// `checkpoint.json` on disk: the state and the `.npz` it goes with.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+struct CkptFile {
+    #[serde(flatten)]
+    state: CkptState,
+    npz_bytes: u64,
+    npz_sha256: String,
+}
+
+/// The checkpoint folder in a work folder.
+pub(super) const CKPT_DIR: &str = "checkpoint";
+/// The checkpoint's state, relative to the work folder.
+#[cfg(test)]
+pub(super) const CKPT_JSON: &str = "checkpoint/checkpoint.json";
+/// The checkpoint's arrays, relative to the work folder.
+#[cfg(test)]
+pub(super) const CKPT_NPZ: &str = "checkpoint/checkpoint.npz";
+const STATE_FILE: &str = "checkpoint.json";
+const ARRAYS_FILE: &str = "checkpoint.npz";
+/// Checkpoint files of older versions, directly in the work folder.
+const LEGACY_FILES: [&str; 2] = ["checkpoint.json", "checkpoint.npz"];
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> ModelError {
+    ModelError::Io {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    }
+}
+
+/// A name for a new temporary or aside folder that nothing else uses.
+fn fresh(dir: &Path, tag: &str) -> PathBuf {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    loop {
+        let p = dir.join(format!(
+            "{CKPT_DIR}.{tag}-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        ));
+        if std::fs::symlink_metadata(&p).is_err() {
+            return p;
+        }
+    }
+}
+
+/// `checkpoint/`, then every `checkpoint.tmp-*/` and `checkpoint.old-*/` in `dir`.
+fn candidates(dir: &Path) -> Vec<PathBuf> {
+    let mut out = vec![dir.join(CKPT_DIR)];
+    let mut rest: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.flatten()
+                .filter(|e| {
+                    e.file_name().to_str().is_some_and(|n| {
+                        n.starts_with(&format!("{CKPT_DIR}.tmp-"))
+                            || n.starts_with(&format!("{CKPT_DIR}.old-"))
+                    }) && e.file_type().is_ok_and(|t| t.is_dir())
+                })
+                .map(|e| e.path())
+                .collect()
+        })
+        .unwrap_or_default();
+    rest.sort();
+    out.extend(rest);
+    out
+}
+
+/// Remove every checkpoint folder but `keep` (and the older versions' loose files).
+fn remove_other_checkpoints(dir: &Path, keep: Option<&Path>) {
+    for c in candidates(dir) {
+        if Some(c.as_path()) != keep && c.exists() {
+            let _ = std::fs::remove_dir_all(&c);
+        }
+    }
+    for f in LEGACY_FILES {
+        let _ = std::fs::remove_file(dir.join(f));
+    }
+}
 
 pub(super) fn save_ckpt(
     dir: &Path,
@@ -39,20 +128,51 @@ pub(super) fn save_ckpt(
         arrays.push((format!("adam_m.{n}"), s.clone(), adam.m[i].as_slice()));
         arrays.push((format!("adam_v.{n}"), s.clone(), adam.v[i].as_slice()));
     }
-    let npz = dir.join(CKPT_NPZ);
+    // 1. The whole checkpoint in a fresh folder, synced.
+    let tmp = fresh(dir, "tmp");
+    std::fs::create_dir_all(&tmp).map_err(|e| io_err(&tmp, e))?;
+    let npz = tmp.join(ARRAYS_FILE);
     net::save_arrays_npz(&npz, &arrays).map_err(|msg| ModelError::Io {
         path: npz.clone(),
         msg,
     })?;
-    let js = dir.join(CKPT_JSON);
-    let bytes = serde_json::to_vec_pretty(st).map_err(|source| ModelError::Encode {
+    let (npz_bytes, npz_sha256) = file_digest(&npz).map_err(|e| io_err(&npz, e))?;
+    let js = tmp.join(STATE_FILE);
+    let file = CkptFile {
+        state: st.clone(),
+        npz_bytes,
+        npz_sha256,
+    };
+    let bytes = serde_json::to_vec_pretty(&file).map_err(|source| ModelError::Encode {
         what: "checkpoint state",
         source,
     })?;
-    crate::core::write_atomic(&js, &bytes).map_err(|e| ModelError::Io {
-        path: js,
-        msg: e.to_string(),
-    })
+    crate::core::write_atomic(&js, &bytes).map_err(|e| io_err(&js, e))?;
+    crate::core::fs::sync_dir(&tmp);
+    kill_point("ckpt-written");
+    // 2. The previous checkpoint aside, the new one in its place, the old one gone.
+    let ck = dir.join(CKPT_DIR);
+    if std::fs::symlink_metadata(&ck).is_ok() {
+        let old = fresh(dir, "old");
+        std::fs::rename(&ck, &old).map_err(|e| io_err(&ck, e))?;
+        kill_point("ckpt-aside");
+    }
+    std::fs::rename(&tmp, &ck).map_err(|e| io_err(&ck, e))?;
+    crate::core::fs::sync_dir(dir);
+    kill_point("ckpt-renamed");
+    remove_other_checkpoints(dir, Some(&ck));
+    Ok(())
+}
+
+/// A checkpoint folder's state, if it is complete (its `.npz` matches its `checkpoint.json`) and
+/// of this identity.
+fn complete_state(c: &Path, identity: &str) -> Option<CkptState> {
+    let f: CkptFile = serde_json::from_slice(&std::fs::read(c.join(STATE_FILE)).ok()?).ok()?;
+    if f.state.identity != identity {
+        return None;
+    }
+    let (bytes, sha) = file_digest(&c.join(ARRAYS_FILE)).ok()?;
+    (bytes == f.npz_bytes && sha == f.npz_sha256).then_some(f.state)
 }
 
 pub(super) fn load_ckpt(
@@ -61,22 +181,23 @@ pub(super) fn load_ckpt(
     w0: &Weights,
     adam: &mut Adam,
 ) -> Result<Option<(Weights, CkptState)>, ModelError> {
-    let js = dir.join(CKPT_JSON);
-    if !js.exists() {
-        return Ok(None);
+    // The complete checkpoint furthest on (`checkpoint/` first among equals).
+    let mut best: Option<(PathBuf, CkptState)> = None;
+    for c in candidates(dir) {
+        let Some(st) = complete_state(&c, identity) else {
+            continue;
+        };
+        if best
+            .as_ref()
+            .is_none_or(|(_, b)| (st.epoch, st.batch) > (b.epoch, b.batch))
+        {
+            best = Some((c, st));
+        }
     }
-    let txt = std::fs::read(&js).map_err(|e| ModelError::Io {
-        path: js.clone(),
-        msg: e.to_string(),
-    })?;
-    let st: CkptState = serde_json::from_slice(&txt).map_err(|e| ModelError::Io {
-        path: js.clone(),
-        msg: e.to_string(),
-    })?;
-    if st.identity != identity {
+    let Some((ck, st)) = best else {
         return Ok(None);
-    }
-    let npz = dir.join(CKPT_NPZ);
+    };
+    let npz = ck.join(ARRAYS_FILE);
     let shapes = w0.shapes();
     let mut names = Vec::new();
     for (n, _) in &shapes {
@@ -106,15 +227,21 @@ pub(super) fn load_ckpt(
     Ok(Some((w, st)))
 }
 
-/// Marker of a finished training in a work folder: its identity and loss curve.
+/// Marker of a finished training in a work folder: its identity, loss curve, and the size and
+/// sha256 of the weights file it marks (absent in markers of older versions).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Trained {
     pub identity: String,
     pub loss_curve: Vec<LossPoint>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights_bytes: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights_sha256: Option<String>,
 }
 pub(super) const TRAINED_JSON: &str = "trained.json";
 
-/// The weights and loss curve of a training already finished in `dir` with this identity.
+/// The weights and loss curve of a training already finished in `dir` with this identity (and,
+/// where the marker records them, the weights file's size and sha256).
 pub(super) fn load_trained(
     dir: &Path,
     file: &str,
@@ -127,7 +254,15 @@ pub(super) fn load_trained(
     if t.identity != identity {
         return None;
     }
-    let w = Weights::load_npz(&dir.join(file), in_ch, out, flat).ok()?;
+    let path = dir.join(file);
+    if let (Some(bytes), Some(sha)) = (t.weights_bytes, &t.weights_sha256) {
+        if file_digest(&path).ok()? != (bytes, sha.clone()) {
+            return None;
+        }
+    }
+    let w = Weights::load_npz(&path, in_ch, out, flat).ok()?;
+    // A kill after the marker and before the checkpoint went leaves one: it is no longer needed.
+    remove_other_checkpoints(dir, None);
     Some((w, t.loss_curve))
 }
 
@@ -144,21 +279,124 @@ pub(super) fn save_trained(
         path: f.clone(),
         msg,
     })?;
+    kill_point("trained-weights");
+    let (bytes, sha) = file_digest(&f).map_err(|e| io_err(&f, e))?;
     let t = Trained {
         identity: identity.to_string(),
         loss_curve: curve.to_vec(),
+        weights_bytes: Some(bytes),
+        weights_sha256: Some(sha),
     };
     let js = dir.join(TRAINED_JSON);
     let bytes = serde_json::to_vec_pretty(&t).map_err(|source| ModelError::Encode {
         what: "trained weights index",
         source,
     })?;
-    crate::core::write_atomic(&js, &bytes).map_err(|e| ModelError::Io {
-        path: js,
-        msg: e.to_string(),
-    })?;
-    for c in [CKPT_JSON, CKPT_NPZ] {
-        let _ = std::fs::remove_file(dir.join(c));
-    }
+    crate::core::write_atomic(&js, &bytes).map_err(|e| io_err(&js, e))?;
+    kill_point("trained-json");
+    remove_other_checkpoints(dir, None);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn weights() -> Weights {
+        Weights::init(1, 30, 32, 32, &mut crate::core::seed::rng(1, "init"))
+    }
+
+    fn state(epoch: usize, batch: usize) -> CkptState {
+        CkptState {
+            identity: "id".into(),
+            epoch,
+            batch,
+            adam_t: (10 * epoch + batch) as u64,
+            loss_curve: vec![],
+            epoch_loss_sum: 0.5,
+            epoch_images: 3,
+            epoch_seconds: 1.0,
+        }
+    }
+
+    fn adam_for(w: &Weights) -> Adam {
+        let sizes: Vec<usize> = w.tensors.iter().map(|t| t.len()).collect();
+        Adam::new(1e-3, 0.0, &sizes)
+    }
+
+    #[test]
+    fn a_checkpoint_is_one_folder_and_loads_whole() {
+        let d = tempfile::tempdir().unwrap();
+        let w = weights();
+        let mut adam = adam_for(&w);
+        adam.m[0][0] = 0.25;
+        save_ckpt(d.path(), &w, &adam, &state(1, 0)).unwrap();
+        let mut w2 = w.clone();
+        w2.tensors[0][0] += 1.0;
+        adam.m[0][0] = 0.5;
+        save_ckpt(d.path(), &w2, &adam, &state(1, 2)).unwrap();
+        let names: Vec<String> = std::fs::read_dir(d.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, [CKPT_DIR], "one folder, no leftovers");
+        assert!(d.path().join(CKPT_JSON).is_file() && d.path().join(CKPT_NPZ).is_file());
+        let mut a2 = adam_for(&w);
+        let (wl, st) = load_ckpt(d.path(), "id", &w, &mut a2).unwrap().unwrap();
+        assert_eq!(st, state(1, 2));
+        assert_eq!(wl.tensors, w2.tensors);
+        assert_eq!((a2.m[0][0], a2.t), (0.5, 12));
+        assert!(load_ckpt(d.path(), "other", &w, &mut a2).unwrap().is_none());
+    }
+
+    #[test]
+    fn a_kill_between_the_renames_or_a_torn_pair_loses_nothing_and_mixes_nothing() {
+        let d = tempfile::tempdir().unwrap();
+        let w = weights();
+        let adam = adam_for(&w);
+        save_ckpt(d.path(), &w, &adam, &state(1, 0)).unwrap();
+        // As a kill after "ckpt-aside": the old checkpoint aside, the new one still temporary.
+        let mut w2 = w.clone();
+        w2.tensors[1][0] = 7.0;
+        let probe = tempfile::tempdir().unwrap();
+        save_ckpt(probe.path(), &w2, &adam, &state(2, 0)).unwrap();
+        std::fs::rename(d.path().join(CKPT_DIR), d.path().join("checkpoint.old-9-0")).unwrap();
+        std::fs::rename(
+            probe.path().join(CKPT_DIR),
+            d.path().join("checkpoint.tmp-9-1"),
+        )
+        .unwrap();
+        let mut a = adam_for(&w);
+        let (wl, st) = load_ckpt(d.path(), "id", &w, &mut a).unwrap().unwrap();
+        assert_eq!(
+            (st.epoch, wl.tensors[1][0]),
+            (2, 7.0),
+            "the furthest complete one"
+        );
+        // A temporary folder whose arrays do not match its state is not used.
+        let tmp = d.path().join("checkpoint.tmp-9-1");
+        std::fs::write(tmp.join(ARRAYS_FILE), b"torn").unwrap();
+        let (wl, st) = load_ckpt(d.path(), "id", &w, &mut a).unwrap().unwrap();
+        assert_eq!((st.epoch, wl.tensors[1][0]), (1, w.tensors[1][0]));
+        // The loose pair of older versions is ignored; a new save tidies everything up.
+        std::fs::write(d.path().join("checkpoint.json"), b"{}").unwrap();
+        save_ckpt(d.path(), &w2, &adam, &state(3, 0)).unwrap();
+        let mut names: Vec<String> = std::fs::read_dir(d.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, [CKPT_DIR]);
+        // Finishing drops the checkpoint and records the weights' digest.
+        save_trained(d.path(), "weights.npz", "id", &w2, &[]).unwrap();
+        assert!(!d.path().join(CKPT_DIR).exists());
+        let (wt, _) = load_trained(d.path(), "weights.npz", "id", 1, 30, w.flat).unwrap();
+        assert_eq!(wt.tensors, w2.tensors);
+        let f = d.path().join("weights.npz");
+        let mut bytes = std::fs::read(&f).unwrap();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 1;
+        std::fs::write(&f, bytes).unwrap();
+        assert!(load_trained(d.path(), "weights.npz", "id", 1, 30, w.flat).is_none());
+    }
 }

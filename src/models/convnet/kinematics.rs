@@ -671,6 +671,67 @@ mod tests {
         assert!((l[[0, 6]] - 0.25).abs() < 1e-5);
         assert!((l[[0, 9]] - 0.14).abs() < 1e-6);
     }
+    /// At a raised head rest (β = 60°) the constructed neck and pelvis follow the spine at 0.75β
+    /// and 0.6β (docs/original-code.md §5.5). The markers are placed at known offsets from the
+    /// pseudo-joints written here from the document's formulas, as rotations of the spine links
+    /// in the sagittal plane; every one of the 17 lengths must come back.
+    #[test]
+    fn link_lengths_at_a_raised_head_rest() {
+        let (h, beta_deg) = (1.66f64, 60.0f64);
+        let b = beta_deg.to_radians();
+        let t = [0.55, 1.25, 0.35];
+        let (u0, u1, u2) = (0.10, 0.2065 * h - 0.0529, 0.13454 * h - 0.03547);
+        let (l0, l1, l2) = (0.14, 0.1549 * h - 0.03968, 0.08072 * h - 0.02128);
+        // The spine links as vectors of length u1 and l1 in the (y, z) plane.
+        let up = [0.0, u1 * (0.75 * b).cos(), u1 * (0.75 * b).sin()];
+        let down = [0.0, -l1 * (0.6 * b).cos(), -l1 * (0.6 * b).sin()];
+        let nk = add3(add3(t, up), [0.0, 0.0, -u0]);
+        let pv = add3(add3(t, down), [0.0, 0.0, -l0]);
+        let s_r = add3(nk, [-u2, 0.0, 0.0]);
+        let s_l = add3(nk, [u2, 0.0, 0.0]);
+        let g_r = add3(pv, [-l2, 0.0, 0.0]);
+        let g_l = add3(pv, [l2, 0.0, 0.0]);
+        // Offsets with every component non-zero, so that a wrong anchor moves each distance.
+        let off = |len: f64, d: [f64; 3]| {
+            let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            [d[0] * len / n, d[1] * len / n, d[2] * len / n]
+        };
+        let head = add3(nk, off(0.21, [0.1, 0.7, 0.5]));
+        let e_r = add3(s_r, off(0.29, [-0.8, -0.3, 0.4]));
+        let e_l = add3(s_l, off(0.28, [0.7, -0.4, 0.5]));
+        let w_r = add3(e_r, off(0.24, [-0.2, -0.9, 0.3]));
+        let w_l = add3(e_l, off(0.25, [0.3, -0.8, 0.4]));
+        let k_r = add3(g_r, off(0.43, [-0.1, -0.9, 0.35]));
+        let k_l = add3(g_l, off(0.42, [0.15, -0.85, 0.3]));
+        let a_r = add3(k_r, off(0.41, [-0.05, -0.95, -0.2]));
+        let a_l = add3(k_l, off(0.40, [0.1, -0.9, -0.25]));
+        let markers = [head, t, e_r, e_l, w_r, w_l, k_r, k_l, a_r, a_l];
+        let mut mk = Array3::<f32>::zeros((1, 10, 3));
+        for (j, m) in markers.iter().enumerate() {
+            for k in 0..3 {
+                mk[[0, j, k]] = m[k] as f32;
+            }
+        }
+        let want = [
+            u0, u1, u2, u2, 0.29, 0.28, 0.24, 0.25, 0.21, l0, l1, l2, l2, 0.43, 0.42, 0.41, 0.40,
+        ];
+        let got = link_lengths_gt(&mk, &[h as f32], &[beta_deg as f32]);
+        for k in 0..N_LINKS {
+            // f32 markers of about 1 m: a few µm of rounding.
+            assert!(
+                (got[[0, k]] as f64 - want[k]).abs() < 5e-6,
+                "link {k}: {} m, expected {} m",
+                got[[0, k]],
+                want[k]
+            );
+        }
+        // At β = 0 the same markers give other arm and leg lengths: the angle matters.
+        let flat = link_lengths_gt(&mk, &[h as f32], &[0.0]);
+        assert!(
+            (flat[[0, 4]] as f64 - 0.29).abs() > 1e-3 && (flat[[0, 13]] as f64 - 0.43).abs() > 1e-3
+        );
+    }
+
     // ---- Independent closed forms of §5.4 in plain f64 (3×3 matrices, not the code's chains). ----
 
     type M3 = [[f64; 3]; 3];

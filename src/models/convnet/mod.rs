@@ -104,12 +104,25 @@ fn check_dropout(v: f64) -> Result<(), ParamError> {
     }
     Ok(())
 }
+/// Upper bound on `mc_passes` (V, the MC-dropout passes per test image; the paper's 25): every
+/// pass runs the network's head once per image and is stored; 1000 is 40 times the paper's.
+pub const MAX_MC_PASSES: usize = 1000;
+/// Upper bound on `pretrain.epochs` (the paper pre-trains for 10): 10⁵ is generous, a typo such
+/// as 10¹² fails at load time instead of running for ever.
+pub const MAX_PRETRAIN_EPOCHS: usize = 100_000;
+/// Upper bound on `pretrain.stride` (keep every n-th design frame; 1 by default). A stride past
+/// the design set's frame count keeps one frame; 10⁶ is more than any study's frames.
+pub const MAX_PRETRAIN_STRIDE: usize = 1_000_000;
+
 fn check_mc(v: usize) -> Result<(), ParamError> {
     if v == 0 {
         return Err(ParamError::new("mc_passes", "must be ≥ 1"));
     }
-    if v > 1000 {
-        return Err(ParamError::new("mc_passes", "must be ≤ 1000"));
+    if v > MAX_MC_PASSES {
+        return Err(ParamError::new(
+            "mc_passes",
+            format!("{v} is more than allowed (at most {MAX_MC_PASSES}, `MAX_MC_PASSES`)"),
+        ));
     }
     Ok(())
 }
@@ -219,6 +232,15 @@ impl KinematicParams {
         if p.epochs == 0 {
             return Err(ParamError::new("pretrain.epochs", "must be ≥ 1"));
         }
+        if p.epochs > MAX_PRETRAIN_EPOCHS {
+            return Err(ParamError::new(
+                "pretrain.epochs",
+                format!(
+                    "{} is more than allowed (at most {MAX_PRETRAIN_EPOCHS}, `MAX_PRETRAIN_EPOCHS`)",
+                    p.epochs
+                ),
+            ));
+        }
         if !(p.lr.is_finite() && p.lr > 0.0) {
             return Err(ParamError::new("pretrain.lr", "must be positive"));
         }
@@ -229,6 +251,15 @@ impl KinematicParams {
         check_unit("pretrain.beta", p.beta)?;
         if p.stride == 0 {
             return Err(ParamError::new("pretrain.stride", "must be ≥ 1"));
+        }
+        if p.stride > MAX_PRETRAIN_STRIDE {
+            return Err(ParamError::new(
+                "pretrain.stride",
+                format!(
+                    "{} is more than allowed (at most {MAX_PRETRAIN_STRIDE}, `MAX_PRETRAIN_STRIDE`)",
+                    p.stride
+                ),
+            ));
         }
         Ok(())
     }

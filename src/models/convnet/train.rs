@@ -128,6 +128,7 @@ pub fn train(
         if st.epoch.is_multiple_of(run.checkpoint_every) || st.epoch == run.epochs {
             save_ckpt(run.dir, &w, &adam, &st)?;
         }
+        crate::core::test_hooks::after_epoch(st.epoch, ctx.progress);
     }
     Ok((w, st.loss_curve))
 }
