@@ -8,6 +8,12 @@ use bedpose::data::{Posture, Subset, MARKER_NAMES};
 use bedpose::results::{McSamples, PredictionTable, Provenance, Showcase, UnitRecord};
 use std::path::Path;
 
+/// MC std (before the subset's scale) of fold f, uncertainty-set image i, joint j: uneven, and
+/// different for every joint, so that a test of the wrong joint or side cannot pass.
+fn leg_std(f: usize, i: usize, j: usize) -> f64 {
+    10.0 + ((i + j + f) % 3) as f64 + 0.5 * j as f64 + 0.25 * i as f64
+}
+
 /// Error of (method base, fold f, posture p, image i, joint j): a known, uneven pattern.
 fn err(base: f64, f: usize, p: usize, i: usize, j: usize) -> f64 {
     base + ((i * 7 + j * 3 + f * 5 + p * 2) % 11) as f64 * 1.5 + (j as f64) * 0.25
@@ -70,7 +76,7 @@ fn table(base: f64, f: usize, with_std: bool) -> PredictionTable {
                         (500 + i) as u32,
                         j,
                         50.0,
-                        Some(scale * (10.0 + ((i + j + f) % 3) as f64)),
+                        Some(scale * leg_std(f, i, j)),
                     );
                 }
             }
@@ -365,8 +371,8 @@ fn paper_report_numbers_figures_and_scipy() {
     assert!(tex.contains("\\toprule") && tex.contains("\\bottomrule"));
 
     // Uncertainty test (§7.5) of STVL, by hand: the moving leg's knee (6 right, 7 left) and ankle
-    // (8, 9) MC stds in `leg_air` (3 × (10 + (i + j + f) mod 3)) against `leg_mat`
-    // (1 × the same), frames i = 0, 1 moving the right leg and 2, 3 the left, in each fold f.
+    // (8, 9) MC stds in `leg_air` (3 × leg_std) against `leg_mat` (1 × leg_std), frames i = 0, 1
+    // moving the right leg and 2, 3 the left, in each fold f.
     let u = csv(&out.join("uncertainty_test.csv"));
     assert_eq!(u.len(), 7, "{u:?}");
     let leg_stds = |scale: f64, j_right: usize, side: &str| -> Vec<f64> {
@@ -378,7 +384,7 @@ fn paper_report_numbers_figures_and_scipy() {
                     continue;
                 }
                 let j = if right { j_right } else { j_right + 1 };
-                v.push(scale * (10.0 + ((i + j + f) % 3) as f64));
+                v.push(scale * leg_std(f, i, j));
             }
         }
         v
@@ -401,13 +407,13 @@ fn paper_report_numbers_figures_and_scipy() {
         let (air, mat) = (leg_stds(3.0, j_right, side), leg_stds(1.0, j_right, side));
         assert_eq!(r[2], air.len().to_string(), "{r:?}");
         assert_eq!(r[5], mat.len().to_string(), "{r:?}");
-        close(&r[3], mean(&air), "air mean");
-        close(&r[4], pop_std(&air), "air std");
-        close(&r[6], mean(&mat), "mat mean");
-        close(&r[7], pop_std(&mat), "mat std");
+        close(&r[3], mean(&air), &format!("{joint} {side}: air mean"));
+        close(&r[4], pop_std(&air), &format!("{joint} {side}: air std"));
+        close(&r[6], mean(&mat), &format!("{joint} {side}: mat mean"));
+        close(&r[7], pop_std(&mat), &format!("{joint} {side}: mat std"));
         let (t, df) = welch_by_hand(&air, &mat);
-        close(&r[8], t, "uncertainty Welch t");
-        close(&r[9], df, "uncertainty Welch df");
+        close(&r[8], t, &format!("{joint} {side}: Welch t"));
+        close(&r[9], df, &format!("{joint} {side}: Welch df"));
         uncertainty_refs.push((air, mat, r[10].clone()));
     }
 
