@@ -12,45 +12,16 @@
 //!   results (`BEDPOSE_TEST_KILL_AT`), and at a time, finishes with the parquet and weights of an
 //!   uninterrupted run.
 
-use crate::util::{entries_under, exe};
+use crate::util::{bedpose_in, entries_under, plan_units, stderr, stdout, write_spec};
 use std::collections::BTreeMap;
 use std::os::unix::process::ExitStatusExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-static DATA_DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-
-extern "C" fn remove_data_dir() {
-    if let Some(d) = DATA_DIR.get() {
-        let _ = std::fs::remove_dir_all(d);
-    }
-}
-
-/// One simulated data folder for the whole test process, removed when it exits.
-fn data_dir() -> PathBuf {
-    DATA_DIR
-        .get_or_init(|| {
-            let d =
-                std::env::temp_dir().join(format!("bedpose-hostile-tests-{}", std::process::id()));
-            std::fs::create_dir_all(&d).unwrap();
-            // SAFETY: registers a plain `extern "C"` function with no arguments.
-            assert_eq!(unsafe { libc::atexit(remove_data_dir) }, 0);
-            d
-        })
-        .clone()
-}
-
 /// `bedpose` in `cwd`, with the shared data folder and no test hooks.
 fn bedpose(cwd: &Path) -> Command {
-    let mut c = Command::new(exe());
-    c.current_dir(cwd)
-        .env("BEDPOSE_DATA_DIR", data_dir())
-        .env_remove("BEDPOSE_TEST_DELAY_MS")
-        .env_remove("BEDPOSE_TEST_KILL_AT")
-        .env_remove("BEDPOSE_TEST_PAUSE_AT")
-        .env_remove("BEDPOSE_LOCK_TIMEOUT");
-    c
+    bedpose_in(cwd)
 }
 
 fn run_ok(cwd: &Path, args: &[&str]) -> Output {
@@ -65,34 +36,12 @@ fn run_ok(cwd: &Path, args: &[&str]) -> Output {
     out
 }
 
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
 const SPEC: &str =
     "seed = 7\n[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"mean_pose\"\n";
 
-fn write_spec(dir: &Path, name: &str, text: &str) {
-    std::fs::write(dir.join(name), text).unwrap();
-}
-
 /// (hash, cached, fold) of each unit, from `plan --emit json`.
 fn plan(cwd: &Path, spec: &str) -> Vec<(String, bool, String)> {
-    let out = run_ok(cwd, &["plan", "--emit", "json", spec]);
-    stdout(&out)
-        .lines()
-        .map(|l| {
-            let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            (
-                v["hash"].as_str().unwrap().to_string(),
-                v["cached"].as_bool().unwrap(),
-                v["fold"].as_str().unwrap().to_string(),
-            )
-        })
-        .collect()
+    plan_units(cwd, spec)
 }
 
 /// A record without what differs between equal runs: provenance, timings, seconds.

@@ -8,64 +8,16 @@
 //! uninterrupted run into another results folder; reformatting a spec keeps every hash, changing one value moves it;
 //! each kind of bad spec exits 2 with one line naming the file, the key and the reason.
 
-use crate::util::{entries_under as files_under, exe, start_paused};
-use assert_cmd::Command;
+use crate::util::{
+    bedpose_in, entries_under as files_under, plan_units, start_paused, stderr, stdout, write_spec,
+};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
-static DATA_DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-
-/// Runs when the test process exits (libtest returns from `main` or calls `process::exit`):
-/// the shared data folder goes with it, so no `/tmp/bedpose-runner-tests-<pid>` is left behind.
-extern "C" fn remove_data_dir() {
-    if let Some(d) = DATA_DIR.get() {
-        let _ = std::fs::remove_dir_all(d);
-    }
-}
-
-fn data_dir() -> PathBuf {
-    DATA_DIR
-        .get_or_init(|| {
-            let d =
-                std::env::temp_dir().join(format!("bedpose-runner-tests-{}", std::process::id()));
-            std::fs::create_dir_all(&d).unwrap();
-            // SAFETY: registers a plain `extern "C"` function with no arguments.
-            assert_eq!(unsafe { libc::atexit(remove_data_dir) }, 0);
-            d
-        })
-        .clone()
-}
-
-/// `bedpose` run in `cwd` with the shared data folder (this module's own builder: the tests here
-/// all need both).
-fn bedpose(cwd: &Path) -> Command {
-    let mut c = Command::new(exe());
-    c.current_dir(cwd)
-        .env("BEDPOSE_DATA_DIR", data_dir())
-        .env_remove("BEDPOSE_TEST_DELAY_MS")
-        .env_remove("BEDPOSE_TEST_PAUSE_AT");
-    c
-}
-
-/// A plain `std::process::Command` of `bedpose` in `cwd` with the shared data folder (for
-/// children started at a pause point).
-fn child_cmd(cwd: &Path) -> std::process::Command {
-    let mut c = std::process::Command::new(exe());
-    c.current_dir(cwd)
-        .env("BEDPOSE_DATA_DIR", data_dir())
-        .env_remove("BEDPOSE_TEST_DELAY_MS");
-    c
-}
-
-fn std_cmd(cwd: &Path, delay_ms: u64) -> std::process::Command {
-    let mut c = std::process::Command::new(exe());
-    c.current_dir(cwd)
-        .env("BEDPOSE_DATA_DIR", data_dir())
-        .env("BEDPOSE_TEST_DELAY_MS", delay_ms.to_string());
-    c.stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped());
-    c
+/// `bedpose` in `cwd` with the shared data folder and no test hooks.
+fn bedpose(cwd: &Path) -> std::process::Command {
+    bedpose_in(cwd)
 }
 
 const SPEC: &str = "description = \"test\"\nseed = 7\n[data]\nsimulate = { preset = \"tiny\" }\n[model]\nkind = \"mean_pose\"\n";
@@ -74,37 +26,8 @@ const SPEC: &str = "description = \"test\"\nseed = 7\n[data]\nsimulate = { prese
 /// kill and interrupt tests stop it at the pause point after the first epoch of the second unit.
 const CONV_SPEC: &str = "description = \"test\"\nseed = 7\n[data]\nsimulate = { preset = \"tiny\" }\ntrain_stride = 4\ntest_stride = 4\n[model]\nkind = \"direct\"\nmc_passes = 2\n[train]\nepochs = 1\nbatch = 16\n";
 
-fn write_spec(dir: &Path, name: &str, text: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p
-}
-
-fn stdout(out: &std::process::Output) -> String {
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-fn stderr(out: &std::process::Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-/// (hash, cached) of each unit, from `plan --emit json`.
 fn plan_json(cwd: &Path, spec: &str) -> Vec<(String, bool, String)> {
-    let out = bedpose(cwd)
-        .args(["plan", "--emit", "json", spec])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
-    stdout(&out)
-        .lines()
-        .map(|l| {
-            let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            (
-                v["hash"].as_str().unwrap().to_string(),
-                v["cached"].as_bool().unwrap(),
-                v["fold"].as_str().unwrap().to_string(),
-            )
-        })
-        .collect()
+    plan_units(cwd, spec)
 }
 
 /// Every unit's result under `results`, by path: the prediction table's parquet bytes, the
@@ -499,7 +422,7 @@ fn a_killed_run_resumes_without_redoing_finished_units() {
         .join(format!("{}.partial", units[1].0));
     // One unit at a time: the first is published, the second stops after its first epoch's
     // checkpoint (the second time any unit reaches `epoch1`).
-    let mut cmd = child_cmd(t.path());
+    let mut cmd = bedpose_in(t.path());
     cmd.args(["run", "--jobs", "1", "k.toml"]);
     let mut child = start_paused(cmd, "epoch1#2", &t.path().join("paused"), 300);
     child.0.kill().unwrap(); // SIGKILL: no clean-up at all.
@@ -554,7 +477,7 @@ fn sigint_stops_writes_nothing_half_and_resumes() {
     let t = tempfile::tempdir().unwrap();
     write_spec(t.path(), "i.toml", CONV_SPEC);
     let units = plan_json(t.path(), "i.toml");
-    let mut cmd = child_cmd(t.path());
+    let mut cmd = bedpose_in(t.path());
     cmd.args(["run", "--jobs", "1", "i.toml"]);
     let mut child = start_paused(cmd, "epoch1#2", &t.path().join("paused"), 300);
     // SAFETY: sending SIGINT to our own child.
@@ -592,17 +515,39 @@ fn sigint_stops_writes_nothing_half_and_resumes() {
 
 #[test]
 fn two_concurrent_runs_do_not_corrupt() {
+    // Run A stops at `unit-computed` holding its first unit's lock; run B is started then and must
+    // compute the two other units and wait for A's lock (a live holder) rather than compute or
+    // publish A's unit too; A is let go only once B has published its two. Deterministic: no
+    // sleeps decide who does what.
     let t = tempfile::tempdir().unwrap();
     write_spec(t.path(), "c.toml", SPEC);
-    let a = std_cmd(t.path(), 300)
+    let pause = t.path().join("paused");
+    let mut a_cmd = bedpose_in(t.path());
+    a_cmd.args(["run", "--jobs", "1", "c.toml"]);
+    let mut a = start_paused(a_cmd, "unit-computed", &pause, 300);
+    let b = bedpose_in(t.path())
         .args(["run", "--jobs", "2", "c.toml"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let b = std_cmd(t.path(), 300)
-        .args(["run", "--jobs", "2", "c.toml"])
-        .spawn()
-        .unwrap();
-    let (oa, ob) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    let t0 = Instant::now();
+    while n_cached(t.path(), "c.toml") < 2 {
+        assert!(
+            t0.elapsed().as_secs() < 300,
+            "run B did not finish the two free units"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::fs::remove_file(&pause).unwrap(); // let A go on
+    let sa = crate::util::wait_timeout(&mut a.0, 300);
+    let log = |ext: &str| std::fs::read_to_string(pause.with_extension(ext)).unwrap();
+    let oa = std::process::Output {
+        status: sa,
+        stdout: log("stdout").into_bytes(),
+        stderr: log("stderr").into_bytes(),
+    };
+    let ob = b.wait_with_output().unwrap();
     assert!(oa.status.success(), "{}\n{}", stdout(&oa), stderr(&oa));
     assert!(ob.status.success(), "{}\n{}", stdout(&ob), stderr(&ob));
     let ran = |o: &std::process::Output| -> usize {
@@ -622,9 +567,9 @@ fn two_concurrent_runs_do_not_corrupt() {
             .unwrap()
     };
     assert_eq!(
-        ran(&oa) + ran(&ob),
-        3,
-        "each unit computed exactly once:\n{}\n{}",
+        (ran(&oa), ran(&ob)),
+        (1, 2),
+        "each unit computed exactly once, A's by A:\n{}\n{}",
         stdout(&oa),
         stdout(&ob)
     );

@@ -158,3 +158,77 @@ pub fn start_paused(
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
 }
+
+static SHARED_DATA_DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+
+/// Runs when the test process exits: the shared data folder goes with it.
+extern "C" fn remove_shared_data_dir() {
+    if let Some(d) = SHARED_DATA_DIR.get() {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+/// One simulated-data folder (`BEDPOSE_DATA_DIR`) for every test of this process that runs specs
+/// with `simulate = {…}`: the `tiny` study is simulated once (under the dataset lock, which the
+/// parallel tests thereby exercise) and the folder is removed when the process exits.
+pub fn shared_data_dir() -> PathBuf {
+    SHARED_DATA_DIR
+        .get_or_init(|| {
+            let d = std::env::temp_dir().join(format!("bedpose-tests-data-{}", std::process::id()));
+            std::fs::create_dir_all(&d).unwrap();
+            // SAFETY: registers a plain `extern "C"` function with no arguments.
+            assert_eq!(unsafe { libc::atexit(remove_shared_data_dir) }, 0);
+            d
+        })
+        .clone()
+}
+
+/// `bedpose` in `cwd` with the shared data folder and every test hook cleared (a test sets the
+/// one it wants).
+pub fn bedpose_in(cwd: &Path) -> std::process::Command {
+    let mut c = std::process::Command::new(exe());
+    c.current_dir(cwd)
+        .env("BEDPOSE_DATA_DIR", shared_data_dir())
+        .env_remove("BEDPOSE_TEST_KILL_AT")
+        .env_remove("BEDPOSE_TEST_PAUSE_AT")
+        .env_remove("BEDPOSE_TEST_PAUSE_FILE")
+        .env_remove("BEDPOSE_LOCK_TIMEOUT");
+    c
+}
+
+/// A command's standard output, as text.
+pub fn stdout(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// A command's standard error, as text.
+pub fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Write a spec file `dir/name`; returns its path.
+pub fn write_spec(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// (hash, cached, fold) of each unit of `spec`, from `bedpose plan --emit json` in `cwd`.
+pub fn plan_units(cwd: &Path, spec: &str) -> Vec<(String, bool, String)> {
+    let out = bedpose_in(cwd)
+        .args(["plan", "--emit", "json", spec])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "plan {spec}: {}", stderr(&out));
+    stdout(&out)
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            (
+                v["hash"].as_str().unwrap().to_string(),
+                v["cached"].as_bool().unwrap(),
+                v["fold"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect()
+}

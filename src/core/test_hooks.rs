@@ -1,6 +1,9 @@
-//! Deterministic pause points for the end-to-end tests, so that a test can stop the binary at a
-//! known place (to kill it there, or to interrupt it) without sleeping and hoping.
+//! Deterministic test hooks for the end-to-end tests, so that a test can stop the binary at a
+//! known place (to kill it there, or to interrupt it) without sleeping and hoping. Both kinds
+//! take a point's name, `<name>` or `<name>#<k>` (the k-th arrival in this process, 1-based);
+//! without their environment variable they are one lookup and nothing else.
 //!
+//! **Pause points.**
 //! With `BEDPOSE_TEST_PAUSE_AT=<name>` (or `<name>#<k>`: the k-th time this process reaches a
 //! point of that name, 1-based), the matching [`pause_point`] creates the file named by
 //! `BEDPOSE_TEST_PAUSE_FILE` (its content: the process id and the point's name) and then waits:
@@ -10,17 +13,31 @@
 //!
 //! Where the points are: `epoch<N>` after the N-th epoch of a ConvNet training, once that
 //! epoch's checkpoint (if one is due) is on disk ([`after_epoch`], called by
-//! `models::convnet::train`); it stops waiting when the run is interrupted (SIGINT).
+//! `models::convnet::train`); `unit-computed`, after a unit's model has run and before anything
+//! of it is written (its lock held; the runner). Both stop waiting when the run is interrupted
+//! (SIGINT).
+//!
+//! **Kill points.** With `BEDPOSE_TEST_KILL_AT=<name>` the matching [`kill_point`] kills the
+//! process with SIGKILL, no clean-up at all, as `kill -9`. Points: `unit-parquet`,
+//! `unit-record`, `unit-manifest` (after writing each of a unit's files, before publishing);
+//! `ckpt-written` (a checkpoint's temporary folder is complete), `ckpt-aside` (the previous
+//! checkpoint was moved aside), `ckpt-renamed` (the new one is in place, the old one not yet
+//! deleted); `trained-weights`, `trained-json` (the finished weights, then their marker,
+//! written; the checkpoint not yet deleted).
 
 use super::progress::Progress;
+use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 use std::time::Duration;
 
 /// The point to pause at: `<name>` or `<name>#<k>`.
 pub const PAUSE_AT_ENV: &str = "BEDPOSE_TEST_PAUSE_AT";
 /// The file created once paused.
 pub const PAUSE_FILE_ENV: &str = "BEDPOSE_TEST_PAUSE_FILE";
+/// The point to kill this process at: `<name>` or `<name>#<k>`.
+pub const KILL_AT_ENV: &str = "BEDPOSE_TEST_KILL_AT";
 
 /// How many times this process reached the point named by `BEDPOSE_TEST_PAUSE_AT`.
 static HITS: AtomicUsize = AtomicUsize::new(0);
@@ -74,6 +91,35 @@ pub fn pause_point_until(name: &str, stop: impl Fn() -> bool) {
             return;
         }
         std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Kill this process (SIGKILL) if `BEDPOSE_TEST_KILL_AT` names `point` and this is the chosen
+/// arrival at it (arrivals are counted per point name).
+pub fn kill_point(point: &str) {
+    let Ok(spec) = std::env::var(KILL_AT_ENV) else {
+        return;
+    };
+    let (name, k) = parse(spec.trim());
+    if name != point {
+        return;
+    }
+    static SEEN: Mutex<Option<HashMap<String, usize>>> = Mutex::new(None);
+    let n = {
+        let mut g = SEEN.lock().unwrap_or_else(|p| p.into_inner());
+        let c = g
+            .get_or_insert_with(HashMap::new)
+            .entry(point.to_string())
+            .or_insert(0);
+        *c += 1;
+        *c
+    };
+    if n == k {
+        eprintln!("{KILL_AT_ENV}: killing this process at {point} (#{n})");
+        // SAFETY: sending SIGKILL to ourselves; nothing runs after it.
+        unsafe {
+            libc::kill(libc::getpid(), libc::SIGKILL);
+        }
     }
 }
 

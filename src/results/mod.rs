@@ -4,7 +4,6 @@
 //! finished folder ([`UnitManifest`], `unit.json`), and their reading and writing. The runner writes them, `eval` and `report` read them; this module depends only on
 //! `data` and `core` (docs/data-format.md "Results format").
 
-pub mod hook;
 pub mod load;
 pub mod manifest;
 pub mod output;

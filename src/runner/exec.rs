@@ -24,7 +24,7 @@ use super::plan::{
 use super::RunnerError;
 use crate::data::{Dataset, FrameFilter, Frames, Posture, Subset, N_MARKERS};
 use crate::models::{FoldInput, FoldOutput, ModelContext, Progress};
-use crate::results::hook::kill_point;
+use crate::core::test_hooks::{kill_point, pause_point_until};
 use crate::results::{PredictionTable, Showcase, UnitManifest, UnitRecord, Unverified};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
@@ -742,7 +742,7 @@ fn compute_unit(
         b.finish_and_clear();
     }
     let out = res.map_err(|p| UnitError::Panic(panic_msg(p)))??;
-    test_delay();
+    pause_point_until("unit-computed", interrupted);
     if interrupted() {
         return Err(UnitError::Interrupted);
     }
@@ -794,21 +794,6 @@ fn compute_unit(
         "{label}: done in {wall:.1} s, MPJPE {mpjpe:.1} mm"
     ));
     Ok(published)
-}
-
-/// Testing hook: `BEDPOSE_TEST_DELAY_MS` makes each unit wait that long (watching for SIGINT)
-/// between computing and writing, so the end-to-end tests can interrupt or kill a run mid-unit.
-fn test_delay() {
-    let Some(ms) = std::env::var("BEDPOSE_TEST_DELAY_MS")
-        .ok()
-        .and_then(|v| v.parse::<u64>().ok())
-    else {
-        return;
-    };
-    let t0 = Instant::now();
-    while t0.elapsed().as_millis() < ms as u128 && !interrupted() {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
 }
 
 fn outcome(u: &PlannedUnit, status: UnitStatus, seconds: f64) -> UnitOutcome {
