@@ -22,9 +22,9 @@ use super::plan::{
     check_stage, plan_specs, sibling, DataRef, DataSource, PlannedStage, PlannedUnit,
 };
 use super::RunnerError;
+use crate::core::test_hooks::{kill_point, pause_point_until};
 use crate::data::{Dataset, FrameFilter, Frames, Posture, Subset, N_MARKERS};
 use crate::models::{FoldInput, FoldOutput, ModelContext, Progress};
-use crate::core::test_hooks::{kill_point, pause_point_until};
 use crate::results::{PredictionTable, Showcase, UnitManifest, UnitRecord, Unverified};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;

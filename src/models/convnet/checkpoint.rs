@@ -18,8 +18,8 @@
 
 use super::net::{self, Weights};
 use super::optimiser::Adam;
-use crate::models::{LossPoint, ModelError};
 use crate::core::test_hooks::kill_point;
+use crate::models::{LossPoint, ModelError};
 use crate::results::manifest::file_digest;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
