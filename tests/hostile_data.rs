@@ -539,3 +539,68 @@ fn verify_passes_a_clean_dataset_and_refuses_what_is_not_one() {
     assert!(has("plain", "not a dataset"), "{stderr}");
     assert!(stderr.contains("4 problems in 2 of 3 folders"), "{stderr}");
 }
+
+/// Make a FIFO at `path` (replacing a file there).
+fn mkfifo(path: &Path) {
+    let _ = std::fs::remove_file(path);
+    let c = std::ffi::CString::new(path.to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(
+        unsafe { libc::mkfifo(c.as_ptr(), 0o644) },
+        0,
+        "mkfifo {path:?}"
+    );
+}
+
+#[test]
+fn fifos_where_files_belong_are_refused_without_blocking() {
+    // A FIFO's open waits for a writer and `/dev/zero` never ends: each reader of outside files
+    // must refuse them at once (the 20 s deadline of `bedpose_limited` fails a hang).
+    let (_t, ds) = tiny();
+    let npz = ds.join(ParticipantData::file_name(4));
+    mkfifo(&npz);
+    refused(&ds, &["p4.npz", "not a regular file"]);
+
+    let (_t2, ds2) = tiny();
+    mkfifo(&ds2.join("manifest.toml"));
+    let (code, _, err) = bedpose_limited(&["inspect".as_ref(), ds2.as_os_str()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("manifest.toml") && err.contains("not a regular file"),
+        "{err}"
+    );
+
+    let t = tempfile::tempdir().unwrap();
+    let fifo = t.path().join("common.toml");
+    mkfifo(&fifo);
+    for (name, text) in [
+        ("fifo-include.toml", Some("include = \"common.toml\"\n")),
+        ("zero-include.toml", Some("include = \"/dev/zero\"\n")),
+        ("common.toml", None), // the FIFO itself, as the spec
+    ] {
+        let spec = t.path().join(name);
+        if let Some(text) = text {
+            std::fs::write(&spec, text).unwrap();
+        }
+        let (code, _, err) = bedpose_limited(&["plan".as_ref(), spec.as_os_str()]);
+        assert_eq!(code, Some(2), "{name}: {err}");
+        assert!(err.contains("not a regular file"), "{name}: {err}");
+    }
+
+    let src = t.path().join("original");
+    std::fs::create_dir(&src).unwrap();
+    std::fs::create_dir_all(src.join("subject_4/p_files")).unwrap();
+    mkfifo(&src.join("subject_4/p_files/trainval_4rlh1.p"));
+    let out = t.path().join("imported");
+    let (code, _, err) = bedpose_limited(&[
+        "import-original".as_ref(),
+        src.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("trainval_4rlh1.p") && err.contains("not a regular file"),
+        "{err}"
+    );
+}

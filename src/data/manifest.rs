@@ -74,7 +74,7 @@ impl Manifest {
             path: path.clone(),
             source,
         };
-        let file = std::fs::File::open(&path).map_err(io)?;
+        let file = crate::core::fs::open_regular(&path).map_err(io)?;
         let mut bytes = Vec::new();
         std::io::Read::read_to_end(
             &mut std::io::Read::take(file, MAX_MANIFEST_BYTES + 1),

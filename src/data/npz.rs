@@ -339,15 +339,15 @@ fn open_regular(path: &Path) -> Result<(File, Option<verified::Stamp>), DataErro
         path: path.to_path_buf(),
         source,
     };
-    let file = File::open(path).map_err(io)?;
-    let meta = file.metadata().map_err(io)?;
-    if !meta.is_file() {
-        return Err(DataError::Array {
+    let file = crate::core::fs::open_regular(path).map_err(|e| match e.kind() {
+        std::io::ErrorKind::InvalidInput => DataError::Array {
             path: path.to_path_buf(),
             array: "(zip)".into(),
-            msg: "not a regular file".into(),
-        });
-    }
+            msg: e.to_string(),
+        },
+        _ => io(e),
+    })?;
+    let meta = file.metadata().map_err(io)?;
     Ok((file, verified::stamp(&meta)))
 }
 
@@ -439,7 +439,7 @@ mod verified {
 
     /// The cache of `dir`; empty when it is missing, too large or does not parse as a whole.
     pub fn read(dir: &Path) -> Cache {
-        let Ok(f) = std::fs::File::open(dir.join(VERIFIED_FILE)) else {
+        let Ok(f) = crate::core::fs::open_regular(&dir.join(VERIFIED_FILE)) else {
             return Cache::new();
         };
         let mut text = String::new();

@@ -23,6 +23,8 @@ use std::path::{Component, Path, PathBuf};
 pub const MANIFEST_FILE: &str = "unit.json";
 /// The manifest format written now.
 pub const MANIFEST_FORMAT: u32 = 1;
+/// Upper bound on a unit's `unit.json` (a line per file of the unit).
+pub const MAX_UNIT_MANIFEST_BYTES: u64 = 16 << 20;
 
 /// One file of a unit folder.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -105,7 +107,7 @@ impl std::fmt::Display for Unverified {
 
 /// Size and sha256 of one file (streamed).
 pub fn file_digest(path: &Path) -> std::io::Result<(u64, String)> {
-    let mut f = std::fs::File::open(path)?;
+    let mut f = crate::core::fs::open_regular(path)?;
     let mut h = Sha256::new();
     let mut buf = vec![0u8; 1 << 20];
     let mut n = 0u64;
@@ -222,7 +224,11 @@ impl UnitManifest {
     /// Read `dir/unit.json`.
     pub fn read(dir: &Path) -> Result<Self, Unverified> {
         let path = dir.join(MANIFEST_FILE);
-        let text = match std::fs::read_to_string(&path) {
+        let text = match crate::core::fs::read_text_limited(
+            &path,
+            MAX_UNIT_MANIFEST_BYTES,
+            "MAX_UNIT_MANIFEST_BYTES",
+        ) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 return Err(Unverified::NoManifest)

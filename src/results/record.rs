@@ -5,6 +5,10 @@ use super::{LossPoint, McSamples, StoreError, Timings};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// Upper bound on a unit record (`fold-<id>.json`) read from a results folder: the quick
+/// profile's largest is about 0.4 MB (loss curve, showcase frames with their MC samples).
+pub const MAX_RECORD_BYTES: u64 = 256 << 20;
+
 /// Where and on what a unit ran.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
@@ -88,7 +92,8 @@ impl UnitRecord {
             path: path.to_path_buf(),
             msg,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| io(e.to_string()))?;
+        let text = crate::core::fs::read_text_limited(path, MAX_RECORD_BYTES, "MAX_RECORD_BYTES")
+            .map_err(|e| io(e.to_string()))?;
         let mut r: UnitRecord = serde_json::from_str(&text).map_err(|e| io(e.to_string()))?;
         if r.timings == Timings::default() {
             r.timings = legacy_timings(&r.info);

@@ -124,7 +124,7 @@ impl PredictionTable {
             path: path.to_path_buf(),
             msg,
         };
-        let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+        let file = crate::core::fs::open_regular(path).map_err(|e| io(e.to_string()))?;
         let df = ParquetReader::new(file)
             .finish()
             .map_err(|e| io(e.to_string()))?;

@@ -111,6 +111,14 @@ impl LockGuard {
     }
 }
 
+/// Upper bound on a lock file (a few lines: host, boot id, pid, start time, token).
+const MAX_LOCK_BYTES: u64 = 64 << 10;
+
+/// A lock file's text (bounded, regular files only: a results folder may come from elsewhere).
+fn read_lock(path: &Path) -> std::io::Result<String> {
+    crate::core::fs::read_text_limited(path, MAX_LOCK_BYTES, "MAX_LOCK_BYTES")
+}
+
 impl Drop for LockGuard {
     fn drop(&mut self) {
         drop(self.stop.take());
@@ -118,7 +126,7 @@ impl Drop for LockGuard {
             let _ = h.join();
         }
         // Only our own lock: after a (wrong) takeover the file may be someone else's.
-        if std::fs::read_to_string(&self.path).is_ok_and(|c| c == self.content) {
+        if read_lock(&self.path).is_ok_and(|c| c == self.content) {
             let _ = std::fs::remove_file(&self.path);
         }
     }
@@ -291,7 +299,7 @@ fn take_over(path: &Path, seen: &str) -> std::io::Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
         Err(e) => return Err(e),
     }
-    let now = std::fs::read_to_string(&aside).unwrap_or_default();
+    let now = read_lock(&aside).unwrap_or_default();
     if now != seen {
         // A fresh lock replaced the stale one between our read and our rename: put it back
         // without clobbering one taken since (a hard link fails if the name exists).
@@ -347,7 +355,7 @@ pub fn try_lock(path: &Path) -> std::io::Result<Result<LockGuard, Holder>> {
                 }));
             }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                let seen = match std::fs::read_to_string(path) {
+                let seen = match read_lock(path) {
                     Ok(s) => s,
                     Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
                     Err(e) => return Err(e),
@@ -372,7 +380,7 @@ pub fn try_lock(path: &Path) -> std::io::Result<Result<LockGuard, Holder>> {
             Err(e) => return Err(e),
         }
     }
-    Ok(Err(std::fs::read_to_string(path)
+    Ok(Err(read_lock(path)
         .ok()
         .and_then(|s| parse_holder(&s))
         .unwrap_or_else(Holder::unknown)))
@@ -405,10 +413,7 @@ pub fn lock_wait(
                     return Ok(None);
                 }
                 if !h.host.is_empty() && h.host != here {
-                    let sign = (
-                        std::fs::read_to_string(path).unwrap_or_default(),
-                        mtime(path),
-                    );
+                    let sign = (read_lock(path).unwrap_or_default(), mtime(path));
                     if last_seen.as_ref() != Some(&sign) {
                         last_seen = Some(sign);
                         quiet_since = Instant::now();

@@ -165,7 +165,7 @@ struct Reader {
 fn read_spec_text(path: &Path) -> Result<String, SpecError> {
     use std::io::Read;
     let cannot = |e: std::io::Error| SpecError::file(path, format!("cannot read the spec: {e}"));
-    let f = std::fs::File::open(path).map_err(cannot)?;
+    let f = crate::core::fs::open_regular(path).map_err(cannot)?;
     let mut bytes = Vec::new();
     f.take(MAX_SPEC_BYTES + 1)
         .read_to_end(&mut bytes)
@@ -277,7 +277,14 @@ fn load_raw(path: &Path, r: &mut Reader) -> Result<(toml::Table, Origins), SpecE
             return Err(SpecError::key(
                 path,
                 "include",
-                format!("no such file `{}`", inc_path.display()),
+                if inc_path.exists() {
+                    format!(
+                        "`{}` is not a regular file (a folder, FIFO or device)",
+                        inc_path.display()
+                    )
+                } else {
+                    format!("no such file `{}`", inc_path.display())
+                },
             ));
         }
         let (mut base, base_origins) = match load_raw(&inc_path, r) {

@@ -588,7 +588,7 @@ fn read_limited(path: &Path) -> Result<Vec<u8>, ImportError> {
         path: path.to_path_buf(),
         source,
     };
-    let f = std::fs::File::open(path).map_err(io)?;
+    let f = crate::core::fs::open_regular(path).map_err(io)?;
     let len = f.metadata().map_err(io)?.len();
     let too_big = |len: &str| ImportError::Content {
         path: path.to_path_buf(),
@@ -656,7 +656,8 @@ fn read_folder_outside(
         let mut names: Vec<String> = match std::fs::read_dir(&pdir) {
             Ok(rd) => rd
                 .filter_map(|e| e.ok())
-                .filter(|e| e.path().is_file())
+                // Every `trainval_*.p` entry is read, so that one that is not a regular file
+                // (a folder, a FIFO) is refused by name rather than silently left out.
                 .map(|e| e.file_name().to_string_lossy().to_string())
                 .filter(|n| n.starts_with("trainval_") && n.ends_with(".p"))
                 .collect(),

@@ -56,6 +56,8 @@ pub(super) const CKPT_JSON: &str = "checkpoint/checkpoint.json";
 pub(super) const CKPT_NPZ: &str = "checkpoint/checkpoint.npz";
 const STATE_FILE: &str = "checkpoint.json";
 const ARRAYS_FILE: &str = "checkpoint.npz";
+/// Upper bound on `checkpoint.json` (the loss curve so far and the training state).
+const MAX_STATE_BYTES: u64 = 256 << 20;
 /// Checkpoint files of older versions, directly in the work folder.
 const LEGACY_FILES: [&str; 2] = ["checkpoint.json", "checkpoint.npz"];
 
@@ -167,7 +169,10 @@ pub(super) fn save_ckpt(
 /// A checkpoint folder's state, if it is complete (its `.npz` matches its `checkpoint.json`) and
 /// of this identity.
 fn complete_state(c: &Path, identity: &str) -> Option<CkptState> {
-    let f: CkptFile = serde_json::from_slice(&std::fs::read(c.join(STATE_FILE)).ok()?).ok()?;
+    let bytes =
+        crate::core::fs::read_limited(&c.join(STATE_FILE), MAX_STATE_BYTES, "MAX_STATE_BYTES")
+            .ok()?;
+    let f: CkptFile = serde_json::from_slice(&bytes).ok()?;
     if f.state.identity != identity {
         return None;
     }

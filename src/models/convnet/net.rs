@@ -179,7 +179,7 @@ pub fn load_arrays_npz(
     names: &[String],
 ) -> Result<Vec<(Vec<usize>, Vec<f32>)>, String> {
     use ndarray_npy::NpzReader;
-    let f = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let f = crate::core::fs::open_regular(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut r = NpzReader::new(f).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut out = Vec::new();
     for n in names {
