@@ -28,3 +28,8 @@ ablations:
 slurm +specs:
     cargo run --release --locked -- plan --emit slurm {{specs}} > bedpose-units.sbatch
     @echo "wrote bedpose-units.sbatch: submit it with sbatch bedpose-units.sbatch"
+
+# Fuzz the readers of outside data (pickles, NPZ files, manifests, specs) with libFuzzer on
+# stable Rust: each target for `seconds`; see fuzz/README.md.
+fuzz seconds="600" +targets="pickle npz manifest spec":
+    bash fuzz/run {{seconds}} {{targets}}

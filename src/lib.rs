@@ -7,6 +7,7 @@
 //!
 //! | layer      | owns                                                                          |
 //! |------------|-------------------------------------------------------------------------------|
+//! | `fuzz`     | fuzz targets: hostile bytes through each reader of outside data, with oracles |
 //! | `runner`   | planning units and their hashes, the cache, locks, parallel runs, provenance  |
 //! | `report`   | tables and figures from loaded results (never plans, never trains)            |
 //! | `eval`     | per-joint error, MPJPE, t-tests, discard and threshold curves                 |
@@ -24,14 +25,16 @@
 //! docs/architecture.md has the module map.
 
 /// The declared order of the layers, bottom first; `tests/architecture.rs` checks it.
-pub const LAYERS: [&str; 10] = [
+pub const LAYERS: [&str; 11] = [
     "core", "data", "results", "sim", "features", "models", "spec", "eval", "report", "runner",
+    "fuzz",
 ];
 
 pub mod core;
 pub mod data;
 pub mod eval;
 pub mod features;
+pub mod fuzz;
 pub mod models;
 pub mod report;
 pub mod results;

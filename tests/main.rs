@@ -9,6 +9,7 @@ mod util;
 mod architecture;
 mod convnet;
 mod features;
+mod fuzz_corpus;
 mod golden;
 mod hostile_data;
 mod hostile_import;

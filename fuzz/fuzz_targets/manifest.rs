@@ -1,0 +1,4 @@
+//! libFuzzer target: `bedpose::fuzz::manifest` (see fuzz/README.md).
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| bedpose::fuzz::manifest(data));
