@@ -228,8 +228,8 @@ fn a_lock_from_another_host_is_waited_for_then_given_up() {
     std::fs::write(&lock, &planted).unwrap();
     let t0 = Instant::now();
     let out = bedpose(t.path())
-        .env("BEDPOSE_LOCK_TIMEOUT", "1.5")
-        .args(["run", "--jobs", "1", "f.toml"])
+        .env("BEDPOSE_LOCK_TIMEOUT", "1000") // the flag wins
+        .args(["run", "--jobs", "1", "--lock-timeout", "1.5", "f.toml"])
         .output()
         .unwrap();
     let waited = t0.elapsed();
@@ -254,7 +254,7 @@ fn a_lock_from_another_host_is_waited_for_then_given_up() {
                 .display()
         ),
         "held by pid 4242 on host some-other-host".to_string(),
-        "BEDPOSE_LOCK_TIMEOUT".to_string(),
+        "--lock-timeout".to_string(),
     ] {
         assert!(text.contains(&want), "`{want}` in\n{text}");
     }
@@ -280,6 +280,12 @@ fn a_lock_from_another_host_is_waited_for_then_given_up() {
         "{}",
         stderr(&out)
     );
+    let out = bedpose(t.path())
+        .args(["run", "--lock-timeout=-1", "f.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--lock-timeout"), "{}", stderr(&out));
 }
 
 #[test]

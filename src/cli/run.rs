@@ -25,6 +25,21 @@ pub struct Args {
     /// No progress output.
     #[arg(long, short = 'q')]
     pub quiet: bool,
+    /// Seconds to wait for a unit's lock held from another host that shows no sign of life
+    /// (no heartbeat) before that unit fails naming the lock and its holder [default:
+    /// BEDPOSE_LOCK_TIMEOUT, else 600]. A live holder on this host is always waited for.
+    #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
+    pub lock_timeout: Option<std::time::Duration>,
+}
+
+/// A number of seconds ≥ 0 (fractions allowed).
+fn parse_seconds(s: &str) -> Result<std::time::Duration, String> {
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite() && *v >= 0.0)
+        .map(std::time::Duration::from_secs_f64)
+        .ok_or_else(|| format!("expected a number of seconds (>= 0), got `{s}`"))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -33,6 +48,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         results_root: args.results.clone(),
         only_unit: args.unit.clone(),
         quiet: args.quiet,
+        lock_timeout: args.lock_timeout,
     };
     let summary = run_specs(&args.specs, &opts)?;
     let (done, cached, failed, stopped) = (

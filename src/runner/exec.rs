@@ -44,6 +44,9 @@ pub struct RunOptions {
     pub only_unit: Option<String>,
     /// No progress output at all.
     pub quiet: bool,
+    /// How long a lock held from another host may show no sign of life before its unit fails;
+    /// `None`: `BEDPOSE_LOCK_TIMEOUT`, else the default (see `lock`).
+    pub lock_timeout: Option<Duration>,
 }
 
 impl Default for RunOptions {
@@ -53,6 +56,7 @@ impl Default for RunOptions {
             results_root: PathBuf::from("results"),
             only_unit: None,
             quiet: false,
+            lock_timeout: None,
         }
     }
 }
@@ -828,10 +832,13 @@ pub fn run_units(
     rep: &Reporter,
 ) -> Result<RunSummary, RunnerError> {
     install_signal_handler();
-    let lock_timeout = lock_timeout_from_env().map_err(|msg| RunnerError::Data {
-        path: PathBuf::from("BEDPOSE_LOCK_TIMEOUT"),
-        msg,
-    })?;
+    let lock_timeout = match opts.lock_timeout {
+        Some(t) => t,
+        None => lock_timeout_from_env().map_err(|msg| RunnerError::Data {
+            path: PathBuf::from("BEDPOSE_LOCK_TIMEOUT"),
+            msg,
+        })?,
+    };
     let mut slots: Vec<Option<UnitOutcome>> = vec![None; units.len()];
     let mut pending: Vec<usize> = Vec::new();
     for (i, u) in units.iter().enumerate() {

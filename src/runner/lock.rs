@@ -12,7 +12,7 @@
 //!
 //! Staleness (a lock is taken over only when stale):
 //! - held from **another host**: never stale. It is waited for; when it shows no sign of life
-//!   (its content and modification time unchanged) for the lock timeout (`BEDPOSE_LOCK_TIMEOUT`
+//!   (its content and modification time unchanged) for the lock timeout (`run --lock-timeout`, else `BEDPOSE_LOCK_TIMEOUT`
 //!   seconds, default [`DEFAULT_LOCK_TIMEOUT_S`]), the wait fails with a message naming the lock
 //!   file and its holder. A holder refreshes its lock's modification time every
 //!   [`HEARTBEAT`] while it holds it.
@@ -422,7 +422,7 @@ pub fn lock_wait(
                             std::io::ErrorKind::TimedOut,
                             format!(
                                 "gave up waiting for the lock {}: it is held by {} and showed no sign of life for {:.0} s; \
-                                 remove that file if the run that took it is gone (BEDPOSE_LOCK_TIMEOUT sets the wait in seconds, default {DEFAULT_LOCK_TIMEOUT_S:.0})",
+                                 remove that file if the run that took it is gone (`run --lock-timeout` or BEDPOSE_LOCK_TIMEOUT sets the wait in seconds, default {DEFAULT_LOCK_TIMEOUT_S:.0})",
                                 path.display(),
                                 h.describe(),
                                 foreign_timeout.as_secs_f64()
