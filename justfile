@@ -24,10 +24,13 @@ ablations:
     cargo run --release --locked -- run experiments/ablations/*.toml
     for f in experiments/ablations/*.toml; do cargo run --release --locked -- report "$f" --out "paper-figures/ablations/$(basename "$f" .toml)"; done
 
-# Write a Slurm job-array script (bedpose-units.sbatch) running the pending units of the specs.
-slurm +specs:
-    cargo run --release --locked -- plan --emit slurm {{specs}} > bedpose-units.sbatch
-    @echo "wrote bedpose-units.sbatch: submit it with sbatch bedpose-units.sbatch"
+# Write a Slurm submit script (bedpose-submit.sh) for the pending units of the specs: a job that
+# prepares datasets and stages, then a dependent array of one task per unit. Resources: the
+# `--slurm-*` flags of `bedpose plan` (e.g. just slurm --slurm-cpus 4 --slurm-partition short SPEC…).
+slurm +args:
+    cargo build --release --locked
+    ./target/release/bedpose plan --emit slurm {{args}} > bedpose-submit.sh
+    @echo "wrote bedpose-submit.sh: submit it on the cluster with bash bedpose-submit.sh"
 
 # Fuzz the readers of outside data (pickles, NPZ files, manifests, specs) with libFuzzer on
 # stable Rust: each target for `seconds`; see fuzz/README.md.

@@ -20,3 +20,4 @@ mod report;
 mod results;
 mod runner;
 mod sim;
+mod slurm;

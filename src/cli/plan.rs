@@ -1,8 +1,10 @@
 //! `bedpose plan <spec>…`: every unit (spec point × fold) with its hash and whether it is cached;
 //! nothing runs. `--emit shell` prints one `bedpose run --unit <hash> <spec>` line per
-//! pending unit (for GNU parallel); `--emit slurm` an sbatch job-array script running them.
+//! pending unit (for GNU parallel); `--emit slurm` a submit script for Slurm: a job that prepares
+//! the datasets and stages, then a dependent job array of the pending units, with the resources
+//! of the `--slurm-*` flags.
 
-use bedpose::runner::plan::{emit_shell, emit_slurm, plan_specs, EmitContext};
+use bedpose::runner::plan::{emit_shell, emit_slurm, plan_specs, EmitContext, SlurmOptions};
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -11,7 +13,7 @@ pub enum Emit {
     Table,
     /// One self-contained `bedpose run --unit` command per pending unit.
     Shell,
-    /// An sbatch job-array script.
+    /// A Slurm submit script (run it with bash): a prepare job, then a job array of the units.
     Slurm,
     /// One JSON object per unit.
     Json,
@@ -28,6 +30,24 @@ pub struct Args {
     /// Output form.
     #[arg(long, value_enum, default_value = "table")]
     pub emit: Emit,
+    /// Slurm: the partition (default: the cluster's default partition).
+    #[arg(long)]
+    pub slurm_partition: Option<String>,
+    /// Slurm: CPUs per job; each unit runs on all of them.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub slurm_cpus: u32,
+    /// Slurm: memory per job (`--mem`, e.g. 8G).
+    #[arg(long)]
+    pub slurm_mem: Option<String>,
+    /// Slurm: time limit per job (`--time`, e.g. 4:00:00).
+    #[arg(long)]
+    pub slurm_time: Option<String>,
+    /// Slurm: GPUs per unit task (`--gpus`; the prepare job gets none).
+    #[arg(long)]
+    pub slurm_gpus: Option<u32>,
+    /// Slurm: a further `#SBATCH` option for both jobs, e.g. `--account=lab` (repeatable).
+    #[arg(long = "slurm-option", value_name = "OPTION")]
+    pub slurm_options: Vec<String>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -36,7 +56,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut out = String::new();
     match args.emit {
         Emit::Shell => out = emit_shell(&units, &ctx),
-        Emit::Slurm => out = emit_slurm(&units, &ctx),
+        Emit::Slurm => {
+            let opts = SlurmOptions {
+                partition: args.slurm_partition.clone(),
+                cpus_per_task: args.slurm_cpus as usize,
+                mem: args.slurm_mem.clone(),
+                time: args.slurm_time.clone(),
+                gpus: args.slurm_gpus,
+                extra: args.slurm_options.clone(),
+            };
+            for (flag, v) in [
+                ("--slurm-partition", &opts.partition),
+                ("--slurm-mem", &opts.mem),
+                ("--slurm-time", &opts.time),
+            ] {
+                if let Some(v) = v {
+                    check_sbatch_value(flag, v)?;
+                }
+            }
+            for v in &opts.extra {
+                check_sbatch_value("--slurm-option", v)?;
+            }
+            out = emit_slurm(&units, &ctx, &opts)
+        }
         Emit::Json => {
             for u in &units {
                 let v = serde_json::json!({
@@ -93,5 +135,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     print!("{out}");
+    Ok(())
+}
+
+/// A value that goes into an `#SBATCH` line: one line, no shell quoting games.
+fn check_sbatch_value(flag: &str, v: &str) -> Result<(), super::CliError> {
+    if v.trim().is_empty() || v.contains(['\n', '\r', '\'', '"', '`', '$']) {
+        return Err(super::CliError::arg(format!(
+            "{flag} `{v}`: an #SBATCH value must be one non-empty line without quotes, `$` or backticks"
+        )));
+    }
     Ok(())
 }

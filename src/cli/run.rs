@@ -30,6 +30,10 @@ pub struct Args {
     /// BEDPOSE_LOCK_TIMEOUT, else 600]. A live holder on this host is always waited for.
     #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
     pub lock_timeout: Option<std::time::Duration>,
+    /// Only make the datasets and pre-training stages that the pending units need (the first
+    /// job of a cluster run, before the array of units); no unit runs.
+    #[arg(long, conflicts_with = "unit")]
+    pub prepare_only: bool,
 }
 
 /// A number of seconds ≥ 0 (fractions allowed).
@@ -49,18 +53,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         only_unit: args.unit.clone(),
         quiet: args.quiet,
         lock_timeout: args.lock_timeout,
+        prepare_only: args.prepare_only,
     };
     let summary = run_specs(&args.specs, &opts)?;
+    if args.prepare_only {
+        println!(
+            "{} units: {} prepared (datasets and stages ready), {} cached, {} failed, {} interrupted",
+            summary.outcomes.len(),
+            summary.n_prepared(),
+            summary.n_cached(),
+            summary.n_failed(),
+            summary.n_interrupted()
+        );
+    }
     let (done, cached, failed, stopped) = (
         summary.n_done(),
         summary.n_cached(),
         summary.n_failed(),
         summary.n_interrupted(),
     );
-    println!(
-        "{} units: {done} run, {cached} cached, {failed} failed, {stopped} interrupted",
-        summary.outcomes.len()
-    );
+    if !args.prepare_only {
+        println!(
+            "{} units: {done} run, {cached} cached, {failed} failed, {stopped} interrupted",
+            summary.outcomes.len()
+        );
+    }
     for o in &summary.outcomes {
         if let UnitStatus::Failed(e) = &o.status {
             println!(

@@ -12,6 +12,22 @@ pub struct PoolError {
     pub source: rayon::ThreadPoolBuildError,
 }
 
+/// The cores this process may use: `SLURM_CPUS_PER_TASK` inside a Slurm task (where the
+/// machine's count is the node's, not the allocation's), else what the system reports (which
+/// honours the process's CPU affinity and cgroup quota).
+pub fn available_cores() -> usize {
+    if let Some(n) = std::env::var("SLURM_CPUS_PER_TASK")
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .filter(|&n| n > 0)
+    {
+        return n;
+    }
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
 /// Run `f` on a fresh pool of `threads` threads (at least 1).
 pub fn install<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> Result<T, PoolError> {
     let threads = threads.max(1);

@@ -47,6 +47,9 @@ pub struct RunOptions {
     /// How long a lock held from another host may show no sign of life before its unit fails;
     /// `None`: `BEDPOSE_LOCK_TIMEOUT`, else the default (see `lock`).
     pub lock_timeout: Option<Duration>,
+    /// Only make the pending units' datasets and pre-training stages (a cluster's first job,
+    /// before the array of units that need them).
+    pub prepare_only: bool,
 }
 
 impl Default for RunOptions {
@@ -57,6 +60,7 @@ impl Default for RunOptions {
             only_unit: None,
             quiet: false,
             lock_timeout: None,
+            prepare_only: false,
         }
     }
 }
@@ -70,6 +74,8 @@ pub enum UnitStatus {
     Failed(String),
     /// Stopped by SIGINT (or never started because of it); nothing written.
     Interrupted,
+    /// Its dataset and stage are ready; the unit itself was not run (`prepare_only`).
+    Prepared,
 }
 
 #[derive(Clone, Debug)]
@@ -101,6 +107,9 @@ impl RunSummary {
     }
     pub fn n_failed(&self) -> usize {
         self.count(|s| matches!(s, UnitStatus::Failed(_)))
+    }
+    pub fn n_prepared(&self) -> usize {
+        self.count(|s| *s == UnitStatus::Prepared)
     }
     pub fn n_interrupted(&self) -> usize {
         self.count(|s| *s == UnitStatus::Interrupted)
@@ -855,9 +864,7 @@ pub fn run_units(
             }
         }
     }
-    let cores = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1);
+    let cores = crate::core::pool::available_cores();
     let jobs = if opts.jobs == 0 { cores } else { opts.jobs };
     let running = jobs.min(pending.len()).max(1);
     let threads = (cores / running).max(1);
@@ -898,6 +905,28 @@ pub fn run_units(
         stages.insert(st.dir.clone(), r);
     }
 
+    if opts.prepare_only {
+        for &i in &pending {
+            let u = &units[i];
+            let status = match (
+                datasets.get(&u.data.dir),
+                u.stage.as_ref().and_then(|st| stages.get(&st.dir)),
+            ) {
+                (Some(Err(e)), _) => UnitStatus::Failed(format!("dataset: {e}")),
+                (_, Some(Err(e))) if matches!(**e, UnitError::Interrupted) => {
+                    UnitStatus::Interrupted
+                }
+                (_, Some(Err(e))) => UnitStatus::Failed(format!("stage: {e}")),
+                _ => UnitStatus::Prepared,
+            };
+            slots[i] = Some(outcome(u, status, 0.0));
+        }
+    }
+    let pending: Vec<usize> = if opts.prepare_only {
+        Vec::new()
+    } else {
+        pending
+    };
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<(usize, UnitStatus, f64)>> = Mutex::new(Vec::new());
     std::thread::scope(|s| {
@@ -938,7 +967,7 @@ pub fn run_units(
                         "{}: cached (finished by another run)",
                         unit_label(u)
                     )),
-                    UnitStatus::Done => {}
+                    UnitStatus::Done | UnitStatus::Prepared => {}
                 }
                 if let Ok(mut r) = results.lock() {
                     r.push((i, status, t0.elapsed().as_secs_f64()));
