@@ -27,6 +27,10 @@ pub struct ReportOptions {
     pub out: PathBuf,
     /// Ablation baseline: a row label (sweep point label or spec name); default the first row.
     pub baseline: Option<String>,
+    /// Also write `index.html`, the browsable page (paper's report only; `report::html`).
+    pub html: bool,
+    /// The results cache the units were read from (the page links each unit's folder there).
+    pub results: Option<PathBuf>,
 }
 
 /// What `build` wrote.
@@ -37,6 +41,8 @@ pub struct ReportSummary {
     pub missing: Vec<String>,
     pub n_folds: usize,
     pub ablation: bool,
+    /// The HTML page, when one was written.
+    pub html: Option<PathBuf>,
 }
 
 /// Where the numbers came from: shown on every table, figure and in the README.
@@ -144,6 +150,11 @@ impl Out {
     pub(super) fn stem(&self, name: &str) -> PathBuf {
         self.dir.join(name)
     }
+    /// The path of `name` in the folder if this report wrote it.
+    pub(super) fn wrote(&self, name: &str) -> Option<PathBuf> {
+        let p = self.dir.join(name);
+        self.files.contains(&p).then_some(p)
+    }
 }
 
 /// Build the report folder.
@@ -179,11 +190,18 @@ pub fn build(c: &Collected, opts: &ReportOptions) -> Result<ReportSummary, Repor
     };
     let readme = readme(c, &prov, &body, opts);
     out.write("README.md", &readme)?;
+    let html = if opts.html && !c.has_sweep {
+        super::html::write_page(c, &prov, opts, &mut out)?;
+        Some(opts.out.join("index.html"))
+    } else {
+        None
+    };
     Ok(ReportSummary {
         files: out.files,
         missing: c.missing.clone(),
         n_folds: c.n_folds(),
         ablation: c.has_sweep,
+        html,
     })
 }
 
@@ -308,6 +326,8 @@ mod tests {
             inputs: vec![res.clone()],
             out: out.clone(),
             baseline: None,
+            html: true,
+            results: Some(res.clone()),
         };
         let c = crate::report::input::tests::collected_from(&res);
         let sum = build(&c, &opts).unwrap();
@@ -321,6 +341,7 @@ mod tests {
             "per_joint_seated.svg",
             "error_threshold.png",
             "README.md",
+            "index.html",
         ] {
             assert!(out.join(f).is_file(), "{f}");
         }

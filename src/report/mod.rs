@@ -8,13 +8,16 @@
 //!   curves, the ablation bars, the pressure map with the estimate and its MC samples (§8.7);
 //! - `pressure_map`: the pressure image as a heat map with markers on it;
 //! - `build`: the whole `bedpose report` output folder with its README; `paper` and `ablation`:
-//!   the two kinds of report, one function per artefact.
+//!   the two kinds of report, one function per artefact;
+//! - `html`: the paper's report as one self-contained browsable page (`index.html`) with a case
+//!   browser of the stored test frames.
 //!
 //! Units: millimetres; pressure in sensor units.
 
 pub mod ablation;
 pub mod build;
 pub mod figures;
+pub mod html;
 pub mod input;
 pub mod paper;
 pub mod pressure_map;

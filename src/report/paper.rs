@@ -55,7 +55,7 @@ pub(super) fn paper_report(
 
 /// The row whose figure-specific data we draw: STVL first (the original's choice), then the other
 /// ConvNets, then anything with MC stds.
-fn uncertainty_row<'a>(lines: &[Table1Line<'a>]) -> Option<(Method, &'a Row)> {
+pub(super) fn uncertainty_row<'a>(lines: &[Table1Line<'a>]) -> Option<(Method, &'a Row)> {
     let has_std = |r: &Row| {
         r.folds
             .iter()
