@@ -1,5 +1,6 @@
 //! `bedpose report <spec or results folder>… --out <dir>`: the paper's tables and figures (or an
 //! ablation's) from stored fold results only; never trains (`report::build`).
+//! With `--html` also `index.html`, the browsable page (`report::html`).
 //! Exit 2 when an input does not exist or nothing is stored for it.
 
 use bedpose::report::build::{build, ReportOptions};
@@ -19,6 +20,10 @@ pub struct Args {
     /// Ablations: the row every other row is compared with (a sweep point label); default the first.
     #[arg(long)]
     pub baseline: Option<String>,
+    /// Also write index.html: the tables, figures, a case browser of the test frames, the
+    /// dataset diagnostics and the provenance, in one page that opens offline (paper's report only).
+    #[arg(long)]
+    pub html: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -27,6 +32,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         inputs: args.inputs,
         out: args.out.clone(),
         baseline: args.baseline,
+        html: args.html,
+        results: Some(args.results.clone()),
     };
     let summary = build(&collected, &opts)?;
     for m in &summary.missing {
@@ -39,6 +46,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.out.join("README.md").display()
         );
     }
+    if args.html && summary.ablation {
+        eprintln!("warning: --html: the browsable page is written for the paper's report only, not for an ablation");
+    }
     println!(
         "report ({}) from {} fold(s): {} file(s) in {}",
         if summary.ablation {
@@ -50,5 +60,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         summary.files.len(),
         args.out.display()
     );
+    if let Some(p) = &summary.html {
+        println!("browsable page: {}", p.display());
+    }
     Ok(())
 }

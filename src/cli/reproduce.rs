@@ -1,6 +1,7 @@
 //! `bedpose reproduce [--profile quick|full]`: the paper from nothing, in one command. It runs
 //! every spec of `experiments/<profile>/` through the runner (which simulates the study on first
-//! use and caches every finished fold), then writes the report to `paper-figures/`.
+//! use and caches every finished fold), then writes the report to `paper-figures/`, with its
+//! browsable page `index.html` (unless `--no-html`).
 //!
 //! It is deliberately a composition of the public verbs (`run`, then `report`) so that what it
 //! does is exactly what a user can do by hand, step by step.
@@ -31,6 +32,9 @@ pub struct Args {
     /// Only report what is already cached (no training).
     #[arg(long)]
     pub report_only: bool,
+    /// Do not write the browsable page (index.html); it is written by default.
+    #[arg(long)]
+    pub no_html: bool,
 }
 
 /// The spec folder of a profile (`full` is the paper's settings, kept in `experiments/paper/`).
@@ -114,6 +118,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--out".into(),
         args.out.display().to_string(),
     ];
+    if !args.no_html {
+        a.push("--html".into());
+    }
     a.extend(spec_args);
     verb(a)?;
     let total_s = started.elapsed().as_secs_f64();
