@@ -14,6 +14,7 @@ mod hostile_data;
 mod hostile_import;
 mod hostile_results;
 mod hostile_spec;
+mod html;
 mod import_original;
 mod report;
 mod results;

@@ -928,4 +928,6 @@ fn reproduce_runs_a_profile_and_reports_it() {
         assert_eq!(row[col("Folds run")], "3", "{row:?}");
     }
     assert!(dir.join("figs/README.md").is_file());
+    // reproduce writes the browsable page by default.
+    assert!(dir.join("figs/index.html").is_file());
 }
