@@ -482,6 +482,8 @@ fn html_page_in_a_headless_browser() {
         r["hover"]
     );
     assert!(r["mc_points"].as_u64().unwrap() > 0, "no MC cloud: {r}");
+    assert_eq!(r["fk_points"], 8, "the FK's unlabelled joints: {r}");
+    assert_eq!(r["mc_frame"][0], "kin_regr", "{r}");
     assert_eq!(r["methods"], 3);
 
     // No network: no resource was fetched and nothing was blocked.

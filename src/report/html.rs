@@ -277,9 +277,9 @@ fn browser_section(lines: &[Table1Line], note: &str, s: &mut String) {
         browser::N_WORST
     );
     s.push_str("The full predictions stay in each unit's Parquet file (see Provenance). The pressure image, the kinematic nets' unlabelled FK joints and the MC-dropout samples are stored only for the showcase frames (marked ★); the other frames show the 10 markers over the bare mat. ");
-    let _ = write!(
+    let _ = writeln!(
         s,
-        "The stored results do not record the bed angle: a seated frame's head rest is drawn at the paper's {}° incline, a supine frame's flat. Mat geometry: the paper's ({}×{} taxels, pitch {} mm, head rest {} rows). {}</p>\n",
+        "The stored results do not record the bed angle: a seated frame's head rest is drawn at the paper's {}° incline, a supine frame's flat. Mat geometry: the paper's ({}×{} taxels, pitch {} mm, head rest {} rows). {}</p>",
         data.mat.seated_angle_deg,
         data.mat.rows,
         data.mat.cols,

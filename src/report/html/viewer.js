@@ -60,7 +60,7 @@
   var ctx = canvas ? canvas.getContext('2d') : null;
   var S = {
     m: 0, list: [], pos: 0, yaw: 0.55, pitch: 0.8, dist: 2700,
-    hits: [], mcDrawn: 0, sig: '', playing: null, drag: null,
+    hits: [], mcDrawn: 0, fkDrawn: 0, sig: '', playing: null, drag: null,
   };
 
   // ---- geometry: the mat frame in mm (x to the participant's left, y to the head, z up) ----
@@ -163,7 +163,7 @@
   function draw() {
     if (!ctx) return;
     var fr = current();
-    S.hits = []; S.mcDrawn = 0;
+    S.hits = []; S.mcDrawn = 0; S.fkDrawn = 0;
     ctx.setTransform(1, 0, 0, 1, 0, 0);
     ctx.fillStyle = '#fafafa';
     ctx.fillRect(0, 0, canvas.width, canvas.height);
@@ -198,6 +198,7 @@
     if (fk) {
       sc.extra_names.forEach(function (n, k) {
         dotAt(P, sc.extra[k], 4, '#fff', '#b08f00', { label: n + ' (FK, unlabelled): no stored truth or error' });
+        S.fkDrawn++;
       });
     }
     D.joints.forEach(function (n, j) {
@@ -411,13 +412,15 @@
       var b = canvasHash();
       r.canvas_after = b; r.sig_after = S.sig; r.frame_after = current() && [current().participant, current().frame];
       r.frame_changed = a.hash !== b.hash && r.sig !== r.sig_after;
-      // The MC cloud: the first showcase frame with samples, any method.
-      r.mc_points = 0;
+      // The MC cloud and the FK's joints: the first showcase frame with samples (and
+      // unlabelled joints, if any method has them).
+      r.mc_points = 0; r.fk_points = 0;
+      var fkAny = D.methods.some(function (m) { return m.frames.some(function (f) { return f.showcase && f.showcase.extra.length; }); });
       D.methods.some(function (m, mi) {
         return m.frames.some(function (f, i) {
-          if (!f.showcase || !f.showcase.mc.length) return false;
+          if (!f.showcase || !f.showcase.mc.length || (fkAny && !f.showcase.extra.length)) return false;
           setMethod(mi); jump(i);
-          r.mc_points = S.mcDrawn; r.mc_frame = [m.spec, f.participant, f.frame];
+          r.mc_points = S.mcDrawn; r.fk_points = S.fkDrawn; r.mc_frame = [m.spec, f.participant, f.frame];
           return true;
         });
       });
@@ -435,7 +438,16 @@
   } catch (e) {
     errors.push('init: ' + e.message);
   }
+  // After the load event and one more turn, so that every request and CSP report is in.
   if (params.get('selftest') === '1') {
-    try { selftest(); } catch (e) { errors.push('selftest: ' + e.message); $('selftest-result').textContent = JSON.stringify({ errors: errors }); }
+    window.addEventListener('load', function () {
+      setTimeout(function () {
+        try { selftest(); } catch (e) {
+          errors.push('selftest: ' + e.message);
+          $('selftest-result').textContent = JSON.stringify({ errors: errors });
+          $('selftest-result').hidden = false;
+        }
+      }, 0);
+    });
   }
 })();
