@@ -485,6 +485,16 @@ fn html_page_in_a_headless_browser() {
     assert_eq!(r["fk_points"], 8, "the FK's unlabelled joints: {r}");
     assert_eq!(r["mc_frame"][0], "kin_regr", "{r}");
     assert_eq!(r["methods"], 3);
+    assert_eq!(
+        r["orbit"],
+        serde_json::json!({"yaw": true, "zoom": true, "redrawn": true}),
+        "dragging and the wheel: {r}"
+    );
+    let played = r["played"].as_u64().unwrap();
+    assert!(
+        (5..=9).contains(&played),
+        "1 s of play at 7 Hz stepped {played} frames"
+    );
 
     // No network: no resource was fetched and nothing was blocked.
     assert_eq!(r["resources"], serde_json::json!([]), "requests: {r}");

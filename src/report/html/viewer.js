@@ -425,7 +425,26 @@
         });
       });
       r.methods = D.methods.length;
+      // Orbit (drag) and zoom (wheel), as a mouse would.
+      var before = canvasHash().hash, yaw0 = S.yaw, dist0 = S.dist, box = canvas.getBoundingClientRect();
+      canvas.dispatchEvent(new MouseEvent('mousedown', { clientX: box.left + 100, clientY: box.top + 100, bubbles: true }));
+      window.dispatchEvent(new MouseEvent('mousemove', { clientX: box.left + 160, clientY: box.top + 120 }));
+      window.dispatchEvent(new MouseEvent('mouseup', {}));
+      canvas.dispatchEvent(new WheelEvent('wheel', { deltaY: 300, bubbles: true, cancelable: true }));
+      r.orbit = { yaw: S.yaw !== yaw0, zoom: S.dist > dist0, redrawn: canvasHash().hash !== before };
+      // Play for one second: about 7 frames.
+      var p0 = S.pos;
+      $('btn-play').click();
+      setTimeout(function () {
+        r.played = (S.pos - p0 + S.list.length) % S.list.length;
+        $('btn-play').click();
+        finish(r);
+      }, 1000);
+      return;
     }
+    finish(r);
+  }
+  function finish(r) {
     r.resources = performance.getEntriesByType('resource').map(function (e) { return e.name; });
     r.violations = violations;
     var out = $('selftest-result');
