@@ -23,8 +23,8 @@ pub const N_WORST: usize = 15;
 /// The head rest's incline in the seated posture, degrees (paper §I: 0° flat, 60° incline).
 pub const PAPER_SEATED_ANGLE_DEG: f64 = 60.0;
 
-/// The kinematic model's links (paper §5.3; its 17 link lengths), as pairs of joint names over
-/// the 10 markers and the FK's unlabelled joints.
+/// The kinematic model's links (docs/original-code.md §5.3: its 17 link lengths), as pairs of
+/// joint names over the 10 markers and the FK's unlabelled joints.
 pub const FK_BONES: [(&str, &str); 17] = [
     ("chest", "upper_spine"),
     ("upper_spine", "neck"),

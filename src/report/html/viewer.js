@@ -105,7 +105,10 @@
     var w = Math.round(255 * (1 - (t - 0.5) / 0.5));
     return 'rgb(255,' + w + ',' + w + ')';
   }
-  function valid(p) { return p && isFinite(p[0]) && isFinite(p[1]) && isFinite(p[2]); }
+  // A stored point; a missing coordinate (NaN in the results) arrives as null.
+  function valid(p) {
+    return !!p && [0, 1, 2].every(function (k) { return typeof p[k] === 'number' && isFinite(p[k]); });
+  }
 
   // ---- drawing ----
   function poly(P, pts, fill, stroke) {
