@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod features;
 pub mod import_original;
+pub mod import_slp;
 pub mod inspect;
 pub mod plan;
 pub mod predict;
@@ -32,6 +33,8 @@ pub enum Command {
     Simulate(simulate::Args),
     /// Import the paper's recorded dataset from its original pickle files.
     ImportOriginal(import_original::Args),
+    /// Import the SLP pressure dataset (danaLab) from its distributed files.
+    ImportSlp(import_slp::Args),
     /// Summarise a dataset, or draw one frame as a heat map with its markers.
     Inspect(inspect::Args),
     /// Write the features (HOG) or the network input stack that a model sees.
@@ -120,6 +123,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(a),
         Command::ImportOriginal(a) => import_original::run(a),
+        Command::ImportSlp(a) => import_slp::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Features(a) => features::run(a),
         Command::Run(a) => run::run(a),

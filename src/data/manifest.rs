@@ -118,6 +118,14 @@ impl Manifest {
         self.mat
             .validate()
             .map_err(|e| ParamError::new(format!("mat.{}", e.key), e.reason))?;
+        if let Some(d) = self.label_table().and_then(|t| t.get("dims")) {
+            if !matches!(d, toml::Value::Integer(2 | 3)) {
+                return Err(ParamError::new(
+                    "params.labels.dims",
+                    format!("{d} is not 2 or 3"),
+                ));
+            }
+        }
         let mut seen = std::collections::BTreeSet::new();
         for p in &self.participants {
             let key = |k: &str| format!("participants.{}.{k}", p.id);
@@ -164,6 +172,26 @@ impl Manifest {
             }
         }
         Ok(())
+    }
+
+    /// How many coordinates of the markers are labels: 3 (the default: the simulator and the
+    /// paper's recording), or 2 when `[params.labels] dims = 2` says that the labels lie in the
+    /// mat plane (z = 0, an imported 2D dataset): then every error is computed in x and y only.
+    pub fn label_dims(&self) -> usize {
+        match self.label_table().and_then(|t| t.get("dims")) {
+            Some(toml::Value::Integer(2)) => 2,
+            _ => 3,
+        }
+    }
+    /// The name and version of the joint map the labels came through (`[params.labels]
+    /// joint_map`), `None` for the simulator's and the paper's own markers.
+    pub fn joint_map(&self) -> Option<&str> {
+        self.label_table()
+            .and_then(|t| t.get("joint_map"))
+            .and_then(|v| v.as_str())
+    }
+    fn label_table(&self) -> Option<&toml::Table> {
+        self.params.get("labels").and_then(|v| v.as_table())
     }
 
     pub fn participant(&self, id: u32) -> Option<&ParticipantInfo> {
@@ -246,5 +274,18 @@ mod tests {
         m.format_version = FORMAT_VERSION;
         m.mat.rows = 0;
         assert!(m.validate().unwrap_err().to_string().contains("`mat."));
+        m.mat.rows = 64;
+        assert_eq!((m.label_dims(), m.joint_map()), (3, None));
+        let labels: toml::Table = toml::from_str("dims = 2\njoint_map = \"m/v1\"").unwrap();
+        m.params.insert("labels".into(), toml::Value::Table(labels));
+        assert_eq!((m.label_dims(), m.joint_map()), (2, Some("m/v1")));
+        m.validate().unwrap();
+        let labels: toml::Table = toml::from_str("dims = 4").unwrap();
+        m.params.insert("labels".into(), toml::Value::Table(labels));
+        assert!(m
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("params.labels.dims"));
     }
 }

@@ -5,6 +5,7 @@
 
 pub mod frames;
 pub mod import_original;
+pub mod import_slp;
 pub mod manifest;
 pub mod npz;
 

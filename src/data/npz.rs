@@ -987,16 +987,16 @@ impl Elem for u8 {
 
 /// A `.npy` member's header.
 #[derive(Debug, PartialEq)]
-struct NpyHeader {
-    descr: String,
-    fortran_order: bool,
-    shape: Vec<u64>,
+pub(crate) struct NpyHeader {
+    pub(crate) descr: String,
+    pub(crate) fortran_order: bool,
+    pub(crate) shape: Vec<u64>,
     /// Bytes before the data: magic, version, length and dictionary.
-    data_offset: usize,
+    pub(crate) data_offset: usize,
 }
 
 /// Parse a `.npy` header from the first bytes of a member (at most [`MAX_NPY_HEADER_BYTES`]).
-fn parse_npy_header(b: &[u8]) -> Result<NpyHeader, String> {
+pub(crate) fn parse_npy_header(b: &[u8]) -> Result<NpyHeader, String> {
     if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
         return Err("not a .npy array (no NumPy magic)".into());
     }
@@ -1540,6 +1540,13 @@ mod zip {
             a.map(Some).map_err(|e| format!("shape {shape}: {e}"))
         }
     }
+}
+
+/// Inflate the raw-deflate stream `input` into `out`, stopping once `out` is full; returns how
+/// many bytes were written (fewer when the stream ends first). Bounded by `out`, so a stream
+/// that inflates to more than the caller allows costs no more than the caller's buffer.
+pub(crate) fn inflate_prefix(input: &[u8], out: &mut [u8]) -> Result<usize, String> {
+    inflate::inflate(input, out, true).map_err(|e| e.describe(None))
 }
 
 /// A bounded raw-deflate (RFC 1951) decoder: it writes into a caller's buffer and refuses any

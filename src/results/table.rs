@@ -25,7 +25,7 @@ pub struct PredictionTable {
     pub pred_mm: Vec<[f64; 3]>,
     /// MC-dropout std norm, mm (None for models without MC dropout).
     pub std_mm: Vec<Option<f64>>,
-    /// ‖pred − gt‖, mm.
+    /// ‖pred − gt‖, mm (in x and y only on a dataset whose labels are 2D, `labels.dims = 2`).
     pub error_mm: Vec<f64>,
 }
 
@@ -44,14 +44,17 @@ impl PredictionTable {
         manifest: &Manifest,
     ) -> Result<Self, StoreError> {
         let n = test.len();
+        // A dataset whose labels lie in the mat plane (`labels.dims = 2`) is scored in x and y.
+        let dims = manifest.label_dims();
         let mut t = PredictionTable::default();
         for i in 0..n {
             for j in 0..N_MARKERS {
                 let gt = [0, 1, 2].map(|a| test.markers_m[[i, j, a]] as f64 * 1000.0);
                 let pr = [0, 1, 2].map(|a| out.pred_mm[[i, j, a]] as f64);
-                let err =
-                    ((gt[0] - pr[0]).powi(2) + (gt[1] - pr[1]).powi(2) + (gt[2] - pr[2]).powi(2))
-                        .sqrt();
+                let err = (0..dims)
+                    .map(|a| (gt[a] - pr[a]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
                 t.participant.push(test.participant[i]);
                 t.frame.push(test.frame_index[i]);
                 t.posture

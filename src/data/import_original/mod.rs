@@ -613,7 +613,7 @@ fn read_limited(path: &Path) -> Result<Vec<u8>, ImportError> {
 }
 
 /// The canonical form of `path`, or of its parent joined with its name when it does not exist.
-fn canonical(path: &Path) -> Option<PathBuf> {
+pub(crate) fn canonical(path: &Path) -> Option<PathBuf> {
     if let Ok(p) = path.canonicalize() {
         return Some(p);
     }
@@ -1004,6 +1004,32 @@ pub fn import_with_stages(
     log: &mut dyn FnMut(&str),
     stage: &mut dyn FnMut(&str),
 ) -> Result<Imported, ImportError> {
+    import_staged(src, out, force, stage, |forbidden| {
+        read_folder_outside(src, forbidden, log)
+    })
+}
+
+/// What an importer read and checked, ready to be written: the manifest and the participants.
+pub(crate) trait Staged {
+    fn dataset(&mut self) -> (&mut Manifest, &[ParticipantData]);
+}
+
+impl Staged for Imported {
+    fn dataset(&mut self) -> (&mut Manifest, &[ParticipantData]) {
+        (&mut self.manifest, &self.participants)
+    }
+}
+
+/// The write half of [`import_with_stages`], shared by the importers: check `--out`, call
+/// `read` (with `--out` and its canonical form, which no source file may lie in), then write the
+/// dataset by staging and swap as documented there, calling `stage` at each of [`STAGES`].
+pub(crate) fn import_staged<T: Staged>(
+    src: &Path,
+    out: &Path,
+    force: bool,
+    stage: &mut dyn FnMut(&str),
+    read: impl FnOnce(Option<(&Path, &Path)>) -> Result<T, ImportError>,
+) -> Result<T, ImportError> {
     let parent = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -1045,7 +1071,7 @@ pub fn import_with_stages(
         });
     }
     let forbidden = out_canon.as_deref().map(|c| (out, c));
-    let mut imp = read_folder_outside(src, forbidden, log)?;
+    let mut imp = read(forbidden)?;
     stage("read");
     std::fs::create_dir_all(parent).map_err(|source| DataError::Write {
         path: parent.to_path_buf(),
@@ -1065,7 +1091,8 @@ pub fn import_with_stages(
     std::fs::create_dir(&staging).map_err(wr(&staging))?;
     let result = (|| {
         let new = staging.join("new");
-        imp.manifest = Dataset::write(&new, &imp.manifest, &imp.participants, false)?;
+        let (manifest, participants) = imp.dataset();
+        *manifest = Dataset::write(&new, manifest, participants, false)?;
         stage("written");
         let replaced = out.exists();
         if replaced && !exchange(&new, out).map_err(wr(out))? {
