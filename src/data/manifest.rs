@@ -275,6 +275,8 @@ mod tests {
         m.mat.rows = 0;
         assert!(m.validate().unwrap_err().to_string().contains("`mat."));
         m.mat.rows = 64;
+        m.participants[1].sha256 = String::new();
+        m.validate().unwrap();
         assert_eq!((m.label_dims(), m.joint_map()), (3, None));
         let labels: toml::Table = toml::from_str("dims = 2\njoint_map = \"m/v1\"").unwrap();
         m.params.insert("labels".into(), toml::Value::Table(labels));
