@@ -15,6 +15,7 @@ mod hostile_import;
 mod hostile_results;
 mod hostile_spec;
 mod import_original;
+mod import_slp;
 mod report;
 mod results;
 mod runner;
