@@ -572,3 +572,174 @@ fn hostile_files_are_refused_before_allocating() {
         &["joints_gt"],
     );
 }
+
+// ---- the six methods on an imported fixture study ------------------------------------------
+
+const SIX: [&str; 6] = [
+    "knn",
+    "ridge",
+    "kernel_ridge",
+    "direct",
+    "kinematic_const",
+    "kinematic_regr",
+];
+
+/// Specs in `dir/experiments/slp/quick/` that include the repository's
+/// experiments/slp/quick/<method>.toml, on dataset `ds`, every frame, ConvNets for 1 epoch.
+fn fixture_specs(dir: &Path, ds: &Path, methods: &[&str], profile: &str) -> Vec<PathBuf> {
+    let spec_dir = dir.join("experiments/slp").join(profile);
+    std::fs::create_dir_all(&spec_dir).unwrap();
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/slp")
+        .join(profile);
+    methods
+        .iter()
+        .map(|m| {
+            let convnet = matches!(*m, "direct" | "kinematic_const" | "kinematic_regr");
+            let mut text = format!(
+                "include = [{:?}]\n\n[data]\ndataset = {:?}\ntrain_stride = 1\ntest_stride = 1\n",
+                repo.join(format!("{m}.toml")).display().to_string(),
+                ds.display().to_string()
+            );
+            if convnet {
+                text.push_str("\n[model]\nmc_passes = 2\n\n[train]\nepochs = 1\nbatch = 4\n");
+            }
+            let p = spec_dir.join(format!("{m}.toml"));
+            std::fs::write(&p, text).unwrap();
+            p
+        })
+        .collect()
+}
+
+fn run_specs(specs: &[PathBuf], results: &Path) {
+    let o = bedpose()
+        .arg("run")
+        .args(specs)
+        .arg("--results")
+        .arg(results)
+        .args(["-q", "-j", "2"])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "bedpose run: {}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn quick_profile_of_the_six_methods_runs_on_the_imported_fixture_and_reports_the_protocol() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = import_fixture(tmp.path(), "slp-64x27", &["--resample", "paper"]);
+    let specs = fixture_specs(tmp.path(), &ds, &SIX, "quick");
+    let results = tmp.path().join("results");
+    run_specs(&specs, &results);
+    let out = tmp.path().join("report");
+    let o = bedpose()
+        .arg("report")
+        .args(&specs)
+        .arg("--results")
+        .arg(&results)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let label = "slp-80-22 v1 (2D errors, slp-lsp14-2d/v1)";
+    let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(
+        readme.contains(&format!("| Protocol | {label}")),
+        "{readme}"
+    );
+    let t1 = std::fs::read_to_string(out.join("table1.md")).unwrap();
+    assert!(t1.contains(&format!("protocol {label}")), "{t1}");
+    // Every method ran (one fold: train 1, 2; test 85, 95), and the paper's columns are empty.
+    let csv = std::fs::read_to_string(out.join("table1.csv")).unwrap();
+    let mut lines = csv.lines();
+    // Split one CSV line, honouring double quotes (method labels hold commas).
+    fn cells(line: &str) -> Vec<String> {
+        let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
+        for ch in line.chars() {
+            match ch {
+                '"' => quoted = !quoted,
+                ',' if !quoted => out.push(std::mem::take(&mut cur)),
+                c => cur.push(c),
+            }
+        }
+        out.push(cur);
+        out
+    }
+    let head = cells(lines.next().unwrap());
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    for line in lines {
+        let cells = cells(line);
+        if cells[0].contains("Mean pose") {
+            continue;
+        }
+        assert_eq!(cells[col("Folds run")], "1", "{line}");
+        assert_eq!(cells[col("Supine paper")], "", "{line}");
+        let v: f64 = cells[col("Supine")].parse().unwrap_or(f64::NAN);
+        assert!(v.is_finite() && v > 0.0, "{line}");
+    }
+    // The stored spec of every unit carries the protocol.
+    let records = crate::util::find(&results, |p| {
+        p.file_name().is_some_and(|n| {
+            n.to_string_lossy().starts_with("fold-") && n.to_string_lossy().ends_with(".json")
+        })
+    });
+    assert_eq!(records.len(), 6, "{records:?}");
+    for r in records {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+        assert_eq!(
+            v["spec"]["protocol"]["name"],
+            "slp-80-22",
+            "{}",
+            r.display()
+        );
+        assert_eq!(v["spec"]["protocol"]["dims"], 2);
+        assert_eq!(v["test_participants"], serde_json::json!([85, 95]));
+    }
+}
+
+#[test]
+fn the_convnet_runs_on_slps_own_192_by_84_mat() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = import_fixture(tmp.path(), "slp", &[]);
+    let specs = fixture_specs(tmp.path(), &ds, &["direct", "knn"], "full");
+    let results = tmp.path().join("results");
+    run_specs(&specs, &results);
+    // A spec without a protocol, or with one whose labels differ, is refused before it runs.
+    let bad = tmp.path().join("experiments/bad.toml");
+    std::fs::write(
+        &bad,
+        format!(
+            "protocol = \"slp-80-22-3d\"\n[data]\ndataset = {:?}\n[model]\nkind = \"mean_pose\"\n",
+            ds.display().to_string()
+        ),
+    )
+    .unwrap();
+    let o = bedpose().arg("plan").arg(&bad).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("key `protocol`") && e.contains("3D labels"),
+        "{e}"
+    );
+    std::fs::write(
+        &bad,
+        format!(
+            "[data]\ndataset = {:?}\n[model]\nkind = \"mean_pose\"\n",
+            ds.display().to_string()
+        ),
+    )
+    .unwrap();
+    let o = bedpose().arg("plan").arg(&bad).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("key `protocol`") && e.contains("slp-lopo"),
+        "{e}"
+    );
+}

@@ -48,8 +48,18 @@ pub struct Provenance {
     /// The code versions (crate version + results epoch) of the units.
     pub revisions: Vec<String>,
     pub cut_down: bool,
+    /// The evaluation protocols of the units (`protocol` of their stored specs, docs/slp.md);
+    /// empty for the simulated and the paper's studies. A report never mixes two.
+    pub protocols: Vec<String>,
     /// The short note for titles and captions.
     pub note: String,
+}
+
+/// The protocol label of a stored spec (`slp-80-22 v1 (2D errors, …)`), `None` without one.
+pub fn protocol_of(spec: &serde_json::Value) -> Option<String> {
+    let p = spec.get("protocol")?;
+    let proto: crate::spec::protocol::Protocol = serde_json::from_value(p.clone()).ok()?;
+    Some(proto.label())
 }
 
 pub fn provenance(c: &Collected) -> Provenance {
@@ -57,8 +67,10 @@ pub fn provenance(c: &Collected) -> Provenance {
     let mut profiles = BTreeSet::new();
     let mut epochs = BTreeSet::new();
     let mut revisions = BTreeSet::new();
+    let mut protocols = BTreeSet::new();
     for f in c.all_folds() {
         let r = &f.record;
+        protocols.insert(protocol_of(&r.spec).unwrap_or_else(|| "none".to_string()));
         let kind = if r.dataset_kind.is_empty() {
             "unknown data".to_string()
         } else {
@@ -102,6 +114,10 @@ pub fn provenance(c: &Collected) -> Provenance {
     if !epochs.is_empty() {
         let _ = write!(note, ", epochs {}", epochs.join("/"));
     }
+    let protocols: Vec<String> = protocols.into_iter().filter(|p| p != "none").collect();
+    if !protocols.is_empty() {
+        let _ = write!(note, ", protocol {}", protocols.join(" + "));
+    }
     note.push(']');
     Provenance {
         data,
@@ -109,6 +125,7 @@ pub fn provenance(c: &Collected) -> Provenance {
         epochs,
         revisions: revisions.into_iter().collect(),
         cut_down,
+        protocols,
         note,
     }
 }
@@ -168,6 +185,29 @@ pub fn build(c: &Collected, opts: &ReportOptions) -> Result<ReportSummary, Repor
         msg: e.to_string(),
     })?;
     let prov = provenance(c);
+    // Numbers of two protocols (or of a protocol and of the simulated study) on one page would
+    // invite the comparison the protocols exist to prevent.
+    let with_protocol = c
+        .all_folds()
+        .filter(|f| protocol_of(&f.record.spec).is_some())
+        .count();
+    if prov.protocols.len() > 1 || (with_protocol > 0 && with_protocol < c.n_folds()) {
+        let path = PathBuf::from(
+            opts.inputs
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(" "),
+        );
+        return Err(ReportError::Input {
+            path,
+            msg: format!(
+                "these results were evaluated under different protocols ({}{}): report each protocol's results separately",
+                prov.protocols.join(", "),
+                if with_protocol < c.n_folds() { ", and none" } else { "" }
+            ),
+        });
+    }
     let mut out = Out {
         dir: opts.out.clone(),
         files: Vec::new(),
@@ -212,6 +252,13 @@ fn readme(c: &Collected, prov: &Provenance, body: &str, opts: &ReportOptions) ->
     let _ = writeln!(s, "| | |\n|---|---|");
     let _ = writeln!(s, "| Data | {} |", prov.data.join("; "));
     let _ = writeln!(s, "| Profile | {} |", prov.profiles.join(", "));
+    if !prov.protocols.is_empty() {
+        let _ = writeln!(
+            s,
+            "| Protocol | {} (docs/slp.md \"Protocols\"; the paper's and the published peers' numbers are not shown beside these: none was made under this protocol) |",
+            prov.protocols.join(", ")
+        );
+    }
     let _ = writeln!(
         s,
         "| Epochs | {} |",

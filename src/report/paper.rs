@@ -114,7 +114,9 @@ fn table_i(
     out: &mut Out,
     s: &mut String,
 ) -> Result<(), ReportError> {
-    let t1 = tables::table1(lines, note);
+    // Under an evaluation protocol (an imported public dataset) the paper's numbers, made on its
+    // own recorded study, are not a comparison: the columns stay empty.
+    let t1 = tables::table1_with(lines, note, !note.contains(", protocol "));
     out.table("table1", &t1)?;
     table_section(s, "Table I: MPJPE", "table1", &t1);
     Ok(())

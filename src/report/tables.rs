@@ -290,6 +290,12 @@ fn mpjpe_cells(m: Option<&Mpjpe>, paper: Option<f64>) -> Vec<Cell> {
 
 /// Table I. `suffix` goes into the caption (profile, data).
 pub fn table1(lines: &[Table1Line<'_>], suffix: &str) -> Table {
+    table1_with(lines, suffix, true)
+}
+
+/// Table I, with the paper's numbers in their columns or (`with_paper = false`, results made
+/// under an evaluation protocol other than the paper's) left empty.
+pub fn table1_with(lines: &[Table1Line<'_>], suffix: &str, with_paper: bool) -> Table {
     let mut t = Table::new(
         format!(
             "Table I: MPJPE (mm) on the main test set, pooled over all (image, joint) pairs; \"folds\" = mean ± std over folds. {suffix}"
@@ -315,7 +321,7 @@ pub fn table1(lines: &[Table1Line<'_>], suffix: &str) -> Table {
     let mut spec: Vec<String> = Vec::new();
     let mut status: Vec<String> = Vec::new();
     for l in lines {
-        let paper = paper_table1(l.method);
+        let paper = paper_table1(l.method).filter(|_| with_paper);
         let s = l.scores.as_ref();
         let mut r = vec![Cell::text(l.method.table_label())];
         if s.is_none() {

@@ -42,6 +42,10 @@ pub struct DataRef {
     /// Participant ids by role (from the manifest or drawn from the simulation parameters).
     pub design: Vec<u32>,
     pub cv: Vec<u32>,
+    /// The labels' dimensions and joint map (`Manifest::label_dims`, `Manifest::joint_map`):
+    /// 3 and `None` for the simulator's and the paper's own markers.
+    pub label_dims: usize,
+    pub joint_map: Option<String>,
 }
 
 impl DataRef {
@@ -191,6 +195,8 @@ pub fn resolve_data(spec: &ExperimentSpec, spec_path: &Path) -> Result<DataRef, 
             source: DataSource::Simulated(Box::new(params)),
             design,
             cv,
+            label_dims: 3,
+            joint_map: None,
         })
     } else if let Some(dir) = &spec.data.dataset {
         let manifest = Manifest::read(dir).map_err(|e| RunnerError::Data {
@@ -203,6 +209,8 @@ pub fn resolve_data(spec: &ExperimentSpec, spec_path: &Path) -> Result<DataRef, 
             source: DataSource::Folder,
             design: manifest.ids_with_role(Role::Design),
             cv: manifest.ids_with_role(Role::Cv),
+            label_dims: manifest.label_dims(),
+            joint_map: manifest.joint_map().map(str::to_string),
         })
     } else {
         Err(RunnerError::Spec(SpecError::key(
@@ -228,9 +236,41 @@ pub fn folds_of(
     spec_path: &Path,
 ) -> Result<Vec<Fold>, RunnerError> {
     let bad = |key: &str, reason: String| RunnerError::Spec(SpecError::key(spec_path, key, reason));
+    check_protocol(spec, data).map_err(|r| bad("protocol", r))?;
     let all: Vec<u32> = data.design.iter().chain(&data.cv).copied().collect();
     let f = &spec.folds;
     match f.scheme {
+        FoldScheme::Split => {
+            let Some(s) = &f.split else {
+                return Err(bad("folds.split", "missing".into()));
+            };
+            let pick = |r: [u32; 2]| -> Vec<u32> {
+                let mut v: Vec<u32> = all
+                    .iter()
+                    .copied()
+                    .filter(|p| (r[0]..=r[1]).contains(p))
+                    .collect();
+                v.sort_unstable();
+                v
+            };
+            let (train, test) = (pick(s.train), pick(s.test));
+            for (what, ids, r) in [("train", &train, s.train), ("test", &test, s.test)] {
+                if ids.is_empty() {
+                    return Err(bad(
+                        &format!("folds.split.{what}"),
+                        format!(
+                            "no participant of the dataset has an id in {}–{} (it has {all:?})",
+                            r[0], r[1]
+                        ),
+                    ));
+                }
+            }
+            Ok(vec![Fold {
+                id: s.id.clone(),
+                train,
+                test,
+            }])
+        }
         FoldScheme::Loso => {
             if data.cv.len() < 2 {
                 return Err(bad(
@@ -300,6 +340,36 @@ pub fn folds_of(
             }
             Ok(out)
         }
+    }
+}
+
+/// A protocol's labels must be the dataset's, and a dataset whose labels came through a joint
+/// map (an imported public dataset) must be evaluated under a protocol, so that no number is made
+/// without the protocol that says what it means.
+fn check_protocol(spec: &ExperimentSpec, data: &DataRef) -> Result<(), String> {
+    match (&spec.protocol, &data.joint_map) {
+        (None, None) => Ok(()),
+        (None, Some(map)) => Err(format!(
+            "missing: the dataset's labels came through joint map `{map}` ({}D); name the \
+             protocol to evaluate them under (one of {})",
+            data.label_dims,
+            crate::spec::protocol::names().join(", ")
+        )),
+        (Some(p), None) => Err(format!(
+            "`{}` needs a dataset imported with joint map `{}`; this dataset's labels are the \
+             simulator's or the paper's own markers",
+            p.name, p.joint_map
+        )),
+        (Some(p), Some(map)) if *map != p.joint_map || data.label_dims != p.dims => Err(format!(
+            "`{}` needs {}D labels through joint map `{}`; the dataset has {}D labels through \
+             `{map}` (import with{} --joints-3d, or choose another protocol)",
+            p.name,
+            p.dims,
+            p.joint_map,
+            data.label_dims,
+            if p.dims == 3 { "" } else { "out" }
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -554,6 +624,8 @@ mod tests {
             source: DataSource::Folder,
             design,
             cv,
+            label_dims: 3,
+            joint_map: None,
         }
     }
 

@@ -459,7 +459,49 @@ fn resolve_point(
     augment
         .validate()
         .map_err(|e| param_err(e, "augment", file_of))?;
-    let folds: FoldsSpec = section(table, "folds", file_of)?;
+    let protocol = match table.get("protocol") {
+        None => None,
+        Some(toml::Value::String(n)) => match super::protocol::preset(n) {
+            Some(p) => Some(p),
+            None => {
+                let names = super::protocol::names();
+                let refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
+                let list = refs
+                    .iter()
+                    .map(|k| format!("`{k}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                let reason = match did_you_mean(n, &refs) {
+                    Some(s) => {
+                        format!("unknown protocol `{n}` (did you mean `{s}`? protocols: {list})")
+                    }
+                    None => format!("unknown protocol `{n}` (protocols: {list})"),
+                };
+                return Err(SpecError::key(&file_of("protocol"), "protocol", reason));
+            }
+        },
+        Some(other) => {
+            return Err(SpecError::key(
+                &file_of("protocol"),
+                "protocol",
+                format!("expected a string, got {}", other.type_str()),
+            ))
+        }
+    };
+    if let (Some(p), true) = (&protocol, table.contains_key("folds")) {
+        return Err(SpecError::key(
+            &file_of("folds"),
+            "folds",
+            format!(
+                "set by protocol `{}`: remove `[folds]` (a protocol fixes its split)",
+                p.name
+            ),
+        ));
+    }
+    let folds: FoldsSpec = match &protocol {
+        Some(p) => p.folds(),
+        None => section(table, "folds", file_of)?,
+    };
     folds
         .validate()
         .map_err(|e| param_err(e, "folds", file_of))?;
@@ -481,6 +523,7 @@ fn resolve_point(
         augment,
         folds,
         train,
+        protocol,
     })
 }
 

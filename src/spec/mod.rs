@@ -18,7 +18,8 @@
 //! - `schema`: the typed sections, their defaults and `validate()`, the resolved spec;
 //! - `load`: reading a file, `include`, resolving each point, [`load()`];
 //! - `diagnostics`: [`SpecError`] and the wording of every error;
-//! - `sweep`: `[sweep]` axes, their expansion into points and the points' labels.
+//! - `sweep`: `[sweep]` axes, their expansion into points and the points' labels;
+//! - `protocol`: the named, versioned evaluation protocols of imported public datasets.
 //!
 //! Bounds: every size-like value has a documented upper bound, a named `MAX_…` constant checked
 //! at load time (with checked arithmetic for products), so that a hostile spec fails here, in
@@ -33,6 +34,7 @@
 
 mod diagnostics;
 mod load;
+pub mod protocol;
 mod schema;
 mod sweep;
 
@@ -40,7 +42,7 @@ pub use diagnostics::SpecError;
 pub use load::{default_name, load, MAX_INCLUDED_FILES, MAX_INCLUDE_DEPTH, MAX_SPEC_BYTES};
 pub use schema::{
     check_train_bounds, identity_of, valid_fold_id, valid_name, DataSpec, ExperimentSpec, FoldDef,
-    FoldScheme, FoldsSpec, SpecFile, SpecPoint, MAX_FRAME_STRIDE, MAX_HOG_FEATURES,
+    FoldScheme, FoldsSpec, SpecFile, SpecPoint, SplitDef, MAX_FRAME_STRIDE, MAX_HOG_FEATURES,
     MAX_TRAIN_BATCH, MAX_TRAIN_EPOCHS, TOP_KEYS,
 };
 pub use sweep::{MAX_SWEEP_AXES, MAX_SWEEP_POINTS};

@@ -160,6 +160,18 @@ pub enum FoldScheme {
     List,
     /// Train on the design participants except `design_test`, test on it.
     Design,
+    /// One fold: train on the dataset's participants whose ids lie in `split.train`, test on
+    /// those in `split.test` (inclusive id ranges; set by a protocol, docs/slp.md).
+    Split,
+}
+
+/// The id ranges of `scheme = "split"` (inclusive; participants the dataset lacks are skipped).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SplitDef {
+    pub id: String,
+    pub train: [u32; 2],
+    pub test: [u32; 2],
 }
 
 /// One explicit fold of `scheme = "list"`.
@@ -182,6 +194,10 @@ pub struct FoldsSpec {
     pub folds: Vec<FoldDef>,
     /// design: the held-out design participant.
     pub design_test: u32,
+    /// split: the id ranges (absent from the stored spec otherwise, so that older specs keep
+    /// their hashes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub split: Option<SplitDef>,
 }
 
 impl Default for FoldsSpec {
@@ -191,6 +207,7 @@ impl Default for FoldsSpec {
             holdout: None,
             folds: Vec::new(),
             design_test: 4,
+            split: None,
         }
     }
 }
@@ -218,6 +235,43 @@ impl FoldsSpec {
                 "folds",
                 "only applies to scheme = \"list\"",
             ));
+        }
+        match (&self.split, self.scheme == FoldScheme::Split) {
+            (Some(_), false) => {
+                return Err(ParamError::new(
+                    "split",
+                    "only applies to scheme = \"split\"",
+                ))
+            }
+            (None, true) => {
+                return Err(ParamError::new(
+                    "split",
+                    "scheme = \"split\" needs split = { id = \"a\", train = [1, 80], test = [81, 102] }",
+                ))
+            }
+            (Some(s), true) => {
+                if !valid_fold_id(&s.id) {
+                    return Err(ParamError::new(
+                        "split.id",
+                        "must be 1–64 characters of A–Z, a–z, 0–9, `-`, `_`, `.`",
+                    ));
+                }
+                for (k, r) in [("train", s.train), ("test", s.test)] {
+                    if r[0] > r[1] {
+                        return Err(ParamError::new(
+                            format!("split.{k}"),
+                            format!("[{}, {}] is not a range (first > last)", r[0], r[1]),
+                        ));
+                    }
+                }
+                if s.train[0] <= s.test[1] && s.test[0] <= s.train[1] {
+                    return Err(ParamError::new(
+                        "split.test",
+                        "overlaps split.train: a participant would be in both",
+                    ));
+                }
+            }
+            (None, false) => {}
         }
         if let Some(h) = &self.holdout {
             if h.is_empty() {
@@ -292,6 +346,10 @@ pub struct ExperimentSpec {
     pub augment: AugmentSpec,
     pub folds: FoldsSpec,
     pub train: TrainSpec,
+    /// The evaluation protocol (`protocol = "…"`), absent for the simulated and the paper's
+    /// studies (and from their stored specs, so that their hashes do not change).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<super::protocol::Protocol>,
 }
 
 impl ExperimentSpec {
@@ -338,7 +396,7 @@ pub struct SpecFile {
 }
 
 /// Top-level keys of a spec.
-pub const TOP_KEYS: [&str; 11] = [
+pub const TOP_KEYS: [&str; 12] = [
     "name",
     "description",
     "profile",
@@ -350,6 +408,7 @@ pub const TOP_KEYS: [&str; 11] = [
     "folds",
     "train",
     "sweep",
+    "protocol",
 ];
 
 /// Is `name` a safe relative results path (segments of A–Z a–z 0–9 `-` `_` `.`, no `..`)?
