@@ -66,6 +66,31 @@ fn frames_and_output() -> (Frames, FoldOutput, Array2<f64>) {
 }
 
 #[test]
+fn a_dataset_with_2d_labels_is_scored_in_the_mat_plane() {
+    let (frames, mut out, _) = frames_and_output();
+    let mut m = manifest();
+    let labels: toml::Table = toml::from_str("dims = 2\njoint_map = \"slp-lsp14-2d/v1\"").unwrap();
+    m.params.insert("labels".into(), toml::Value::Table(labels));
+    // Whatever a model predicts for z does not count.
+    for i in 0..3 {
+        for j in 0..10 {
+            out.pred_mm[[i, j, 2]] += 5000.0;
+        }
+    }
+    let t = PredictionTable::from_output(&frames, &out, &m).unwrap();
+    let t3 = PredictionTable::from_output(&frames, &out, &manifest()).unwrap();
+    for r in 0..t.len() {
+        let (g, p) = (t.gt_mm[r], t.pred_mm[r]);
+        let e2 = ((g[0] - p[0]).powi(2) + (g[1] - p[1]).powi(2)).sqrt();
+        assert_eq!(t.error_mm[r], e2, "row {r}");
+        assert!(
+            t3.error_mm[r] > t.error_mm[r],
+            "row {r}: the 3D error counts z"
+        );
+    }
+}
+
+#[test]
 fn from_output_is_millimetres_and_one_euclidean_error_per_row() {
     let (frames, out, want) = frames_and_output();
     let t = PredictionTable::from_output(&frames, &out, &manifest()).unwrap();

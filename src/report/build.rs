@@ -55,11 +55,17 @@ pub struct Provenance {
     pub note: String,
 }
 
-/// The protocol label of a stored spec (`slp-80-22 v1 (2D errors, …)`), `None` without one.
+/// The protocol label of a stored spec (`slp-80-22 v1 (2D errors, slp-lsp14-2d/v1)`, as
+/// `spec::protocol::Protocol::label` writes it), `None` without one.
 pub fn protocol_of(spec: &serde_json::Value) -> Option<String> {
     let p = spec.get("protocol")?;
-    let proto: crate::spec::protocol::Protocol = serde_json::from_value(p.clone()).ok()?;
-    Some(proto.label())
+    Some(format!(
+        "{} v{} ({}D errors, {})",
+        p.get("name")?.as_str()?,
+        p.get("version")?.as_u64()?,
+        p.get("dims")?.as_u64()?,
+        p.get("joint_map")?.as_str()?
+    ))
 }
 
 pub fn provenance(c: &Collected) -> Provenance {
@@ -331,6 +337,16 @@ pub(super) fn tables_of(r: &Row) -> Vec<&PredictionTable> {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_protocol_label_is_the_protocols_own() {
+        for p in crate::spec::protocol::presets() {
+            let spec = serde_json::json!({ "protocol": p });
+            assert_eq!(super::protocol_of(&spec), Some(p.label()));
+        }
+        assert_eq!(super::protocol_of(&serde_json::json!({})), None);
+    }
+
     use super::*;
     use crate::eval::tests::{record, table};
 

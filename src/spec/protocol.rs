@@ -136,4 +136,38 @@ mod tests {
             p.folds().validate().unwrap();
         }
     }
+
+    #[test]
+    fn a_spec_names_its_protocol_and_cannot_also_set_folds() {
+        use super::super::test_util::{write, BASE};
+        let d = tempfile::tempdir().unwrap();
+        let ok = write(
+            d.path(),
+            "a.toml",
+            &format!("protocol = \"slp-90-12\"\n{BASE}"),
+        );
+        let spec = &super::super::load(&ok).unwrap().points[0].spec;
+        assert_eq!(spec.protocol.as_ref().unwrap().name, "slp-90-12");
+        assert_eq!(spec.folds.split.as_ref().unwrap().train, [1, 90]);
+        assert_eq!(spec.to_json()["protocol"]["dims"], 2);
+        let both = write(
+            d.path(),
+            "b.toml",
+            &format!("protocol = \"slp-lopo\"\n{BASE}[folds]\nscheme = \"loso\"\n"),
+        );
+        let e = super::super::load(&both).unwrap_err().to_string();
+        assert!(e.contains("key `folds`") && e.contains("slp-lopo"), "{e}");
+        let typo = write(
+            d.path(),
+            "c.toml",
+            &format!("protocol = \"slp-80-23\"\n{BASE}"),
+        );
+        let e = super::super::load(&typo).unwrap_err().to_string();
+        assert!(e.contains("did you mean `slp-80-22`"), "{e}");
+        // Without a protocol the stored spec has no `protocol` key (older hashes unchanged).
+        let plain = write(d.path(), "d.toml", BASE);
+        let spec = &super::super::load(&plain).unwrap().points[0].spec;
+        assert!(spec.to_json().get("protocol").is_none());
+        assert!(spec.to_json()["folds"].get("split").is_none());
+    }
 }
