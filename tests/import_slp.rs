@@ -345,7 +345,7 @@ fn broken_inputs_are_refused_naming_the_file() {
     refused(
         |d| {
             let mut c = vec![0.02; 3 * 45];
-            c[45 + 0] = -1.0;
+            c[45] = -1.0; // cover 1 (cover1), pose 1
             std::fs::write(
                 d.join("00001/PMcali.npy"),
                 npy_bytes("<f8", &[3, 45], &f64s(&c)),

@@ -422,7 +422,7 @@ pub(crate) mod tests {
         v
     }
     fn pad8(v: &mut Vec<u8>) {
-        while v.len() % 8 != 0 {
+        while !v.len().is_multiple_of(8) {
             v.push(0);
         }
     }

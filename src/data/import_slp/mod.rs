@@ -277,15 +277,15 @@ fn physique(path: &Path, a: &npy::NpyArray, id: u32) -> Result<(String, f64, f64
         ));
     }
     let (g, h, w) = (a.at(&[row, 0]), a.at(&[row, 1]), a.at(&[row, 2]));
-    let sex = match g {
-        v if v == 0.0 => "F",
-        v if v == 1.0 => "M",
-        v => {
-            return Err(content(
-                path,
-                format!("row {row} (subject {id}), column 0 (gender): {v}, expected 0 or 1"),
-            ))
-        }
+    let sex = if g == 0.0 {
+        "F"
+    } else if g == 1.0 {
+        "M"
+    } else {
+        return Err(content(
+            path,
+            format!("row {row} (subject {id}), column 0 (gender): {g}, expected 0 or 1"),
+        ));
     };
     if !(50.0..=250.0).contains(&h) {
         return Err(content(
