@@ -17,6 +17,7 @@ mod hostile_results;
 mod hostile_spec;
 mod html;
 mod import_original;
+mod import_slp;
 mod report;
 mod results;
 mod runner;
