@@ -441,14 +441,13 @@ fn dataset_section(c: &Collected, lines: &[Table1Line], s: &mut String) {
     s.push_str("</section>\n");
 }
 
-/// Code version and revisions, dataset hashes, and every unit with a link to its folder.
+/// Code version, dataset hashes, and every unit with a link to its folder. The git revisions
+/// the units ran at stay in their records, not on the page: the page is committed beside the
+/// code, and naming the revision that wrote it would make every rerun of a revision differ.
 fn provenance_section(c: &Collected, prov: &Provenance, opts: &ReportOptions, s: &mut String) {
     s.push_str("<section id=\"provenance\">\n<h2>Provenance</h2>\n<table class=\"kv\"><tbody>\n");
-    let mut revisions = BTreeSet::new();
     let mut datasets = BTreeSet::new();
     for f in c.all_folds() {
-        let p = &f.record.provenance;
-        revisions.insert(revision(p));
         datasets.insert(f.record.dataset_hash.clone());
     }
     let kv = |s: &mut String, k: &str, v: &str| {
@@ -477,10 +476,7 @@ fn provenance_section(c: &Collected, prov: &Provenance, opts: &ReportOptions, s:
     kv(
         s,
         "Code revision",
-        &format!(
-            "{} (the git revisions the units ran at, from their records)",
-            esc(&revisions.into_iter().collect::<Vec<_>>().join(", "))
-        ),
+        "each unit's git revision is in its record (<code>fold-&lt;id&gt;.json</code>, <code>provenance.git_revision</code>)",
     );
     kv(
         s,
@@ -493,7 +489,7 @@ fn provenance_section(c: &Collected, prov: &Provenance, opts: &ReportOptions, s:
     );
     s.push_str("</tbody></table>\n");
     let base = std::path::absolute(&opts.out).unwrap_or_else(|_| opts.out.clone());
-    s.push_str("<table id=\"units\" class=\"sortable\"><caption>Units reported (each links to its folder in the results cache, when it is there)</caption><thead><tr><th data-col=\"0\">Method</th><th data-col=\"1\">Spec</th><th data-col=\"2\">Fold</th><th data-col=\"3\">Unit hash</th><th data-col=\"4\">Code version</th><th data-col=\"5\">Git revision</th><th data-col=\"6\">Dataset</th><th data-col=\"7\">Train frames</th><th data-col=\"8\">Test frames</th></tr></thead><tbody>\n");
+    s.push_str("<table id=\"units\" class=\"sortable\"><caption>Units reported (each links to its folder in the results cache, when it is there)</caption><thead><tr><th data-col=\"0\">Method</th><th data-col=\"1\">Spec</th><th data-col=\"2\">Fold</th><th data-col=\"3\">Unit hash</th><th data-col=\"4\">Code version</th><th data-col=\"5\">Dataset</th><th data-col=\"6\">Train frames</th><th data-col=\"7\">Test frames</th></tr></thead><tbody>\n");
     for row in &c.rows {
         for f in &row.folds {
             let r = &f.record;
@@ -512,13 +508,12 @@ fn provenance_section(c: &Collected, prov: &Provenance, opts: &ReportOptions, s:
             };
             let _ = writeln!(
                 s,
-                "<tr><td>{}</td><td>{}</td><td>{}</td><td data-raw=\"{}\">{hash}</td><td>{}</td><td><code>{}</code></td><td><code>{}</code></td><td>{}</td><td>{}</td></tr>",
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td data-raw=\"{}\">{hash}</td><td>{}</td><td><code>{}</code></td><td>{}</td><td>{}</td></tr>",
                 esc(row.method.map(|m| m.label()).unwrap_or("—")),
                 esc(&row.label()),
                 esc(&r.fold_id),
                 esc(&r.hash),
                 esc(&r.code_version),
-                esc(&revision(&r.provenance)),
                 esc(r.dataset_hash.get(..12).unwrap_or(&r.dataset_hash)),
                 r.n_train_frames,
                 r.n_test_frames
@@ -534,18 +529,6 @@ fn provenance_section(c: &Collected, prov: &Provenance, opts: &ReportOptions, s:
         s.push_str("</ul>\n");
     }
     s.push_str("</section>\n");
-}
-
-fn revision(p: &crate::results::Provenance) -> String {
-    let mut r = if p.git_revision.is_empty() {
-        "unknown".to_string()
-    } else {
-        p.git_revision.clone()
-    };
-    if p.git_dirty {
-        r.push_str(" (dirty)");
-    }
-    r
 }
 
 #[cfg(test)]
