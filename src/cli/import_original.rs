@@ -24,17 +24,23 @@ pub struct Args {
 /// killed, so that a test can kill it at a known point (tests/hostile_import.rs).
 pub const PAUSE_ENV: &str = "BEDPOSE_IMPORT_PAUSE_AT";
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut log = |line: &str| eprintln!("{line}");
+/// The importers' stage callback: pauses (as [`PAUSE_ENV`] says) at the named stage, else
+/// does nothing. Shared by `import-original` and `import-slp`.
+pub fn stage_hook() -> impl FnMut(&str) {
     let pause_at = std::env::var(PAUSE_ENV).ok();
-    let mut stage = |s: &str| {
+    move |s: &str| {
         if pause_at.as_deref() == Some(s) {
             eprintln!("paused at {s}");
             loop {
                 std::thread::sleep(std::time::Duration::from_secs(3600));
             }
         }
-    };
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut log = |line: &str| eprintln!("{line}");
+    let mut stage = stage_hook();
     let imp = import_original::import_with_stages(
         &args.folder,
         &args.out,

@@ -2,7 +2,6 @@
 //! [--force]`: read the SLP pressure dataset in its distributed layout and write the project's
 //! dataset format. See `bedpose::data::import_slp` for the mapping and docs/slp.md.
 
-use super::import_original::PAUSE_ENV;
 use bedpose::data::import_slp::{self, Resample, SlpOptions};
 use std::path::PathBuf;
 
@@ -45,15 +44,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut log = |line: &str| eprintln!("{line}");
-    let pause_at = std::env::var(PAUSE_ENV).ok();
-    let mut stage = |s: &str| {
-        if pause_at.as_deref() == Some(s) {
-            eprintln!("paused at {s}");
-            loop {
-                std::thread::sleep(std::time::Duration::from_secs(3600));
-            }
-        }
-    };
+    let mut stage = super::import_original::stage_hook();
     let opts = SlpOptions {
         resample: match args.resample {
             Grid::Native => Resample::Native,
