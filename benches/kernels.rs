@@ -99,6 +99,7 @@ fn train_step_batch32(c: &mut Criterion) {
         y: &y,
         lengths: &lengths,
         const_lengths: None,
+        engine: bedpose::models::convnet::config::TrunkEngine::Cpu,
     };
     let mut g = c.benchmark_group("convnet");
     g.sample_size(10);

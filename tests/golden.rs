@@ -6,8 +6,10 @@
 //! generator version (`bedpose::sim::GENERATOR_VERSION`) or `bedpose::runner::RESULTS_EPOCH`, so
 //! that stored results are not mixed with new ones, and update the pinned hashes.
 //!
-//! The pinned values are those of the reference run of these specs before this crate's
-//! layering refactor, which gave the same bytes after it.
+//! The pinned values: the tiny study and the baselines' folds are those of the reference run of
+//! these specs before this crate's layering refactor, which gave the same bytes after it; the
+//! ConvNets' folds changed once since, on purpose, when their trunk moved to the CPU kernels
+//! with counter-based dropout masks (results epoch 2).
 
 use crate::util::{bedpose, find, sha256_file, simulate_tiny};
 
@@ -66,17 +68,17 @@ const FOLD_P4: [(&str, &str, &str); 7] = [
     (
         "direct",
         "kind = \"direct\"\nmc_passes = 3",
-        "5ec7f29d58729809cb9cb5df308a731fa1a2af69ea132a0d7ba465cbdfbb21bd",
+        "c180a38cec2a6c5c6eac235ba9daa1b5f9dc06d7b664f0fc99e1777f7b0c63b5",
     ),
     (
         "kin_const",
         "kind = \"kinematic\"\nlengths = \"constant\"\nmc_passes = 3\n[model.pretrain]\nepochs = 1",
-        "c0d87e97045d515e8b102671cc8b8eebce52a4cd79e5ce79698953550e5c8cef",
+        "5072063d6db0fc0e697cc604652dd12a81711ba7fbe0ce137c4e87aff945e4f0",
     ),
     (
         "kin_regr",
         "kind = \"kinematic\"\nlengths = \"regressed\"\nmc_passes = 3\n[model.pretrain]\nepochs = 1",
-        "d2b4d74dbedc38ac1bf12aee3f8402c7d523b1bd8841bf4163d26969c022a7bf",
+        "61eabb783bc14d8eabf54366a88a5bf2d84a572eba1f1b48e2b1ebc7f329f802",
     ),
 ];
 

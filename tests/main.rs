@@ -18,6 +18,7 @@ mod hostile_spec;
 mod html;
 mod import_original;
 mod import_slp;
+mod profiles;
 mod report;
 mod results;
 mod runner;

@@ -499,7 +499,11 @@ fn paper_report_numbers_figures_and_scipy() {
         (stvl, cl, "Welch"),
         (stvl, direct, "Student"),
         (stvl, direct, "Welch"),
-        (direct, direct, "Student"),
+        (
+            direct,
+            direct,
+            "Student (sanity check: a method against itself)",
+        ),
     ] {
         for posture in ["supine", "seated", "both"] {
             want.push((a, b, posture, kind));
@@ -543,7 +547,7 @@ fn paper_report_numbers_figures_and_scipy() {
         assert_eq!(row[5], eb.len().to_string(), "{row:?}");
         close(&row[6], mean(&ea), "mean A");
         close(&row[7], mean(&eb), "mean B");
-        let (t, df) = if kind == "Student" {
+        let (t, df) = if kind.starts_with("Student") {
             student_by_hand(&ea, &eb)
         } else {
             welch_by_hand(&ea, &eb)
@@ -554,7 +558,7 @@ fn paper_report_numbers_figures_and_scipy() {
             close(&row[8], t, &format!("t of {row:?}"));
         }
         close(&row[9], df, &format!("df of {row:?}"));
-        scipy_cases.push((ea, eb, kind == "Student", row[10].clone()));
+        scipy_cases.push((ea, eb, kind.starts_with("Student"), row[10].clone()));
     }
     // STVL's errors are the smaller: t < 0 against CL.
     assert!(num(&s[1][8]) < 0.0, "{:?}", s[1]);

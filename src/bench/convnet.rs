@@ -1,7 +1,11 @@
-//! `bedpose bench convnet`: times one training step of the paper's net at batch 128 (forward,
-//! loss, backward, Adam with weight decay) and one frame's 25-pass MC dropout on flex, and in the
-//! same run the same two things in PyTorch (`benches/bench_torch.py`) when `torch` imports; prints
-//! the ratio. Net as docs/original-code.md §4.1 (direct head, 30 outputs). Units: milliseconds.
+//! `bedpose bench convnet`: the paper's net (docs/original-code.md §4.1, direct head, 30 outputs)
+//! timed three ways in one run, each against PyTorch (`benches/bench_torch.py`, when `torch`
+//! imports) with the same net, loss and optimiser: a training step (forward, loss, backward, Adam
+//! with weight decay) at batch 128 on all cores, one at batch 32 on one core (what a unit of the
+//! quick profile runs), and one frame's 25-pass MC dropout. Each is run with the trunk on the
+//! project's CPU kernels (what flex trains with) and on burn's own ops (what the GPU backends
+//! run), and reported in ms, as a share of the machine's nominal f32 peak, and as a ratio to
+//! PyTorch's time. Units: milliseconds.
 //!
 //! `--profile` also splits a training step into its pieces, each synchronised by reading a value
 //! back (`into_data`) before the clock stops: the split of the real step (parameter upload,
@@ -11,8 +15,10 @@
 //! elementwise product's backward.
 
 use crate::cli::CliError;
-use bedpose::models::convnet::net::{self, Weights};
+use bedpose::models::convnet::config::TrunkEngine;
+use bedpose::models::convnet::net::{self, Dropout, Weights};
 use bedpose::models::convnet::train::{train_step, Step};
+use bedpose::models::convnet::trunk;
 use bedpose::models::convnet::{apply_head, batch_loss, t3, t4, Adam, DirectParams, NetConfig};
 use bedpose::models::NoProgress;
 use burn::tensor::{Device, Tensor};
@@ -25,9 +31,12 @@ pub struct BenchArgs {
     /// Timed training steps (after one warm-up).
     #[arg(long, default_value_t = 3)]
     pub steps: usize,
-    /// Batch size of a training step.
+    /// Batch size of the all-cores training step.
     #[arg(long, default_value_t = 128)]
     pub batch: usize,
+    /// Batch size of the one-core training step (what a quick-profile unit runs).
+    #[arg(long, default_value_t = 32)]
+    pub small_batch: usize,
     /// MC-dropout passes per frame.
     #[arg(long, default_value_t = 25)]
     pub passes: usize,
@@ -37,6 +46,9 @@ pub struct BenchArgs {
     /// Skip the PyTorch comparison.
     #[arg(long)]
     pub no_torch: bool,
+    /// Skip the timing of burn's own ops (the GPU backends' trunk, run on flex).
+    #[arg(long)]
+    pub no_burn_ops: bool,
     /// Python interpreter for the comparison.
     #[arg(long, default_value = "python3")]
     pub python: String,
@@ -53,25 +65,64 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// (train step ms, MC ms) medians on flex.
-pub fn time_burn(a: &BenchArgs) -> (f64, f64) {
+/// FLOPs of the net per image: (training step: forward + backward without conv1's input
+/// gradient, one MC pass after the shared conv1, conv1 alone).
+pub fn flops_per_image() -> (f64, f64, f64) {
+    let s = trunk::Shapes::new(3, 128, 54);
+    let conv: Vec<f64> = s
+        .conv
+        .iter()
+        .map(|g| 2.0 * (g.c_out * g.kdim() * g.p()) as f64)
+        .collect();
+    let fc = 2.0 * (s.flat() * 30) as f64;
+    let forward: f64 = conv.iter().sum::<f64>() + fc;
+    let backward = conv[0] + 2.0 * conv[1..].iter().sum::<f64>() + 2.0 * fc;
+    (forward + backward, forward - conv[0], conv[0])
+}
+
+/// The machine's nominal f32 peak in GFLOP/s on `threads` cores: cores × clock (first `cpu MHz`
+/// of /proc/cpuinfo) × FLOPs per cycle of its widest FMA (AVX-512: 2 × 16 × 2, AVX2: 2 × 8 × 2).
+pub fn nominal_peak_gflops(threads: usize) -> Option<f64> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let mhz: f64 = info
+        .lines()
+        .find(|l| l.starts_with("cpu MHz"))?
+        .split(':')
+        .nth(1)?
+        .trim()
+        .parse()
+        .ok()?;
+    let flags = info.lines().find(|l| l.starts_with("flags"))?;
+    let per_cycle = if flags.contains(" avx512f") {
+        64.0
+    } else if flags.contains(" fma") {
+        32.0
+    } else {
+        8.0
+    };
+    Some(threads as f64 * mhz / 1000.0 * per_cycle)
+}
+
+/// Median ms of a training step at batch `batch` on the current pool, with the trunk on `engine`.
+pub fn time_step(a: &BenchArgs, batch: usize, engine: TrunkEngine) -> f64 {
     let cfg = NetConfig::direct(&DirectParams::default());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut w = Weights::init(3, 30, 128, 54, &mut rng);
-    let x = Array4::from_shape_fn((a.batch, 3, 128, 54), |_| rng.gen_range(0.0f32..50.0));
-    let y = Array3::from_shape_fn((a.batch, 10, 3), |_| rng.gen_range(0.0f32..1.5));
+    let x = Array4::from_shape_fn((batch, 3, 128, 54), |_| rng.gen_range(0.0f32..50.0));
+    let y = Array3::from_shape_fn((batch, 10, 3), |_| rng.gen_range(0.0f32..1.5));
     let sizes: Vec<usize> = w.tensors.iter().map(|t| t.len()).collect();
     let mut adam = Adam::new(2e-5, 5e-4, &sizes);
     let dev = Device::flex().autodiff();
-    let mut times = Vec::new();
-    let lengths = ndarray::Array2::zeros((a.batch, bedpose::models::convnet::kinematics::N_LINKS));
+    let lengths = ndarray::Array2::zeros((batch, bedpose::models::convnet::kinematics::N_LINKS));
     let step = Step {
         cfg: &cfg,
         x: &x,
         y: &y,
         lengths: &lengths,
         const_lengths: None,
+        engine,
     };
+    let mut times = Vec::new();
     for s in 0..a.steps + 1 {
         let t0 = Instant::now();
         let mut drng = rand_chacha::ChaCha8Rng::seed_from_u64(s as u64);
@@ -80,6 +131,14 @@ pub fn time_burn(a: &BenchArgs) -> (f64, f64) {
             times.push(t0.elapsed().as_secs_f64() * 1000.0);
         }
     }
+    median(times)
+}
+
+/// Median ms of one frame's MC dropout (`passes` passes) on the current pool.
+pub fn time_mc(a: &BenchArgs, engine: TrunkEngine) -> f64 {
+    let cfg = NetConfig::direct(&DirectParams::default());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let w = Weights::init(3, 30, 128, 54, &mut rng);
     let pdev = Device::flex();
     let x1 = Array4::from_shape_fn((1, 3, 128, 54), |_| rng.gen_range(0.0f32..50.0));
     let mut mc = Vec::new();
@@ -94,17 +153,30 @@ pub fn time_burn(a: &BenchArgs) -> (f64, f64) {
             r as u64,
             &[],
             &pdev,
+            engine,
             &NoProgress,
         );
         if r > 0 {
             mc.push(t0.elapsed().as_secs_f64() * 1000.0);
         }
     }
-    (median(times), median(mc))
+    median(mc)
 }
 
-/// Run `benches/bench_torch.py`: Ok((train ms, mc ms, profile pieces)) or Err(why not).
-fn time_torch(a: &BenchArgs) -> Result<(f64, f64, Vec<(String, f64)>), String> {
+/// What PyTorch's run of `benches/bench_torch.py` measured.
+struct TorchTimes {
+    train_ms: f64,
+    mc_ms: f64,
+    profile: Vec<(String, f64)>,
+}
+
+/// Run `benches/bench_torch.py` at `batch` on `threads` threads, or say why not.
+fn time_torch(
+    a: &BenchArgs,
+    batch: usize,
+    threads: usize,
+    profile: bool,
+) -> Result<TorchTimes, String> {
     let ok = std::process::Command::new(&a.python)
         .args(["-c", "import torch"])
         .env("OPENBLAS_CORETYPE", "Haswell")
@@ -120,17 +192,15 @@ fn time_torch(a: &BenchArgs) -> Result<(f64, f64, Vec<(String, f64)>), String> {
             "--steps",
             &a.steps.to_string(),
             "--batch",
-            &a.batch.to_string(),
+            &batch.to_string(),
+            "--threads",
+            &threads.to_string(),
             "--passes",
             &a.passes.to_string(),
             "--mc-reps",
             &a.mc_reps.to_string(),
         ])
-        .args(if a.profile {
-            &["--profile"][..]
-        } else {
-            &[][..]
-        })
+        .args(if profile { &["--profile"][..] } else { &[][..] })
         .env("OPENBLAS_CORETYPE", "Haswell")
         .output()
         .map_err(|e| format!("{}: {e}", script.display()))?;
@@ -143,7 +213,7 @@ fn time_torch(a: &BenchArgs) -> Result<(f64, f64, Vec<(String, f64)>), String> {
     }
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)
         .map_err(|e| format!("bad output of {}: {e}", script.display()))?;
-    let prof = v["profile"]
+    let profile = v["profile"]
         .as_array()
         .map(|rows| {
             rows.iter()
@@ -152,49 +222,118 @@ fn time_torch(a: &BenchArgs) -> Result<(f64, f64, Vec<(String, f64)>), String> {
         })
         .unwrap_or_default();
     match (v["train_step_ms"].as_f64(), v["mc_ms"].as_f64()) {
-        (Some(t), Some(m)) => Ok((t, m, prof)),
+        (Some(train_ms), Some(mc_ms)) => Ok(TorchTimes {
+            train_ms,
+            mc_ms,
+            profile,
+        }),
         _ => Err(format!("bad output of {}", script.display())),
     }
 }
 
+/// One row of the result table: ms per tool, and the share of the nominal peak.
+fn print_row(what: &str, flop: f64, peak: Option<f64>, times: &[(&str, Option<f64>)]) {
+    let torch = times
+        .iter()
+        .find(|(n, _)| *n == "pytorch")
+        .and_then(|(_, t)| *t);
+    println!("{what}  ({:.2} GFLOP)", flop / 1e9);
+    for (name, t) in times {
+        let Some(t) = t else { continue };
+        let share = peak
+            .map(|p| format!("{:5.1} % of peak", 100.0 * flop / (t / 1000.0) / (p * 1e9)))
+            .unwrap_or_default();
+        let ratio = match torch {
+            Some(tt) if *name != "pytorch" => format!("{:.2}× PyTorch's time", t / tt),
+            _ => String::new(),
+        };
+        println!("  {name:<22} {t:9.1} ms  {share}  {ratio}");
+    }
+}
+
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
-    if a.steps == 0 || a.batch == 0 || a.passes == 0 || a.mc_reps == 0 {
-        return Err(CliError::arg("--steps, --batch, --passes and --mc-reps must be ≥ 1").into());
+    if a.steps == 0 || a.batch == 0 || a.small_batch == 0 || a.passes == 0 || a.mc_reps == 0 {
+        return Err(CliError::arg(
+            "--steps, --batch, --small-batch, --passes and --mc-reps must be ≥ 1",
+        )
+        .into());
     }
-    let threads = rayon::current_num_threads();
-    println!("convnet benchmark: paper net (§4.1, direct head), train step at batch {}, MC dropout {} passes on one frame; {threads} threads", a.batch, a.passes);
-    let (bt, bm) = time_burn(&a);
+    let all = bedpose::core::pool::available_cores();
+    let (train_flop, pass_flop, conv1_flop) = flops_per_image();
     println!(
-        "burn flex : train step {bt:9.1} ms   MC {} passes {bm:8.1} ms",
-        a.passes
+        "convnet benchmark: the paper's net (§4.1, direct head), forward + loss + backward + Adam; \
+         {all} cores; nominal f32 peak {}",
+        nominal_peak_gflops(1)
+            .map(|p| format!("{p:.0} GFLOP/s per core"))
+            .unwrap_or_else(|| "unknown".into())
     );
-    let prof = if a.profile {
-        profile_burn(&a)
-    } else {
-        Vec::new()
+    let pool = |t: usize, f: &(dyn Fn() -> f64 + Sync)| -> anyhow::Result<f64> {
+        Ok(bedpose::core::pool::install(t, f)?)
     };
-    if a.no_torch {
-        println!("pytorch   : skipped (--no-torch)");
-        print_profile(&prof, &[]);
-        return Ok(());
+    let engines: Vec<(&str, TrunkEngine)> = if a.no_burn_ops {
+        vec![("bedpose cpu kernels", TrunkEngine::Cpu)]
+    } else {
+        vec![
+            ("bedpose cpu kernels", TrunkEngine::Cpu),
+            ("burn 0.22 flex ops", TrunkEngine::Burn),
+        ]
+    };
+    let torch_big = (!a.no_torch).then(|| time_torch(&a, a.batch, all, a.profile));
+    let torch_small = (!a.no_torch).then(|| time_torch(&a, a.small_batch, 1, false));
+    for t in [&torch_big, &torch_small].into_iter().flatten() {
+        if let Err(why) = t {
+            println!("pytorch: not compared: {why}");
+        }
     }
-    match time_torch(&a) {
-        Ok((tt, tm, tprof)) => {
-            println!(
-                "pytorch   : train step {tt:9.1} ms   MC {} passes {tm:8.1} ms",
-                a.passes
-            );
-            println!(
-                "ratio burn/pytorch: train {:.2}×, MC {:.2}×",
-                bt / tt,
-                bm / tm
-            );
-            print_profile(&prof, &tprof);
+    let tt = |t: &Option<Result<TorchTimes, String>>, f: fn(&TorchTimes) -> f64| {
+        t.as_ref().and_then(|r| r.as_ref().ok()).map(f)
+    };
+    let cases: [(String, usize, usize); 2] = [
+        (
+            format!("training step, batch {}, {all} cores", a.batch),
+            a.batch,
+            all,
+        ),
+        (
+            format!("training step, batch {}, 1 core", a.small_batch),
+            a.small_batch,
+            1,
+        ),
+    ];
+    for (k, (what, batch, threads)) in cases.iter().enumerate() {
+        let mut times: Vec<(&str, Option<f64>)> = Vec::new();
+        for (name, e) in &engines {
+            times.push((name, Some(pool(*threads, &|| time_step(&a, *batch, *e))?)));
         }
-        Err(why) => {
-            println!("pytorch   : not compared: {why}");
-            print_profile(&prof, &[]);
-        }
+        let torch = if k == 0 { &torch_big } else { &torch_small };
+        times.push(("pytorch", tt(torch, |t| t.train_ms)));
+        print_row(
+            what,
+            train_flop * *batch as f64,
+            nominal_peak_gflops(*threads),
+            &times,
+        );
+    }
+    let mut times: Vec<(&str, Option<f64>)> = Vec::new();
+    for (name, e) in &engines {
+        times.push((name, Some(pool(all, &|| time_mc(&a, *e))?)));
+    }
+    times.push(("pytorch", tt(&torch_big, |t| t.mc_ms)));
+    print_row(
+        &format!("MC dropout, one frame × {} passes, {all} cores", a.passes),
+        conv1_flop + pass_flop * a.passes as f64,
+        nominal_peak_gflops(all),
+        &times,
+    );
+    if a.profile {
+        let mut prof = bedpose::core::pool::install(all, || profile_cpu(&a))?;
+        prof.extend(bedpose::core::pool::install(all, || profile_burn(&a))?);
+        let tprof = torch_big
+            .as_ref()
+            .and_then(|r| r.as_ref().ok())
+            .map(|t| t.profile.clone())
+            .unwrap_or_default();
+        print_profile(&prof, &tprof);
     }
     Ok(())
 }
@@ -265,6 +404,64 @@ fn grad_sync<const D: usize>(t: &Tensor<D>) -> SyncGrad {
     })
 }
 
+/// The `--profile` pieces of the CPU kernels' step: trunk forward, the burn part (features
+/// upload, linear layer, head, loss and their backward), trunk backward.
+pub fn profile_cpu(a: &BenchArgs) -> Vec<(String, f64)> {
+    let b = a.batch;
+    let cfg = NetConfig::direct(&DirectParams::default());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let w = Weights::init(3, 30, 128, 54, &mut rng);
+    let x: Vec<f32> = (0..b * 3 * 128 * 54)
+        .map(|_| rng.gen_range(0.0f32..50.0))
+        .collect();
+    let y = Array3::from_shape_fn((b, 10, 3), |_| rng.gen_range(0.0f32..1.5));
+    let s = trunk::Shapes::new(3, 128, 54);
+    let dev = Device::flex().autodiff();
+    let mut t: [Vec<f64>; 3] = Default::default();
+    for r in 0..a.steps + 1 {
+        let t0 = Instant::now();
+        let f = trunk::forward(&s, &w, &x, Dropout::new(0.1, r as u64));
+        let t_f = ms(t0);
+        let t1 = Instant::now();
+        let p = w.to_params(&dev, true);
+        let feats = Tensor::<2>::from_data(
+            burn::tensor::TensorData::new(f.features(), [b, s.flat()]),
+            &dev,
+        )
+        .require_grad();
+        let loss = batch_loss(
+            &cfg,
+            apply_head(&cfg, net::fc(&p, feats.clone()), None),
+            t3(&y, &dev),
+            None,
+        );
+        let grads = loss.backward();
+        let dfeat: Vec<f32> = feats
+            .grad(&grads)
+            .and_then(|g| g.into_data().try_into_vec_as::<f32>().ok())
+            .unwrap_or_default();
+        let t_h = ms(t1);
+        let t2 = Instant::now();
+        let g = trunk::backward(&f, &w, &x, &dfeat);
+        std::hint::black_box(&g);
+        let t_b = ms(t2);
+        if r > 0 {
+            for (k, v) in [t_f, t_h, t_b].into_iter().enumerate() {
+                t[k].push(v);
+            }
+        }
+    }
+    [
+        "cpu: trunk forward (fused masks)",
+        "cpu: linear + head + loss, fwd + bwd (burn)",
+        "cpu: trunk backward",
+    ]
+    .iter()
+    .zip(t)
+    .map(|(n, v)| (n.to_string(), median(v)))
+    .collect()
+}
+
 /// The `--profile` pieces on flex, in print order (names shared with `bench_torch.py`).
 pub fn profile_burn(a: &BenchArgs) -> Vec<(String, f64)> {
     use burn::tensor::activation::relu;
@@ -298,8 +495,7 @@ pub fn profile_burn(a: &BenchArgs) -> Vec<(String, f64)> {
         sync(&p.fc.0);
         let t_up = ms(t0);
         let t1 = Instant::now();
-        let mut drng = rand_chacha::ChaCha8Rng::seed_from_u64(s as u64);
-        let o = net::forward(&p, t4(&x, &dev), Some((0.1, &mut drng)));
+        let o = net::forward(&p, t4(&x, &dev), Some(&Dropout::new(0.1, s as u64)));
         let loss = batch_loss(&cfg, apply_head(&cfg, o, None), t3(&y, &dev), None);
         sync(&loss);
         let t_f = ms(t1);
@@ -340,7 +536,7 @@ pub fn profile_burn(a: &BenchArgs) -> Vec<(String, f64)> {
         out.push((n.to_string(), median(t[k].clone())));
     }
 
-    // 2. Dropout masks alone (host ChaCha8 draws + upload), the four masks of one step.
+    // 2. Dropout masks alone (hashed on the host + upload), the four masks of one step.
     let shapes = [
         [b, 64, 64, 27],
         [b, 64, 29, 11],
@@ -349,16 +545,16 @@ pub fn profile_burn(a: &BenchArgs) -> Vec<(String, f64)> {
     ];
     let mut tm = Vec::new();
     for r in 0..reps + 1 {
-        let mut drng = rand_chacha::ChaCha8Rng::seed_from_u64(r as u64);
+        let d = Dropout::new(0.1, r as u64);
         let t0 = Instant::now();
-        for sh in shapes {
-            sync(&net::mask(sh, 0.1, &mut drng, &dev));
+        for (l, sh) in shapes.into_iter().enumerate() {
+            sync(&net::mask(sh, &d, l as u64 + 1, &dev));
         }
         if r > 0 {
             tm.push(ms(t0));
         }
     }
-    out.push(("dropout masks (host RNG, 4)".into(), median(tm)));
+    out.push(("dropout masks (host hash, 4)".into(), median(tm)));
 
     // 3. Each layer alone, on the real activations of this input.
     let pdev = Device::flex();
@@ -454,8 +650,7 @@ pub fn profile_burn(a: &BenchArgs) -> Vec<(String, f64)> {
     out.push(("maxpool 3x3/2 fwd".into(), f));
     out.push(("maxpool 3x3/2 bwd".into(), bw));
     // ReLU + dropout product on conv1's output (the largest activation).
-    let mut mrng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-    let m = net::mask(a1.dims(), 0.1, &mut mrng, &dev);
+    let m = net::mask(a1.dims(), &Dropout::new(0.1, 9), 1, &dev);
     let g = upstream4(a1.dims(), &mut rng);
     let (f, bw) = fwd_bwd(reps, &g, || {
         let xi = leaf4(&a1d, true);

@@ -58,26 +58,70 @@ fn row_sq_norms(x: &Array2<f64>) -> Array1<f64> {
         .collect()
 }
 
-/// RBF kernel between the rows of `a` and `b` (`same`: a is b, zero the diagonal distance).
-fn rbf(a: &Array2<f64>, b: &Array2<f64>, gamma: f64, same: bool, par: Par) -> Mat<f64> {
+/// RBF kernel between the rows of `a` and `b`: `exp(−γ‖a_i − b_j‖²)` with the squared distance
+/// from the norms trick, `‖a_i‖² − 2 a_i·b_j + ‖b_j‖²`, the dot products as one GEMM.
+fn rbf(a: &Array2<f64>, b: &Array2<f64>, gamma: f64, par: Par) -> Mat<f64> {
     let na = row_sq_norms(a);
-    let nb = if same { na.clone() } else { row_sq_norms(b) };
+    let nb = row_sq_norms(b);
     let mut k = a_bt(as_faer(a), as_faer(b), par);
-    {
-        use rayon::prelude::*;
-        let cols: Vec<_> = k.col_iter_mut().collect();
-        cols.into_par_iter().enumerate().for_each(|(j, col)| {
-            for (i, v) in col.iter_mut().enumerate() {
-                let d2 = if same && i == j {
-                    0.0
-                } else {
-                    (na[i] - 2.0 * *v + nb[j]).max(0.0)
-                };
-                *v = (-gamma * d2).exp();
-            }
-        });
-    }
+    exp_in_place(
+        &mut k,
+        gamma,
+        |i, j, v| (na[i] - 2.0 * v + nb[j]).max(0.0),
+        false,
+    );
     k
+}
+
+/// The training kernel `K(x, x)`, lower triangle only (what the Cholesky factorisation reads):
+/// half the GEMM and half the exponentials of the full matrix; the diagonal is exactly 1.
+fn rbf_lower(x: &Array2<f64>, gamma: f64, par: Par) -> Mat<f64> {
+    use faer::linalg::matmul::triangular::{matmul, BlockStructure};
+    let nx = row_sq_norms(x);
+    let n = x.nrows();
+    let mut k = Mat::<f64>::zeros(n, n);
+    let xf = as_faer(x);
+    matmul(
+        k.as_mut(),
+        BlockStructure::TriangularLower,
+        faer::Accum::Replace,
+        xf,
+        BlockStructure::Rectangular,
+        xf.transpose(),
+        BlockStructure::Rectangular,
+        1.0,
+        par,
+    );
+    exp_in_place(
+        &mut k,
+        gamma,
+        |i, j, v| {
+            if i == j {
+                0.0
+            } else {
+                (nx[i] - 2.0 * v + nx[j]).max(0.0)
+            }
+        },
+        true,
+    );
+    k
+}
+
+/// `k[i, j] ← exp(−γ · d2(i, j, k[i, j]))`, columns in parallel; `lower`: only `i ≥ j`.
+fn exp_in_place(
+    k: &mut Mat<f64>,
+    gamma: f64,
+    d2: impl Fn(usize, usize, f64) -> f64 + Sync,
+    lower: bool,
+) {
+    use rayon::prelude::*;
+    let cols: Vec<_> = k.col_iter_mut().collect();
+    cols.into_par_iter().enumerate().for_each(|(j, col)| {
+        let from = if lower { j } else { 0 };
+        for (i, v) in col.iter_mut().enumerate().skip(from) {
+            *v = (-gamma * d2(i, j, *v)).exp();
+        }
+    });
 }
 
 /// A fitted kernel ridge.
@@ -106,7 +150,7 @@ pub fn fit_kernel_ridge(
     let gamma = gamma.unwrap_or(1.0 / d.max(1) as f64);
     let x = standard(x);
     let y = standard(y.clone());
-    let k = rbf(&x, &x, gamma, true, par);
+    let k = rbf_lower(&x, gamma, par);
     let dual = spd_solve_in_place(k, alpha, as_faer(&y), par, "kernel ridge")?;
     Ok(KernelRidgeFit {
         x_train: x,
@@ -124,7 +168,7 @@ impl KernelRidgeFit {
             return Array2::zeros((0, self.dual.ncols()));
         }
         let x = standard(x.clone());
-        let kt = rbf(&x, &self.x_train, self.gamma, false, par);
+        let kt = rbf(&x, &self.x_train, self.gamma, par);
         to_ndarray(a_b(kt.as_ref(), self.dual.as_ref(), par).as_ref())
     }
 }

@@ -331,7 +331,7 @@ mod tests {
                     "{}",
                     path.display()
                 );
-                assert_eq!(s.data.train_stride, if profile == "quick" { 4 } else { 1 });
+                assert_eq!(s.data.train_stride, if profile == "quick" { 8 } else { 1 });
                 match &s.model {
                     ModelSpec::Knn(p) => assert_eq!(p.k, 10),
                     ModelSpec::Ridge(p) => assert_eq!(p.alpha, 0.7),

@@ -26,7 +26,12 @@ const VIEWER_JS: &str = include_str!("html/viewer.js");
 const STYLE_CSS: &str = include_str!("html/style.css");
 
 /// The figures inlined (stem, heading, caption); those not written are left out.
-const FIGURES: [(&str, &str, &str); 6] = [
+const FIGURES: [(&str, &str, &str); 7] = [
+    (
+        "learning_curve",
+        "Learning curves of the ConvNets",
+        "Held-out MPJPE after every epoch (mean over folds, dropout off; for reporting only, never for choosing a model), the baselines' Table I MPJPE dashed.",
+    ),
     (
         "per_joint_supine",
         "Per-joint error, supine",

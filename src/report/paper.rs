@@ -1,6 +1,6 @@
 //! The paper's report (inputs without a sweep): one function per artefact, each writing its files
 //! and appending its section of the README, in the order the page shows them: the findings
-//! checked, Table I (paper §V, Table I), the per-joint figures (§8.2), the t-tests (§7.4), the
+//! checked, Table I (paper §V, Table I), the ConvNets' learning curves, the per-joint figures (§8.2), the t-tests (§7.4), the
 //! uncertainty test (§7.5), the discard curves (§7.6), a pressure map per posture with the
 //! estimate and its MC samples (§8.7, paper Fig. 7), the error-threshold curves (§8.3) and
 //! `summary.json`. Section numbers are those of docs/original-code.md. Units: mm.
@@ -32,6 +32,7 @@ pub(super) fn paper_report(
     // The findings lead the page; they write no file.
     s.push_str(&findings(&lines, note));
     table_i(&lines, note, out, &mut s)?;
+    learning_curves(&lines, note, out, &mut s)?;
     per_joint_figures(&lines, note, out, &mut s)?;
     let tests = significance_tests(&lines, note, out, &mut s)?;
     // Uncertainty test and discard curves: from the MC-dropout model.
@@ -483,6 +484,112 @@ fn threshold_curves(
     Ok(())
 }
 
+/// A ConvNet row's learning curve: (epoch, mean over folds of the held-out MPJPE in mm, folds),
+/// for the epochs every fold recorded one.
+pub(super) fn learning_curve(r: &Row) -> Vec<(usize, f64, usize)> {
+    let n = r.folds.len();
+    let mut by_epoch: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
+    for f in &r.folds {
+        for p in &f.record.loss_curve {
+            if let Some(m) = p.test_mpjpe_mm {
+                by_epoch.entry(p.epoch).or_default().push(m);
+            }
+        }
+    }
+    by_epoch
+        .into_iter()
+        .filter(|(_, v)| v.len() == n)
+        .map(|(e, v)| (e, v.iter().sum::<f64>() / n as f64, n))
+        .collect()
+}
+
+/// The held-out MPJPE of each ConvNet after every epoch (dropout off; recorded for reporting,
+/// never used to pick a model), with each baseline's Table I MPJPE as a horizontal line.
+fn learning_curves(
+    lines: &[Table1Line],
+    note: &str,
+    out: &mut Out,
+    s: &mut String,
+) -> Result<(), ReportError> {
+    let mut csv = String::from("method,epoch,test_mpjpe_mm_fold_mean,folds\n");
+    let mut plot = Vec::new();
+    let mut max_epoch = 0usize;
+    for l in lines.iter().filter(|l| l.method.is_convnet()) {
+        let Some(r) = l.row.filter(|r| !r.folds.is_empty()) else {
+            continue;
+        };
+        let c = learning_curve(r);
+        for (e, m, n) in &c {
+            let _ = writeln!(csv, "{},{e},{m},{n}", l.method.label());
+            max_epoch = max_epoch.max(*e);
+        }
+        if !c.is_empty() {
+            plot.push(Line {
+                label: l.method.label().to_string(),
+                color: method_color(l.method),
+                dashed: false,
+                width: 2,
+                points: c.iter().map(|&(e, m, _)| (e as f64, m)).collect(),
+                secondary: false,
+            });
+        }
+    }
+    if plot.is_empty() {
+        return Ok(());
+    }
+    for l in lines.iter().filter(|l| l.method.is_baseline()) {
+        if let Some(m) = l
+            .scores
+            .as_ref()
+            .and_then(|s| s.overall.pooled)
+            .map(|p| p.mean)
+        {
+            plot.push(Line {
+                label: format!("{} (Table I)", l.method.label()),
+                color: method_color(l.method),
+                dashed: true,
+                width: 1,
+                points: vec![(1.0, m), (max_epoch as f64, m)],
+                secondary: false,
+            });
+        }
+    }
+    let ys: Vec<f64> = plot
+        .iter()
+        .flat_map(|l| l.points.iter().map(|p| p.1))
+        .collect();
+    let (lo, hi) = ys
+        .iter()
+        .fold((f64::INFINITY, 0f64), |(a, b), &y| (a.min(y), b.max(y)));
+    out.write("learning_curve.csv", &csv)?;
+    let _ = writeln!(
+        s,
+        "## Learning curves of the ConvNets
+"
+    );
+    let axes = Axes {
+        title: format!("Held-out MPJPE after each epoch {note}"),
+        x_desc: "Epoch".into(),
+        x: (1.0, (max_epoch as f64).max(2.0)),
+        y_desc: "MPJPE on the fold's test frames (mm), dropout off".into(),
+        y: ((lo * 0.9).max(0.0), hi * 1.05),
+        y2: None,
+    };
+    out.figure(figures::lines(
+        &out.stem("learning_curve"),
+        (800, 450),
+        &axes,
+        &plot,
+    )?);
+    figure_section(
+        s,
+        "held-out MPJPE per epoch",
+        "learning_curve",
+        &format!("The mean over folds of each ConvNet's MPJPE on its fold's main test frames after every epoch, with dropout off (the MC-dropout estimate of Table I averages 25 passes instead); recorded for this figure only, never used to choose a model or an epoch. Dashed: the baselines' Table I MPJPE. Data: [learning_curve.csv](learning_curve.csv). {note}"),
+    );
+    Ok(())
+}
+
 /// All numbers as JSON, for scripts: `summary.json` (no README section).
 fn summary_json(
     lines: &[Table1Line],
@@ -564,6 +671,16 @@ fn findings(lines: &[Table1Line], note: &str) -> String {
             }
         }
         None => s.push_str("- Higher uncertainty for a leg in the air: not checked (no ConvNet with MC dropout was run).\n"),
+    }
+    for l in lines.iter().filter(|l| l.method.is_convnet()) {
+        let c = l.row.map(learning_curve).unwrap_or_default();
+        if let [.., (_, before, _), (e, last, _)] = c[..] {
+            if last < before {
+                let _ = writeln!(s, "- {}: still improving at epoch {e} (held-out MPJPE {before:.1} → {last:.1} mm over the last epoch): the ranking may change with more training.", l.method.label());
+            } else {
+                let _ = writeln!(s, "- {}: no longer improving at epoch {e} (held-out MPJPE {before:.1} → {last:.1} mm over the last epoch).", l.method.label());
+            }
+        }
     }
     s.push_str("\nA finding that does not reproduce is reported as such; the simulator is not tuned to the paper's numbers.\n\n");
     s

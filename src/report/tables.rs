@@ -469,7 +469,12 @@ pub fn significance_table(tests: &[TestLine], suffix: &str) -> Table {
             Cell::text(l.a.label()),
             Cell::text(l.b.label()),
             Cell::text(posture_name(l.posture)),
-            Cell::text(x.kind.name()),
+            Cell::text(if l.a == l.b {
+                // The original code's self-comparison (§7.4): t = 0 by construction.
+                format!("{} (sanity check: a method against itself)", x.kind.name())
+            } else {
+                x.kind.name().to_string()
+            }),
             Cell::text(x.n_a.to_string()),
             Cell::text(x.n_b.to_string()),
             Cell::num(x.mean_a, 2),

@@ -111,6 +111,7 @@ mod tests {
                 epoch: 1,
                 train_loss: 0.5,
                 seconds: 1.0,
+                test_mpjpe_mm: Some(80.0),
             }],
             timings: crate::results::Timings {
                 fit_s: Some(2.0),

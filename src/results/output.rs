@@ -11,6 +11,11 @@ pub struct LossPoint {
     /// Mean training loss over the epoch (the loss's own units; metres for the ConvNets).
     pub train_loss: f64,
     pub seconds: f64,
+    /// MPJPE (mm) on the fold's main test frames after this epoch, dropout off: a learning curve
+    /// for the report only; no model is ever selected by it. None where not computed (the
+    /// baselines, the pre-training stage, results of older versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_mpjpe_mm: Option<f64>,
 }
 
 /// MC-dropout samples of one test frame, for the uncertainty figure.

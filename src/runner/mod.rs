@@ -30,7 +30,7 @@ pub use plan::{plan_specs, PlannedStage, PlannedUnit};
 use std::path::PathBuf;
 
 /// Bump when a change alters results: every cached unit is then recomputed.
-pub const RESULTS_EPOCH: u32 = 1;
+pub const RESULTS_EPOCH: u32 = 2;
 
 /// The code version that enters every unit hash: `<crate version>+epoch<RESULTS_EPOCH>`.
 pub fn code_version() -> String {

@@ -122,6 +122,26 @@ impl NetConfig {
     }
 }
 
+/// Where the trunk (conv1 … conv4) runs: the project's CPU kernels ([`super::trunk`]) or burn's
+/// ops on the backend's device ([`super::net`]). The linear layer, heads and losses are burn code
+/// either way.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrunkEngine {
+    /// The CPU kernels, with burn's flex backend for the rest (the `flex` backend).
+    Cpu,
+    /// burn's own ops throughout (the GPU backends; also reachable on flex, for comparison).
+    Burn,
+}
+
+impl TrunkEngine {
+    pub fn for_backend(b: crate::models::Backend) -> Self {
+        match b {
+            crate::models::Backend::Flex => TrunkEngine::Cpu,
+            _ => TrunkEngine::Burn,
+        }
+    }
+}
+
 /// The device of a backend.
 pub fn device_for(b: crate::models::Backend) -> Result<Device, ModelError> {
     match b {

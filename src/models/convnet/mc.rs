@@ -8,13 +8,17 @@
 
 use super::batching::t4;
 use super::config::NetConfig;
+use super::config::TrunkEngine;
 use super::head::apply_head;
 use super::kinematics::{EXTRA_JOINT_NAMES, N_LINKS};
-use super::net::{self, Weights};
+use super::net::{self, Dropout, Weights};
+use super::trunk;
 use crate::data::MARKER_NAMES;
 use crate::models::{McSamples, ModelError, Progress};
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor, TensorData};
 use ndarray::{s, Array2, Array3, Array4};
+use rand::Rng;
+use rayon::prelude::*;
 
 /// What MC dropout returns for N images.
 pub struct McResult {
@@ -27,6 +31,14 @@ pub struct McResult {
     pub samples: Vec<McSamples>,
     /// Image rows that went through the deterministic prefix (N, not N·V).
     pub prefix_rows: usize,
+}
+
+/// conv1 + ReLU of a chunk of images, on the engine that runs the rest (one per chunk: the
+/// size of the tensor variant does not matter).
+#[allow(clippy::large_enum_variant)]
+enum Prefix {
+    Burn(Tensor<4>),
+    Cpu(Vec<Vec<f32>>),
 }
 
 /// Images per prefix chunk.
@@ -43,10 +55,13 @@ pub fn mc_estimate(
     seed: u64,
     showcase: &[usize],
     dev: &Device,
+    engine: TrunkEngine,
     progress: &dyn Progress,
 ) -> Result<McResult, ModelError> {
     let n = x.shape()[0];
     let p = w.to_params(dev, false);
+    let shapes = trunk::Shapes::new(x.shape()[1], x.shape()[2], x.shape()[3]);
+    let x = x.as_standard_layout();
     let kin = cfg.is_kinematic();
     let mut mean_mm = Array3::<f32>::zeros((n, 10, 3));
     let mut std_mm = Array2::<f32>::zeros((n, 10));
@@ -61,20 +76,38 @@ pub fn mc_estimate(
     while start < n {
         let end = (start + CHUNK).min(n);
         let xc = x.slice(s![start..end, .., .., ..]).to_owned();
-        let h1 = net::prefix(&p, t4(&xc, dev));
+        // conv1 + ReLU of the chunk's images, once each.
+        let h1 = match engine {
+            TrunkEngine::Burn => Prefix::Burn(net::prefix(&p, t4(&xc, dev))),
+            TrunkEngine::Cpu => {
+                let xs = xc.as_slice().unwrap_or_default();
+                let l = shapes.in_len();
+                let per: Vec<Vec<Vec<f32>>> = xs
+                    .par_chunks(l * trunk::GROUP)
+                    .map(|c| trunk::prefix_group(&shapes, w, &c.chunks(l).collect::<Vec<_>>()))
+                    .collect();
+                Prefix::Cpu(per.into_iter().flatten().collect())
+            }
+        };
         prefix_rows += end - start;
         for i in start..end {
             if progress.cancelled() {
                 return Err(ModelError::Interrupted);
             }
-            let hi = h1.clone().narrow(0, i - start, 1).repeat_dim(0, passes);
             let mut rng = crate::core::seed::rng(seed, &format!("mc/{i}"));
-            let drop = if cfg.dropout > 0.0 {
-                Some((cfg.dropout, &mut rng))
-            } else {
-                None
+            let drop = Dropout::new(cfg.dropout, rng.gen::<u64>());
+            let out = match &h1 {
+                Prefix::Burn(h1) => {
+                    let hi = h1.clone().narrow(0, i - start, 1).repeat_dim(0, passes);
+                    net::suffix(&p, hi, Some(&drop))
+                }
+                Prefix::Cpu(h1) => {
+                    let f = trunk::mc_features(&shapes, w, &h1[i - start], passes, drop);
+                    let f =
+                        Tensor::<2>::from_data(TensorData::new(f, [passes, shapes.flat()]), dev);
+                    net::fc(&p, f)
+                }
             };
-            let out = net::suffix(&p, hi, drop);
             let h = apply_head(cfg, out, const_lengths);
             let j: Vec<f32> = h
                 .joints_m
@@ -189,27 +222,53 @@ mod tests {
         );
         let x = input(3);
         let dev = Device::flex();
-        let r = mc_estimate(&cfg, &w, &x, None, 1, 1, &[1], &dev, &NoProgress).unwrap();
         let p = w.to_params(&dev, false);
         let out = net::forward(&p, t4(&x, &dev), None);
         let h = apply_head(&cfg, out, None);
         let j = h.joints_m.into_data().try_to_vec::<f32>().unwrap();
-        for i in 0..3 {
-            for jt in 0..10 {
-                for a in 0..3 {
-                    let want = j[(i * 10 + jt) * 3 + a] * 1000.0;
-                    assert!(
-                        (r.mean_mm[[i, jt, a]] - want).abs() < 1e-2,
-                        "{} vs {want}",
-                        r.mean_mm[[i, jt, a]]
-                    );
+        for engine in [TrunkEngine::Cpu, TrunkEngine::Burn] {
+            let r = mc_estimate(&cfg, &w, &x, None, 1, 1, &[1], &dev, engine, &NoProgress).unwrap();
+            for i in 0..3 {
+                for jt in 0..10 {
+                    for a in 0..3 {
+                        let want = j[(i * 10 + jt) * 3 + a] * 1000.0;
+                        assert!(
+                            (r.mean_mm[[i, jt, a]] - want).abs() < 1e-2,
+                            "{} vs {want}",
+                            r.mean_mm[[i, jt, a]]
+                        );
+                    }
+                    assert_eq!(r.std_mm[[i, jt]], 0.0);
                 }
-                assert_eq!(r.std_mm[[i, jt]], 0.0);
             }
+            assert_eq!(r.samples.len(), 1);
+            assert_eq!(r.samples[0].samples_mm[0].len(), 18);
+            assert!(r.extra_mean_mm.is_some());
         }
-        assert_eq!(r.samples.len(), 1);
-        assert_eq!(r.samples[0].samples_mm[0].len(), 18);
-        assert!(r.extra_mean_mm.is_some());
+    }
+
+    /// The CPU kernels and burn's ops draw the same masks: the same MC estimate up to rounding.
+    #[test]
+    fn cpu_and_burn_engines_give_the_same_estimate() {
+        let cfg = NetConfig::kinematic(&KinematicParams::default());
+        let w = Weights::init(
+            3,
+            40,
+            128,
+            54,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(8),
+        );
+        let x = input(2);
+        let dev = Device::flex();
+        let run = |e| mc_estimate(&cfg, &w, &x, None, 5, 4, &[], &dev, e, &NoProgress).unwrap();
+        let (a, b) = (run(TrunkEngine::Cpu), run(TrunkEngine::Burn));
+        for (u, v) in a.mean_mm.iter().zip(b.mean_mm.iter()) {
+            assert!((u - v).abs() < 0.05, "{u} vs {v} mm");
+        }
+        for (u, v) in a.std_mm.iter().zip(b.std_mm.iter()) {
+            assert!((u - v).abs() < 0.05, "{u} vs {v} mm");
+        }
+        assert!(a.std_mm.iter().any(|&s| s > 0.1), "dropout is on");
     }
 
     #[test]
@@ -224,7 +283,19 @@ mod tests {
         );
         let x = input(2);
         let dev = Device::flex();
-        let r = mc_estimate(&cfg, &w, &x, None, 7, 3, &[0], &dev, &NoProgress).unwrap();
+        let r = mc_estimate(
+            &cfg,
+            &w,
+            &x,
+            None,
+            7,
+            3,
+            &[0],
+            &dev,
+            TrunkEngine::Cpu,
+            &NoProgress,
+        )
+        .unwrap();
         assert_eq!(
             r.prefix_rows, 2,
             "the prefix saw each image once, not V times"
@@ -235,7 +306,19 @@ mod tests {
         );
         assert_eq!(r.samples[0].samples_mm.len(), 7);
         // Same seed, same numbers.
-        let r2 = mc_estimate(&cfg, &w, &x, None, 7, 3, &[0], &dev, &NoProgress).unwrap();
+        let r2 = mc_estimate(
+            &cfg,
+            &w,
+            &x,
+            None,
+            7,
+            3,
+            &[0],
+            &dev,
+            TrunkEngine::Cpu,
+            &NoProgress,
+        )
+        .unwrap();
         assert_eq!(r.mean_mm, r2.mean_mm);
     }
 }

@@ -4,7 +4,9 @@
 //! Adam + L2 weight decay (§4.4), estimated with Monte Carlo dropout (§4.5).
 //!
 //! - [`config`]: [`NetConfig`] (head, dropout, passes, channels), the backend's device.
-//! - [`net`]: the trunk of §4.1 as functional burn ops; weights as `.npz`.
+//! - [`net`]: the trunk of §4.1 as functional burn ops (the GPU backends); weights as `.npz`.
+//! - [`trunk`], [`kernels`]: the same trunk on the CPU in the project's own kernels (im2col +
+//!   GEMM convolutions, fused ReLU + dropout, max-pool), forward and backward (the flex backend).
 //! - [`head`]: the direct and kinematic heads on the trunk's outputs and the batch loss.
 //! - [`kinematics`]: angle decoding and clamps (§5.2), links (§5.3), FK (§5.4), link GT (§5.5).
 //! - [`loss`]: the paper's Eq. (2) (α, β) and the original code's 27-term mean (torso weight).
@@ -15,9 +17,10 @@
 //! - [`mc`]: MC-dropout estimation with the deterministic prefix computed once per image.
 //! - [`predict`]: one frame's estimate from a trained unit's folder (`bedpose predict`).
 //!
-//! Determinism: initialisation, shuffling, augmentation, dropout and MC masks are drawn on the
-//! host from `crate::core::seed` streams; flex gave bit-identical predictions for 1 and 2 threads
-//! and after an interrupted-and-resumed training (tests in [`train`]).
+//! Determinism: initialisation, shuffling and augmentation are drawn on the host from
+//! `crate::core::seed` streams, and each step's dropout masks are a hash of a key drawn from such
+//! a stream ([`kernels::Dropout`]); flex gives bit-identical predictions for 1 and 2 threads and
+//! after an interrupted-and-resumed training (tests in [`train`] and [`trunk`]).
 //!
 //! Units: inputs as `features::preprocess::network_input`; network outputs and losses in metres;
 //! everything returned to the runner in millimetres.
@@ -26,6 +29,7 @@ pub mod batching;
 pub mod checkpoint;
 pub mod config;
 pub mod head;
+pub mod kernels;
 pub mod kinematics;
 pub mod loss;
 pub mod mc;
@@ -33,6 +37,7 @@ pub mod net;
 pub mod optimiser;
 pub mod predict;
 pub mod train;
+pub mod trunk;
 
 use super::{FoldInput, FoldOutput, ModelContext, ModelError, ParamError, PoseModel, StageSpec};
 use crate::models::TrainSpec;
@@ -165,8 +170,8 @@ pub struct PretrainParams {
     pub weight_decay: f64,
     pub alpha: f64,
     pub beta: f64,
-    /// Keep every n-th design frame, on top of `[data] train_stride` (which the runner already
-    /// applies to the stage's frames).
+    /// Keep every n-th main-set frame of the design participants (the stage gets all of them:
+    /// `[data] train_stride` applies to the folds only).
     pub stride: usize,
 }
 impl Default for PretrainParams {

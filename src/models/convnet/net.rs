@@ -5,10 +5,13 @@
 //!
 //! Layers: Conv c→64 7×7/2 pad 3, ReLU, Dropout → MaxPool 3×3/2 → Conv 64→64 3×3, ReLU, Dropout →
 //! Conv 64→128 3×3, ReLU, Dropout → Conv 128→128 3×3, ReLU, Dropout → flatten (22,400) → Linear.
-//! Dropout is inverted dropout on every element with masks drawn on the host (ChaCha8).
+//! Dropout is inverted dropout on every element with counter-based masks ([`Dropout`]): a pure
+//! function of the step's key, the layer and the element, so the CPU trunk ([`super::trunk`],
+//! what flex runs) and these burn ops (what the GPU backends run) draw the same masks.
 //! Initialisation: U(−1/√fan_in, 1/√fan_in) for weights and biases (PyTorch 0.3 defaults).
 //! Units: the input in sensor units / cm (§3.1), the outputs in metres.
 
+pub use super::kernels::Dropout;
 use burn::tensor::activation::relu;
 use burn::tensor::module::{conv2d, linear, max_pool2d};
 use burn::tensor::ops::{ConvOptions, MaxPoolOptions};
@@ -268,25 +271,12 @@ impl ParamRef {
     }
 }
 
-/// Dropout masks for one forward pass (already scaled by 1/(1 − p)), or none (p = 0 / deterministic).
-pub struct Masks {
-    pub m: Vec<Tensor<4>>,
-}
-
-/// Host-drawn inverted-dropout mask of `shape` with drop probability `p`.
-pub fn mask(shape: [usize; 4], p: f64, rng: &mut ChaCha8Rng, dev: &Device) -> Tensor<4> {
+/// The inverted-dropout mask of a `[B, C, H, W]` activation after conv `layer` (1 … 4), as a
+/// tensor: element `i` (row-major over the batch) is [`Dropout::factor`]`(layer, i)`, the same
+/// mask the CPU trunk ([`super::trunk`]) applies.
+pub fn mask(shape: [usize; 4], drop: &Dropout, layer: u64, dev: &Device) -> Tensor<4> {
     let n: usize = shape.iter().product();
-    let keep = 1.0 / (1.0 - p) as f32;
-    let thr = (p * (u32::MAX as f64 + 1.0)) as u64;
-    let v: Vec<f32> = (0..n)
-        .map(|_| {
-            if (rng.gen::<u32>() as u64) < thr {
-                0.0
-            } else {
-                keep
-            }
-        })
-        .collect();
+    let v: Vec<f32> = (0..n as u64).map(|i| drop.factor(layer, i)).collect();
     Tensor::from_data(TensorData::new(v, shape), dev)
 }
 
@@ -304,46 +294,52 @@ pub fn prefix(p: &Params, x: Tensor<4>) -> Tensor<4> {
     ))
 }
 
-/// The rest of the net after the prefix. `drop`: (p, rng) draws a fresh mask after every conv;
-/// None runs without dropout.
-pub fn suffix(p: &Params, h1: Tensor<4>, drop: Option<(f64, &mut ChaCha8Rng)>) -> Tensor<2> {
+/// The trunk after the prefix, in burn ops, up to the flattened features [B, flat]; `drop`
+/// masks the output of every conv (none: no dropout).
+pub fn suffix_features(p: &Params, h1: Tensor<4>, drop: Option<&Dropout>) -> Tensor<2> {
     let dev = h1.device();
-    let mut drop = drop.filter(|(pr, _)| *pr > 0.0);
-    let mut apply = |x: Tensor<4>| -> Tensor<4> {
-        match drop.as_mut() {
-            Some((pr, rng)) => {
-                let m = mask(x.dims(), *pr, rng, &dev);
+    let drop = drop.filter(|d| !d.is_none());
+    let apply = |x: Tensor<4>, layer: u64| -> Tensor<4> {
+        match drop {
+            Some(d) => {
+                let m = mask(x.dims(), d, layer, &dev);
                 x * m
             }
             None => x,
         }
     };
-    let x = apply(h1);
+    let x = apply(h1, 1);
     let x = max_pool2d(x, MaxPoolOptions::new([3, 3]).with_stride([2, 2]));
-    let x = apply(relu(conv2d(
-        x,
-        p.convs[1].0.clone(),
-        Some(p.convs[1].1.clone()),
-        conv_opts(1, 0),
-    )));
-    let x = apply(relu(conv2d(
-        x,
-        p.convs[2].0.clone(),
-        Some(p.convs[2].1.clone()),
-        conv_opts(1, 0),
-    )));
-    let x = apply(relu(conv2d(
-        x,
-        p.convs[3].0.clone(),
-        Some(p.convs[3].1.clone()),
-        conv_opts(1, 0),
-    )));
-    let x: Tensor<2> = x.flatten(1, 3);
-    linear(x, p.fc.0.clone(), Some(p.fc.1.clone()))
+    let mut x = x;
+    for l in 1..4 {
+        let conv = relu(conv2d(
+            x,
+            p.convs[l].0.clone(),
+            Some(p.convs[l].1.clone()),
+            conv_opts(1, 0),
+        ));
+        x = apply(conv, l as u64 + 1);
+    }
+    x.flatten(1, 3)
 }
 
-/// The whole net.
-pub fn forward(p: &Params, x: Tensor<4>, drop: Option<(f64, &mut ChaCha8Rng)>) -> Tensor<2> {
+/// The whole trunk in burn ops: input [B, C, H, W] → features [B, flat].
+pub fn trunk(p: &Params, x: Tensor<4>, drop: Option<&Dropout>) -> Tensor<2> {
+    suffix_features(p, prefix(p, x), drop)
+}
+
+/// The linear layer on the features.
+pub fn fc(p: &Params, features: Tensor<2>) -> Tensor<2> {
+    linear(features, p.fc.0.clone(), Some(p.fc.1.clone()))
+}
+
+/// The rest of the net after the prefix, in burn ops.
+pub fn suffix(p: &Params, h1: Tensor<4>, drop: Option<&Dropout>) -> Tensor<2> {
+    fc(p, suffix_features(p, h1, drop))
+}
+
+/// The whole net in burn ops.
+pub fn forward(p: &Params, x: Tensor<4>, drop: Option<&Dropout>) -> Tensor<2> {
     suffix(p, prefix(p, x), drop)
 }
 
@@ -384,9 +380,8 @@ mod tests {
 
     #[test]
     fn mask_rate_and_scale() {
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
         let dev = Device::flex();
-        let m = mask([1, 1, 100, 100], 0.1, &mut rng, &dev)
+        let m = mask([1, 1, 100, 100], &Dropout::new(0.1, 3), 1, &dev)
             .to_data()
             .try_to_vec::<f32>()
             .unwrap();

@@ -9,7 +9,7 @@
 //!
 //! Units: millimetres out.
 
-use super::config::{device_for, select_channels, NetConfig};
+use super::config::{device_for, select_channels, NetConfig, TrunkEngine};
 use super::kinematics::{EXTRA_JOINT_NAMES, N_LINKS};
 use super::{mc, net, CONST_LENGTHS_FILE, WEIGHTS_FILE};
 use crate::data::{DataError, Dataset, FrameFilter, Frames};
@@ -240,6 +240,7 @@ impl TrainedUnit {
             seed,
             &[],
             &dev,
+            TrunkEngine::Cpu,
             &NoProgress,
         )?;
         let gt_mm: Vec<[f32; 3]> = (0..10)

@@ -13,16 +13,19 @@
 
 use super::batching::{make_batch, t2, t3, t4, TrainSet};
 use super::checkpoint::{load_ckpt, load_trained, save_ckpt, save_trained, CkptState};
-use super::config::{device_for, select_channels, Head, NetConfig};
+use super::config::{device_for, select_channels, Head, NetConfig, TrunkEngine};
 use super::head::{apply_head, batch_loss};
 use super::kinematics::{self, N_LINKS};
-use super::net::{self, Weights};
+use super::net::{self, Dropout, Weights};
 use super::optimiser::{grads_of, Adam};
+use super::trunk;
 use super::{Lengths, PretrainParams, CONST_LENGTHS_FILE, PRETRAINED_FILE, WEIGHTS_FILE};
 use crate::data::Frames;
 use crate::features::preprocess::network_input;
 use crate::models::{FoldInput, FoldOutput, LossPoint, ModelContext, ModelError};
+use burn::tensor::{Tensor, TensorData};
 use rand::seq::SliceRandom;
+use rand::Rng;
 use std::path::Path;
 use std::time::Instant;
 
@@ -39,6 +42,70 @@ pub struct TrainRun<'a> {
     pub dir: &'a Path,
     /// Distinguishes this run's checkpoints from another's.
     pub identity: String,
+    /// Where the trunk runs (from the backend).
+    pub engine: TrunkEngine,
+    /// Frames whose MPJPE is recorded after every epoch (the learning curve), if any.
+    pub held_out: Option<&'a HeldOut>,
+}
+
+/// Held-out frames for the learning curve: the network input and the ground truth.
+pub struct HeldOut {
+    /// N × C × H × W.
+    pub x: ndarray::Array4<f32>,
+    /// N × 10 × 3, metres.
+    pub markers_m: ndarray::Array3<f32>,
+}
+
+/// MPJPE (mm) of `w` on `h` with dropout off (each unit's output at its expectation, the usual
+/// stand-in for the MC mean, 1/V of its cost).
+pub fn held_out_mpjpe(
+    cfg: &NetConfig,
+    w: &Weights,
+    h: &HeldOut,
+    const_lengths: Option<&[f32; N_LINKS]>,
+    engine: TrunkEngine,
+    dev: &burn::tensor::Device,
+) -> Result<f64, ModelError> {
+    let n = h.x.shape()[0];
+    if n == 0 {
+        return Err(ModelError::Data("no held-out frames".into()));
+    }
+    let p = w.to_params(dev, false);
+    let s = trunk::Shapes::new(h.x.shape()[1], h.x.shape()[2], h.x.shape()[3]);
+    let mut sum = 0f64;
+    for start in (0..n).step_by(32) {
+        let end = (start + 32).min(n);
+        let xc = h.x.slice(ndarray::s![start..end, .., .., ..]).to_owned();
+        let out = match engine {
+            TrunkEngine::Burn => net::forward(&p, t4(&xc, dev), None),
+            TrunkEngine::Cpu => {
+                let f = trunk::forward(&s, w, xc.as_slice().unwrap_or_default(), Dropout::none());
+                net::fc(
+                    &p,
+                    Tensor::<2>::from_data(
+                        TensorData::new(f.features(), [end - start, s.flat()]),
+                        dev,
+                    ),
+                )
+            }
+        };
+        let j: Vec<f32> = apply_head(cfg, out, const_lengths)
+            .joints_m
+            .into_data()
+            .try_into_vec_as::<f32>()
+            .map_err(|e| ModelError::Numerical(format!("{e:?}")))?;
+        for (k, i) in (start..end).enumerate() {
+            for jt in 0..10 {
+                let d2: f64 = (0..3)
+                    .map(|a| {
+                        (j[(k * 10 + jt) * 3 + a] as f64 - h.markers_m[[i, jt, a]] as f64).powi(2)
+                    })
+                    .sum();
+                sum += d2.sqrt();
+            }
+        }
+    }
+    Ok(sum / (n * 10) as f64 * 1000.0)
 }
 
 /// Train `w` on `set`; returns the trained weights and the loss curve.
@@ -52,7 +119,8 @@ pub fn train(
     if set.is_empty() {
         return Err(ModelError::Data("no training frames".into()));
     }
-    let dev = device_for(ctx.train.backend)?.autodiff();
+    let eval_dev = device_for(ctx.train.backend)?;
+    let dev = eval_dev.clone().autodiff();
     let sizes: Vec<usize> = w.tensors.iter().map(|t| t.len()).collect();
     let mut adam = Adam::new(run.lr, run.wd, &sizes);
     let mut st = CkptState {
@@ -100,6 +168,7 @@ pub fn train(
                 y: &y,
                 lengths: &l,
                 const_lengths: run.const_lengths.as_ref(),
+                engine: run.engine,
             };
             let lv = train_step(&step, &mut w, &mut adam, &mut drng, &dev).map_err(|lv| {
                 ModelError::Numerical(format!(
@@ -114,10 +183,22 @@ pub fn train(
             ctx.progress.inc(1);
         }
         st.epoch_seconds += t0.elapsed().as_secs_f64();
+        let test_mpjpe_mm = match run.held_out {
+            Some(h) => Some(held_out_mpjpe(
+                cfg,
+                &w,
+                h,
+                run.const_lengths.as_ref(),
+                run.engine,
+                &eval_dev,
+            )?),
+            None => None,
+        };
         st.loss_curve.push(LossPoint {
             epoch: e + 1,
             train_loss: st.epoch_loss_sum / st.epoch_images.max(1) as f64,
             seconds: st.epoch_seconds,
+            test_mpjpe_mm,
         });
         st.epoch += 1;
         st.batch = 0;
@@ -143,10 +224,12 @@ pub struct Step<'a> {
     /// N × 17 ground-truth link lengths, metres (used by the kinematic head only).
     pub lengths: &'a ndarray::Array2<f32>,
     pub const_lengths: Option<&'a [f32; N_LINKS]>,
+    /// Where the trunk runs.
+    pub engine: TrunkEngine,
 }
 
-/// One training step: forward with dropout drawn from `dropout_rng`, the loss, backward, and
-/// an Adam update of `w`. Returns the batch's loss, or `Err(loss)` (and no update) when it is
+/// One training step: forward with dropout keyed by a draw of `dropout_rng`, the loss, backward,
+/// and an Adam update of `w`. Returns the batch's loss, or `Err(loss)` (and no update) when it is
 /// not finite.
 pub fn train_step(
     step: &Step,
@@ -156,24 +239,52 @@ pub fn train_step(
     dev: &burn::tensor::Device,
 ) -> Result<f64, f64> {
     let cfg = step.cfg;
+    let dropout = Dropout::new(cfg.dropout, dropout_rng.gen::<u64>());
     let p = w.to_params(dev, true);
-    let out = net::forward(&p, t4(step.x, dev), Some((cfg.dropout, dropout_rng)));
-    let h = apply_head(cfg, out, step.const_lengths);
-    let lg = if cfg.is_kinematic() {
-        Some(t2(step.lengths, dev))
-    } else {
-        None
+    let head_loss = |out: Tensor<2>| {
+        let h = apply_head(cfg, out, step.const_lengths);
+        let lg = cfg.is_kinematic().then(|| t2(step.lengths, dev));
+        batch_loss(cfg, h, t3(step.y, dev), lg)
     };
-    let loss = batch_loss(cfg, h, t3(step.y, dev), lg);
-    let grads = loss.backward();
-    let lv = loss.inner().into_scalar::<f32>() as f64;
-    if !lv.is_finite() {
-        return Err(lv);
-    }
-    let g = grads_of(&p, &grads);
+    let (lv, g) = match step.engine {
+        TrunkEngine::Burn => {
+            let loss = head_loss(net::forward(&p, t4(step.x, dev), Some(&dropout)));
+            let grads = loss.backward();
+            (scalar(loss)?, grads_of(&p, &grads))
+        }
+        TrunkEngine::Cpu => {
+            let s = trunk::Shapes::new(step.x.shape()[1], step.x.shape()[2], step.x.shape()[3]);
+            let x = step.x.as_standard_layout();
+            let x = x.as_slice().unwrap_or_default();
+            let n = step.x.shape()[0];
+            let fwd = trunk::forward(&s, w, x, dropout);
+            let feats = Tensor::<2>::from_data(TensorData::new(fwd.features(), [n, s.flat()]), dev)
+                .require_grad();
+            let loss = head_loss(net::fc(&p, feats.clone()));
+            let grads = loss.backward();
+            let lv = scalar(loss)?;
+            let dfeat = feats
+                .grad(&grads)
+                .and_then(|g| g.into_data().try_into_vec_as::<f32>().ok())
+                .unwrap_or_else(|| vec![0.0; n * s.flat()]);
+            let mut g = trunk::backward(&fwd, w, x, &dfeat);
+            g.extend(grads_of(&p, &grads).drain(8..));
+            (lv, g)
+        }
+    };
     drop(p);
     adam.step(&mut w.tensors, &g);
     Ok(lv)
+}
+
+/// The loss as f64, or `Err(loss)` when it is not finite.
+fn scalar(loss: Tensor<1>) -> Result<f64, f64> {
+    let lv = loss.inner().into_scalar::<f32>() as f64;
+    if lv.is_finite() {
+        Ok(lv)
+    } else {
+        Err(lv)
+    }
 }
 
 fn identity(
@@ -220,6 +331,8 @@ pub fn run_pretrain(
             checkpoint_every: ctx.train.checkpoint_every,
             const_lengths: None,
             dir: ctx.work_dir,
+            engine: TrunkEngine::for_backend(ctx.train.backend),
+            held_out: None,
             identity: identity(
                 cfg,
                 "pretrain",
@@ -299,6 +412,14 @@ fn run_fold_inner(
         } => Some(set.mean_lengths()),
         _ => None,
     };
+    let main: Vec<usize> = (0..fold.test.len())
+        .filter(|&i| fold.test.subset[i] == 0)
+        .collect();
+    let main_test = fold.test.select(&main);
+    let held_out = HeldOut {
+        x: select_channels(&network_input(&main_test, ctx.mat), cfg.channels),
+        markers_m: main_test.markers_m.clone(),
+    };
     let tr = ctx.train;
     let run = TrainRun {
         epochs: tr.epochs,
@@ -309,6 +430,8 @@ fn run_fold_inner(
         checkpoint_every: tr.checkpoint_every,
         const_lengths,
         dir: ctx.work_dir,
+        engine: TrunkEngine::for_backend(ctx.train.backend),
+        held_out: (!main.is_empty()).then_some(&held_out),
         identity: identity(
             cfg,
             "fold",
@@ -359,6 +482,7 @@ fn run_fold_inner(
         ctx.seed,
         ctx.showcase,
         &dev,
+        TrunkEngine::for_backend(ctx.train.backend),
         ctx.progress,
     )?;
     let mut info = serde_json::Map::new();
@@ -495,6 +619,55 @@ mod tests {
         }
     }
 
+    /// The CPU kernels train as burn's ops do: two epochs of the kinematic net on the tiny study
+    /// give the same loss curve within 0.1 % (the same masks; only rounding differs, and 50 Adam
+    /// steps at lr 1e-3 from a loss of ~100 amplify it: measured 5e-6 after epoch 1, 4e-4 after 2).
+    #[test]
+    fn cpu_kernels_train_like_burns_ops() {
+        let e = env();
+        let cfg = NetConfig::kinematic(&KinematicParams::default());
+        let set = TrainSet::new(&e.train, &e.ds.manifest.mat);
+        let (h, w) = (2 * e.ds.manifest.mat.rows, 2 * e.ds.manifest.mat.cols);
+        let w0 = Weights::init(
+            cfg.in_ch(),
+            cfg.n_out(),
+            h,
+            w,
+            &mut crate::core::seed::rng(3, "init"),
+        );
+        let curve = |engine| {
+            let d = tempfile::tempdir().unwrap();
+            let run = TrainRun {
+                epochs: 2,
+                lr: 1e-3,
+                wd: 5e-4,
+                batch: 16,
+                adam_reset_epoch: None,
+                checkpoint_every: 10,
+                const_lengths: None,
+                dir: d.path(),
+                identity: "t".into(),
+                engine,
+                held_out: None,
+            };
+            let (_, c) = train(
+                &cfg,
+                &set,
+                w0.clone(),
+                &run,
+                &ctx(&e, d.path(), &NoProgress, None),
+            )
+            .unwrap();
+            c.iter().map(|p| p.train_loss).collect::<Vec<f64>>()
+        };
+        let (a, b) = (curve(TrunkEngine::Cpu), curve(TrunkEngine::Burn));
+        assert_eq!(a.len(), 2);
+        for (u, v) in a.iter().zip(&b) {
+            assert!((u - v).abs() <= 1e-3 * v.abs(), "{a:?} vs {b:?}");
+        }
+        assert!(a[1] < a[0], "the loss falls: {a:?}");
+    }
+
     #[test]
     fn direct_fold_is_deterministic_and_resumes_where_it_stopped() {
         let e = env();
@@ -518,6 +691,10 @@ mod tests {
             .unwrap();
         assert_eq!(a.pred_mm.shape(), &[e.test.len(), 10, 3]);
         assert_eq!(a.loss_curve.len(), 2);
+        for p in &a.loss_curve {
+            let m = p.test_mpjpe_mm.expect("a held-out MPJPE after every epoch");
+            assert!(m.is_finite() && m > 1.0 && m < 2000.0, "{m} mm");
+        }
         assert!(a
             .std_mm
             .as_ref()
@@ -687,6 +864,8 @@ mod tests {
                 const_lengths: None,
                 dir: d.path(),
                 identity: format!("lowers-{name}"),
+                engine: TrunkEngine::Cpu,
+                held_out: None,
             };
             let t0 = Instant::now();
             let (_, curve) = train(&cfg, &set, w0, &run, &c).unwrap();
