@@ -100,6 +100,7 @@ fn train_step_batch32(c: &mut Criterion) {
         lengths: &lengths,
         const_lengths: None,
         engine: bedpose::models::convnet::config::TrunkEngine::Cpu,
+        loss_rows: batch,
     };
     let mut g = c.benchmark_group("convnet");
     g.sample_size(10);

@@ -302,3 +302,86 @@ fn a_training_killed_after_an_epoch_resumes_to_the_same_bytes() {
     let loss = saved["train_loss"].as_f64().unwrap();
     assert!((rec.loss_curve[0].train_loss - loss).abs() <= 1e-12 * loss.abs());
 }
+
+/// V (`mc_passes`) is an evaluation setting: the points of a V sweep train one network per fold
+/// and evaluate it V ways. Run with two jobs, so that both points start together: the shared
+/// training's lock makes one wait for the other's weights. A V = 3 unit run alone (its own
+/// results folder, so it trains) gives the same prediction table byte for byte.
+#[test]
+fn an_mc_passes_sweep_trains_once_and_changes_no_byte() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let data = dir.join("data");
+    simulate_tiny(&data, &[]);
+    let spec = |sweep: &str| {
+        format!(
+            "name = \"v\"\nseed = 7\n[data]\ndataset = \"{}\"\ntrain_stride = 4\ntest_stride = 4\n[model]\nkind = \"direct\"\nmc_passes = 3\n[folds]\nholdout = [4]\n[train]\nepochs = 1\nbatch = 16\n{sweep}",
+            data.display()
+        )
+    };
+    std::fs::write(
+        dir.join("sweep.toml"),
+        spec("[sweep]\n\"model.mc_passes\" = [2, 3]\n"),
+    )
+    .unwrap();
+    std::fs::write(dir.join("alone.toml"), spec("")).unwrap();
+    for (results, file) in [("res", "sweep.toml"), ("alone", "alone.toml")] {
+        bedpose()
+            .current_dir(dir)
+            .args(["run", "-q", "--jobs", "2", "--results", results, file])
+            .assert()
+            .success();
+    }
+    let records = find(&dir.join("res/v"), |p| {
+        p.extension().is_some_and(|e| e == "json")
+            && p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("fold-"))
+    });
+    assert_eq!(records.len(), 2, "{records:?}");
+    let mut sources: Vec<(u64, String)> = records
+        .iter()
+        .map(|r| {
+            let rec = UnitRecord::read(r).unwrap();
+            (
+                rec.info["mc_passes"].as_u64().unwrap(),
+                rec.info["weights"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    sources.sort();
+    let kinds: Vec<&str> = sources.iter().map(|(_, s)| s.as_str()).collect();
+    assert!(
+        kinds == ["shared", "trained"] || kinds == ["trained", "shared"],
+        "one point trains, the other uses its weights: {sources:?}"
+    );
+    let trained = std::fs::read_dir(dir.join("res/_trained"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().is_dir())
+        .count();
+    assert_eq!(trained, 1, "one shared training for the one fold");
+    let weights = find(&dir.join("res/v"), |p| {
+        p.file_name().is_some_and(|n| n == "weights.npz")
+    });
+    assert_eq!(weights.len(), 2);
+    assert_eq!(
+        crate::util::sha256_file(&weights[0]),
+        crate::util::sha256_file(&weights[1])
+    );
+    let table = |root: &Path, v: u64| -> String {
+        let rec = find(root, |p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("fold-"))
+                && p.extension().is_some_and(|e| e == "json")
+        })
+        .into_iter()
+        .find(|r| UnitRecord::read(r).unwrap().info["mc_passes"] == v)
+        .unwrap();
+        crate::util::sha256_file(&rec.with_extension("parquet"))
+    };
+    assert_eq!(
+        table(&dir.join("res/v"), 3),
+        table(&dir.join("alone/v"), 3),
+        "V = 3 from shared weights equals V = 3 trained alone"
+    );
+    assert_ne!(table(&dir.join("res/v"), 2), table(&dir.join("res/v"), 3));
+}

@@ -25,13 +25,27 @@ fn the_six_quick_specs_resolve_to_the_same_folds_and_frames() {
         );
         let s = &f.points[0].spec;
         let j = s.to_json();
-        let key = serde_json::json!({ "data": j["data"], "folds": j["folds"], "seed": j["seed"] });
+        // The augmentation shared by all six (the baselines never scale, by design).
+        let aug = &j["augment"];
+        let shared_aug = serde_json::json!({
+            "flip": aug["flip"], "shift": aug["shift"], "shift_sigma_taxels": aug["shift_sigma_taxels"],
+            "shift_max_taxels": aug["shift_max_taxels"], "noise": aug["noise"],
+            "noise_sigma": aug["noise_sigma"], "noise_max": aug["noise_max"],
+            "seated_rule": aug["seated_rule"],
+        });
+        assert_eq!(
+            (aug["shift_sigma_taxels"].as_f64(), aug["noise"].as_bool()),
+            (Some(1.0), Some(true)),
+            "{}: the paper's shift sigma (1 taxel) and noise for every method",
+            p.display()
+        );
+        let key = serde_json::json!({ "data": j["data"], "folds": j["folds"], "seed": j["seed"], "augment": shared_aug });
         match &seen {
             None => seen = Some((p.display().to_string(), key)),
             Some((first, k)) => assert_eq!(
                 k,
                 &key,
-                "{} and {first} differ in their data, folds or seed",
+                "{} and {first} differ in their data, folds, seed or augmentation",
                 p.display()
             ),
         }

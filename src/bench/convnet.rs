@@ -121,6 +121,7 @@ pub fn time_step(a: &BenchArgs, batch: usize, engine: TrunkEngine) -> f64 {
         lengths: &lengths,
         const_lengths: None,
         engine,
+        loss_rows: batch,
     };
     let mut times = Vec::new();
     for s in 0..a.steps + 1 {

@@ -508,6 +508,20 @@ pub fn add_noise(
     }
 }
 
+/// Add taxel-by-taxel integer noise to a cropped pressure map (the paper's noise for the
+/// baselines, §IV-A/B: the released code adds none to them), then clip to [0, saturation].
+pub fn add_taxel_noise(
+    pressure: &mut ndarray::Array2<f64>,
+    spec: &AugmentSpec,
+    mat: &MatGeometry,
+    rng: &mut impl rand::Rng,
+) {
+    let sampler = IntSampler::new(-spec.noise_max, spec.noise_max - 1, spec.noise_sigma, 0.5);
+    for x in pressure.iter_mut() {
+        *x = (*x + sampler.sample(rng) as f64).clamp(0.0, mat.saturation as f64);
+    }
+}
+
 /// The padded stack and labels after scale → flip → shift (before the crop).
 pub fn augment_padded(
     padded: &Array3<f32>,

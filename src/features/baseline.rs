@@ -24,12 +24,13 @@ pub struct HogSet {
     pub y_mm: Array2<f64>,
 }
 
-/// The augmentation the baselines use: the spec's flip/shift switches and options; never scale
-/// nor noise (§6: `baseline_createHOGset` passes scale = False).
+/// The augmentation the baselines use: the spec's flip/shift/noise switches and options, never
+/// scale (§6: `baseline_createHOGset` passes scale = False). Noise is taxel by taxel before the
+/// upsampling, as the paper describes it (§IV-A/B); the released code adds none to the
+/// baselines, which `augment.noise = false` reproduces.
 pub fn baseline_augment(spec: &AugmentSpec) -> AugmentSpec {
     AugmentSpec {
         scale: false,
-        noise: false,
         ..spec.clone()
     }
 }
@@ -58,6 +59,10 @@ fn one(
                     mat.pad..mat.pad + mat.cols
                 ])
                 .mapv(|v| v as f64);
+            let mut crop = crop;
+            if spec.noise {
+                crate::features::augment::add_taxel_noise(&mut crop, spec, mat, &mut rng);
+            }
             (crop, mk)
         }
         None => (pressure.mapv(|v| v as f64), markers.to_owned()),
@@ -152,5 +157,38 @@ mod tests {
         assert_eq!(c.y_mm, t.y_mm);
         // And with it on, some frames changed.
         assert_ne!(a.y_mm, t.y_mm);
+        // Noise (the paper's, for the baselines too) changes the features, not the labels, and
+        // draws the same values every time.
+        let noisy = AugmentSpec {
+            noise: true,
+            ..AugmentSpec::none()
+        };
+        let n1 = hog_set(&fr, &mat, &hp, Some((&noisy, 3)), &NoProgress);
+        let n2 = hog_set(&fr, &mat, &hp, Some((&noisy, 3)), &NoProgress);
+        assert_eq!(n1.x, n2.x);
+        assert_ne!(n1.x, t.x);
+        assert_eq!(n1.y_mm, t.y_mm);
+    }
+
+    #[test]
+    fn taxel_noise_is_integer_and_clipped_to_the_mat() {
+        let mat = MatGeometry::paper();
+        let spec = AugmentSpec {
+            noise: true,
+            noise_sigma: 5.0,
+            noise_max: 20,
+            ..AugmentSpec::none()
+        };
+        let mut p =
+            ndarray::Array2::from_shape_fn((64, 27), |(r, _)| if r < 32 { 0.0 } else { 99.0 });
+        let before = p.clone();
+        let mut rng = crate::core::seed::rng(1, "augment");
+        crate::features::augment::add_taxel_noise(&mut p, &spec, &mat, &mut rng);
+        let sat = mat.saturation as f64;
+        assert!(p
+            .iter()
+            .all(|&v| (0.0..=sat).contains(&v) && v.fract() == 0.0));
+        assert!(p.iter().zip(before.iter()).any(|(a, b)| a != b));
+        assert!(p.iter().any(|&v| v == sat) && p.iter().any(|&v| v == 0.0));
     }
 }

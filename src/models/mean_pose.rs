@@ -119,6 +119,7 @@ mod tests {
             progress: &NoProgress,
             stage_dir: None,
             showcase: &[],
+            trained_dir: None,
         };
         let out = MeanPose::new(MeanPoseParams::default())
             .run_fold(

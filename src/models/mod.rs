@@ -16,7 +16,7 @@ use crate::data::{Frames, MatGeometry};
 use crate::features::augment::AugmentSpec;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-pub use train_spec::{Backend, TrainSpec};
+pub use train_spec::{Backend, DecayFor, TrainSpec};
 
 /// `[model]` of a spec: the kind and that kind's parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -135,6 +135,11 @@ pub struct ModelContext<'a> {
     pub stage_dir: Option<&'a Path>,
     /// Test-frame indices for which the model should keep its MC samples (for the figures).
     pub showcase: &'a [usize],
+    /// A folder shared by every unit that differs from this one only in evaluation-only keys
+    /// ([`PoseModel::evaluation_only_keys`]): trained weights found there are used instead of
+    /// training again, and weights trained here are left there for the others. The runner holds
+    /// its lock while the unit runs. None: train in `work_dir` alone.
+    pub trained_dir: Option<&'a Path>,
 }
 
 /// The frames of one fold.
@@ -170,4 +175,10 @@ pub trait PoseModel: Send + Sync {
     }
     /// Fit on `fold.train` and predict `fold.test`.
     fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError>;
+    /// Keys of `[model]` that change only how a trained model is evaluated, never what it
+    /// learns (the ConvNets' `mc_passes`): units that differ only in them train once and share
+    /// the weights through [`ModelContext::trained_dir`].
+    fn evaluation_only_keys(&self) -> &'static [&'static str] {
+        &[]
+    }
 }

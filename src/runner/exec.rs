@@ -593,6 +593,7 @@ fn run_stage(
         progress: &progress,
         stage_dir: None,
         showcase: &[],
+        trained_dir: None,
     };
     rep.log(&format!(
         "{label}: start on participants {:?} ({} frames)",
@@ -669,6 +670,32 @@ fn run_unit(
     if u.is_cached() {
         return UnitStatus::Cached;
     }
+    // Units that share a training (they differ only in evaluation-only keys) run one at a
+    // time: the first trains, the others find its weights.
+    let _trained_lock = match &u.trained_dir {
+        None => None,
+        Some(d) => {
+            let lock_path = sibling(d, ".lock");
+            if let Some(parent) = lock_path.parent() {
+                if let Err(e) = std::fs::create_dir_all(parent) {
+                    return UnitStatus::Failed(format!("{}: {e}", parent.display()));
+                }
+            }
+            match lock_wait(
+                &lock_path,
+                &|h| rep.log(&holder_msg(&label, h, lock_timeout)),
+                &interrupted,
+                lock_timeout,
+            ) {
+                Ok(Some(g)) => Some(g),
+                Ok(None) => return UnitStatus::Interrupted,
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
+                    return UnitStatus::Failed(e.to_string())
+                }
+                Err(e) => return UnitStatus::Failed(format!("{}: {e}", lock_path.display())),
+            }
+        }
+    };
     let status = match compute_unit(u, ds, stage_dir, threads, rep, &label) {
         Ok(Published::New) => UnitStatus::Done,
         Ok(Published::KeptExisting) => UnitStatus::Cached,
@@ -730,6 +757,7 @@ fn compute_unit(
         progress: &progress,
         stage_dir,
         showcase: &picks,
+        trained_dir: u.trained_dir.as_deref(),
     };
     if progress.bar.is_none() {
         rep.log(&format!(

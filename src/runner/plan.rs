@@ -84,6 +84,10 @@ pub struct PlannedUnit {
     pub test: Vec<u32>,
     pub data: DataRef,
     pub stage: Option<PlannedStage>,
+    /// `results/_trained/<hash>/`, shared by the units that differ from this one only in the
+    /// model's evaluation-only keys (`PoseModel::evaluation_only_keys`): they train once. None
+    /// for a model without such keys.
+    pub trained_dir: Option<PathBuf>,
 }
 
 impl PlannedUnit {
@@ -387,6 +391,30 @@ pub fn unit_identity(spec: &ExperimentSpec, data: &DataRef, fold: &Fold) -> serd
     })
 }
 
+/// The identity of what a unit trains: [`unit_identity`] without the model's evaluation-only
+/// keys, so that units differing only in them (V = 1…50 MC passes) share one training. None
+/// for a model without such keys.
+pub fn training_identity(
+    spec: &ExperimentSpec,
+    data: &DataRef,
+    fold: &Fold,
+) -> Option<serde_json::Value> {
+    let keys = spec.model.build().evaluation_only_keys();
+    if keys.is_empty() {
+        return None;
+    }
+    let mut id = unit_identity(spec, data, fold);
+    if let Some(m) = id
+        .pointer_mut("/spec/model")
+        .and_then(|m| m.as_object_mut())
+    {
+        for k in keys {
+            m.remove(*k);
+        }
+    }
+    Some(json!({ "what": "trained weights", "unit": id }))
+}
+
 /// The stage a point's model needs, if any.
 pub fn plan_stage(
     spec: &ExperimentSpec,
@@ -466,6 +494,8 @@ pub fn plan_specs(
                     continue;
                 }
                 let cached = unit_complete(&dir, &hash, &fold.id);
+                let trained_dir = training_identity(spec, &data, &fold)
+                    .map(|id| results_root.join("_trained").join(short_hash(&id)));
                 units.push(PlannedUnit {
                     spec_path: path.clone(),
                     spec_name: spec.name.clone(),
@@ -479,6 +509,7 @@ pub fn plan_specs(
                     test: fold.test.clone(),
                     data: data.clone(),
                     stage: stage.clone(),
+                    trained_dir,
                 });
             }
         }
@@ -790,6 +821,37 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("folds.folds[1].test") && e.contains("12"), "{e}");
+    }
+
+    #[test]
+    fn evaluation_only_keys_leave_the_training_identity() {
+        let d = tempfile::tempdir().unwrap();
+        let a = spec_file(d.path(), "a.toml", "");
+        let fold = Fold {
+            id: "p9".into(),
+            train: vec![10],
+            test: vec![9],
+        };
+        let dr = data(vec![], vec![9, 10]);
+        let mut s = point(&a);
+        s.model = crate::models::ModelSpec::Direct(crate::models::convnet::DirectParams::default());
+        let mut v1 = s.clone();
+        if let crate::models::ModelSpec::Direct(p) = &mut v1.model {
+            p.mc_passes = 1;
+        }
+        let mut drop = s.clone();
+        if let crate::models::ModelSpec::Direct(p) = &mut drop.model {
+            p.dropout = 0.2;
+        }
+        let t = |s: &ExperimentSpec| short_hash(&training_identity(s, &dr, &fold).unwrap());
+        let u = |s: &ExperimentSpec| short_hash(&unit_identity(s, &dr, &fold));
+        assert_ne!(u(&s), u(&v1), "V is part of the unit");
+        assert_eq!(t(&s), t(&v1), "but not of what it trains");
+        assert_ne!(t(&s), t(&drop), "dropout is");
+        assert!(
+            training_identity(&point(&a), &dr, &fold).is_none(),
+            "a model without evaluation-only keys shares nothing"
+        );
     }
 
     #[test]

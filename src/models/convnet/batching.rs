@@ -1,6 +1,6 @@
 //! The training set prepared once per fold (padded stacks, markers, ground-truth link lengths of
 //! docs/original-code.md §5.5) and its augmented batches in the per-batch order of §3.2 (scale →
-//! flip → shift, crop, upsample, then noise for the direct model only), with the link-length
+//! flip → shift, crop, upsample, then noise if `[augment] noise` is on), with the link-length
 //! labels scaled by the scale factor and swapped on a flip (§3.3–3.4); and the host-array to
 //! tensor conversions.
 //!
@@ -74,7 +74,7 @@ pub fn make_batch(
     cfg: &NetConfig,
     ctx: &ModelContext,
 ) -> (Array4<f32>, Array3<f32>, Array2<f32>) {
-    let noise = cfg.noise_allowed && ctx.augment.noise;
+    let noise = ctx.augment.noise;
     let items: Vec<_> = idx
         .par_iter()
         .enumerate()

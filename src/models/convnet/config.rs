@@ -50,8 +50,9 @@ pub struct NetConfig {
     pub dropout: f64,
     pub mc_passes: usize,
     pub channels: Channels,
-    /// Per-pixel noise augmentation (direct model, §3.6), if `[augment] noise` is on.
-    pub noise_allowed: bool,
+    /// The code's truncated loss (only the first rows of each batch from some epoch on).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truncated_loss: Option<super::TruncatedLoss>,
     /// Use the pretrain stage's weights as the initialisation.
     pub from_pretrain: bool,
 }
@@ -63,7 +64,7 @@ impl NetConfig {
             dropout: p.dropout,
             mc_passes: p.mc_passes,
             channels: p.channels,
-            noise_allowed: true,
+            truncated_loss: None,
             from_pretrain: false,
         }
     }
@@ -83,7 +84,7 @@ impl NetConfig {
             dropout: p.dropout,
             mc_passes: p.mc_passes,
             channels: p.channels,
-            noise_allowed: false,
+            truncated_loss: p.truncated_loss,
             from_pretrain: p.pretrain.enabled,
         }
     }
@@ -104,7 +105,7 @@ impl NetConfig {
             dropout: p.dropout,
             mc_passes: p.mc_passes,
             channels: p.channels,
-            noise_allowed: false,
+            truncated_loss: None,
             from_pretrain: false,
         }
     }

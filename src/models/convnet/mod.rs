@@ -189,6 +189,26 @@ impl Default for PretrainParams {
 }
 
 /// `[model] kind = "kinematic"`.
+/// The released code's loss truncation (its "anglesCL" network, docs/original-code.md §4.3): from
+/// epoch `from_epoch` (1-based) on, only the first `rows` samples of each batch enter the loss.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruncatedLoss {
+    pub from_epoch: usize,
+    pub rows: usize,
+}
+
+impl TruncatedLoss {
+    /// How many rows of a batch of `n` enter the loss in epoch `epoch` (1-based).
+    pub fn rows_at(self, epoch: usize, n: usize) -> usize {
+        if epoch >= self.from_epoch {
+            self.rows.min(n)
+        } else {
+            n
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct KinematicParams {
@@ -205,6 +225,12 @@ pub struct KinematicParams {
     pub mc_passes: usize,
     pub channels: Channels,
     pub pretrain: PretrainParams,
+    /// The code's truncated loss; none (the paper: the whole batch) by default.
+    #[serde(
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "crate::core::params::none_or"
+    )]
+    pub truncated_loss: Option<TruncatedLoss>,
 }
 impl Default for KinematicParams {
     fn default() -> Self {
@@ -219,6 +245,7 @@ impl Default for KinematicParams {
             mc_passes: 25,
             channels: Channels::All,
             pretrain: PretrainParams::default(),
+            truncated_loss: None,
         }
     }
 }
@@ -233,6 +260,17 @@ impl KinematicParams {
         }
         check_dropout(self.dropout)?;
         check_mc(self.mc_passes)?;
+        if let Some(t) = self.truncated_loss {
+            if t.from_epoch == 0 {
+                return Err(ParamError::new(
+                    "truncated_loss.from_epoch",
+                    "must be ≥ 1 (epochs count from 1)",
+                ));
+            }
+            if t.rows == 0 {
+                return Err(ParamError::new("truncated_loss.rows", "must be ≥ 1"));
+            }
+        }
         let p = &self.pretrain;
         if p.epochs == 0 {
             return Err(ParamError::new("pretrain.epochs", "must be ≥ 1"));
@@ -298,7 +336,13 @@ impl PoseModel for DirectNet {
         let cfg = NetConfig::direct(&self.params);
         train::run_fold(&cfg, fold, ctx)
     }
+    fn evaluation_only_keys(&self) -> &'static [&'static str] {
+        EVALUATION_ONLY_KEYS
+    }
 }
+
+/// `mc_passes` (V) only sets how many dropout masks the test frames see.
+const EVALUATION_ONLY_KEYS: &[&str] = &["mc_passes"];
 
 pub struct KinematicNet {
     pub params: KinematicParams,
@@ -342,6 +386,9 @@ impl PoseModel for KinematicNet {
     fn run_fold(&self, fold: &FoldInput, ctx: &ModelContext) -> Result<FoldOutput, ModelError> {
         let cfg = NetConfig::kinematic(&self.params);
         train::run_fold(&cfg, fold, ctx)
+    }
+    fn evaluation_only_keys(&self) -> &'static [&'static str] {
+        EVALUATION_ONLY_KEYS
     }
 }
 

@@ -36,6 +36,9 @@ pub struct TrainRun<'a> {
     pub wd: f64,
     pub batch: usize,
     pub adam_reset_epoch: Option<usize>,
+    /// The code's 200 + 100 restart: a fresh Adam before this epoch, whose own reset
+    /// (`adam_reset_epoch`) then repeats at the same distance from it.
+    pub restart_epoch: Option<usize>,
     pub checkpoint_every: usize,
     pub const_lengths: Option<[f32; N_LINKS]>,
     /// Where checkpoints go.
@@ -141,7 +144,7 @@ pub fn train(
     let nb = n.div_ceil(run.batch);
     while st.epoch < run.epochs {
         let e = st.epoch;
-        if st.batch == 0 && run.adam_reset_epoch == Some(e + 1) {
+        if st.batch == 0 && adam_resets_before(run, e + 1) {
             adam.reset();
         }
         ctx.progress
@@ -169,6 +172,9 @@ pub fn train(
                 lengths: &l,
                 const_lengths: run.const_lengths.as_ref(),
                 engine: run.engine,
+                loss_rows: cfg
+                    .truncated_loss
+                    .map_or(idx.len(), |t| t.rows_at(e + 1, idx.len())),
             };
             let lv = train_step(&step, &mut w, &mut adam, &mut drng, &dev).map_err(|lv| {
                 ModelError::Numerical(format!(
@@ -214,6 +220,34 @@ pub fn train(
     Ok((w, st.loss_curve))
 }
 
+/// The factor on `train.weight_decay` for `train.weight_decay_for`: with `"code_loss"` and the
+/// paper's loss, the paper loss's ratio to the code's (Eq. (1) is 10 × the code's mean over 10
+/// joints; Eq. (2) weighs each non-chest joint α against the code's 1/27, hence 27·α, exactly
+/// 13.5 × the code's loss at α = β = 0.5 and torso weight 2). Adam with L2 decay added to the
+/// gradient takes the same steps on c·L with decay c·λ as on L with λ.
+pub fn decay_factor(cfg: &NetConfig, decay_for: Option<crate::models::DecayFor>) -> f64 {
+    use super::LossKind;
+    if decay_for != Some(crate::models::DecayFor::CodeLoss) {
+        return 1.0;
+    }
+    match &cfg.head {
+        Head::Direct {
+            loss: LossKind::Paper,
+        } => 10.0,
+        Head::Kinematic { weights, .. } if weights.kind == LossKind::Paper => 27.0 * weights.alpha,
+        _ => 1.0,
+    }
+}
+
+/// Does Adam start afresh before epoch `epoch` (1-based)?
+fn adam_resets_before(run: &TrainRun, epoch: usize) -> bool {
+    let after_restart = match (run.restart_epoch, run.adam_reset_epoch) {
+        (Some(r), Some(a)) => Some(r + a - 1),
+        _ => None,
+    };
+    [run.adam_reset_epoch, run.restart_epoch, after_restart].contains(&Some(epoch))
+}
+
 /// One batch of a training step.
 pub struct Step<'a> {
     pub cfg: &'a NetConfig,
@@ -226,6 +260,9 @@ pub struct Step<'a> {
     pub const_lengths: Option<&'a [f32; N_LINKS]>,
     /// Where the trunk runs.
     pub engine: TrunkEngine,
+    /// The loss is over the first `loss_rows` samples (all of them but for the code's
+    /// truncated loss, `model.truncated_loss`).
+    pub loss_rows: usize,
 }
 
 /// One training step: forward with dropout keyed by a draw of `dropout_rng`, the loss, backward,
@@ -241,10 +278,19 @@ pub fn train_step(
     let cfg = step.cfg;
     let dropout = Dropout::new(cfg.dropout, dropout_rng.gen::<u64>());
     let p = w.to_params(dev, true);
+    let n = step.x.shape()[0];
+    let r = step.loss_rows.clamp(1, n);
     let head_loss = |out: Tensor<2>| {
-        let h = apply_head(cfg, out, step.const_lengths);
-        let lg = cfg.is_kinematic().then(|| t2(step.lengths, dev));
-        batch_loss(cfg, h, t3(step.y, dev), lg)
+        let mut h = apply_head(cfg, out, step.const_lengths);
+        let mut lg = cfg.is_kinematic().then(|| t2(step.lengths, dev));
+        let mut y = t3(step.y, dev);
+        if r < n {
+            h.joints_m = h.joints_m.slice(0..r);
+            h.lengths_m = h.lengths_m.map(|t| t.slice(0..r));
+            lg = lg.map(|t| t.slice(0..r));
+            y = y.slice(0..r);
+        }
+        batch_loss(cfg, h, y, lg)
     };
     let (lv, g) = match step.engine {
         TrunkEngine::Burn => {
@@ -256,7 +302,6 @@ pub fn train_step(
             let s = trunk::Shapes::new(step.x.shape()[1], step.x.shape()[2], step.x.shape()[3]);
             let x = step.x.as_standard_layout();
             let x = x.as_slice().unwrap_or_default();
-            let n = step.x.shape()[0];
             let fwd = trunk::forward(&s, w, x, dropout);
             let feats = Tensor::<2>::from_data(TensorData::new(fwd.features(), [n, s.flat()]), dev)
                 .require_grad();
@@ -296,6 +341,12 @@ fn identity(
     n: usize,
     ctx: &ModelContext,
 ) -> String {
+    // Without the evaluation-only `mc_passes`, so that weights shared through
+    // `ctx.trained_dir` match whatever V the unit that trained them had.
+    let mut cfg = serde_json::to_value(cfg).unwrap_or_default();
+    if let Some(o) = cfg.as_object_mut() {
+        o.remove("mc_passes");
+    }
     let v = serde_json::json!({ "what": what, "cfg": cfg, "epochs": run_epochs, "lr": lr, "wd": wd, "n": n, "seed": ctx.seed, "batch": ctx.train.batch, "augment": ctx.augment });
     crate::core::canonical_json(&v)
 }
@@ -328,6 +379,7 @@ pub fn run_pretrain(
             wd: pp.weight_decay,
             batch: ctx.train.batch,
             adam_reset_epoch: None,
+            restart_epoch: None,
             checkpoint_every: ctx.train.checkpoint_every,
             const_lengths: None,
             dir: ctx.work_dir,
@@ -421,42 +473,54 @@ fn run_fold_inner(
         markers_m: main_test.markers_m.clone(),
     };
     let tr = ctx.train;
+    let wd = tr.weight_decay * decay_factor(cfg, tr.weight_decay_for);
     let run = TrainRun {
         epochs: tr.epochs,
         lr: tr.lr,
-        wd: tr.weight_decay,
+        wd,
         batch: tr.batch,
         adam_reset_epoch: tr.adam_reset_epoch,
+        restart_epoch: tr.restart_epoch,
         checkpoint_every: tr.checkpoint_every,
         const_lengths,
         dir: ctx.work_dir,
         engine: TrunkEngine::for_backend(ctx.train.backend),
         held_out: (!main.is_empty()).then_some(&held_out),
-        identity: identity(
-            cfg,
-            "fold",
-            tr.epochs,
-            tr.lr,
-            tr.weight_decay,
-            set.len(),
-            ctx,
-        ),
+        identity: identity(cfg, "fold", tr.epochs, tr.lr, wd, set.len(), ctx),
     };
-    let (wt, curve) = match load_trained(
-        ctx.work_dir,
-        WEIGHTS_FILE,
-        &run.identity,
-        cfg.in_ch(),
-        cfg.n_out(),
-        flat,
-    ) {
-        Some(done) => done,
-        None => {
-            let (wt, curve) = train(cfg, &set, w0, &run, ctx)?;
-            save_trained(ctx.work_dir, WEIGHTS_FILE, &run.identity, &wt, &curve)?;
-            (wt, curve)
-        }
+    let load = |dir: &Path| {
+        load_trained(
+            dir,
+            WEIGHTS_FILE,
+            &run.identity,
+            cfg.in_ch(),
+            cfg.n_out(),
+            flat,
+        )
     };
+    // Shared weights first (another unit of the same training), then this unit's own (a
+    // resumed run), else train.
+    let (wt, curve, source) = match ctx.trained_dir.and_then(load) {
+        Some((w, c)) => (w, c, "shared"),
+        None => match load(ctx.work_dir) {
+            Some((w, c)) => (w, c, "resumed"),
+            None => {
+                let (w, c) = train(cfg, &set, w0, &run, ctx)?;
+                (w, c, "trained")
+            }
+        },
+    };
+    if source != "resumed" {
+        // The unit folder keeps its own copy: `bedpose predict` reads it there.
+        save_trained(ctx.work_dir, WEIGHTS_FILE, &run.identity, &wt, &curve)?;
+    }
+    if let (Some(dir), "trained") = (ctx.trained_dir, source) {
+        std::fs::create_dir_all(dir).map_err(|e| ModelError::Io {
+            path: dir.to_path_buf(),
+            msg: e.to_string(),
+        })?;
+        save_trained(dir, WEIGHTS_FILE, &run.identity, &wt, &curve)?;
+    }
     let train_s = t0.elapsed().as_secs_f64();
     if let Some(c) = &const_lengths {
         let lf = ctx.work_dir.join(CONST_LENGTHS_FILE);
@@ -493,6 +557,9 @@ fn run_fold_inner(
         predict_s: Some(t1.elapsed().as_secs_f64()),
     };
     info.insert("mc_passes".into(), cfg.mc_passes.into());
+    // "trained" here, "shared" from another unit of the same training, "resumed" from this
+    // unit's own folder after an interruption.
+    info.insert("weights".into(), source.into());
     if let Some(c) = &const_lengths {
         info.insert(
             "const_lengths_m".into(),
@@ -616,12 +683,108 @@ mod tests {
             progress,
             stage_dir: stage,
             showcase: &[0],
+            trained_dir: None,
         }
     }
 
     /// The CPU kernels train as burn's ops do: two epochs of the kinematic net on the tiny study
     /// give the same loss curve within 0.1 % (the same masks; only rounding differs, and 50 Adam
     /// steps at lr 1e-3 from a loss of ~100 amplify it: measured 5e-6 after epoch 1, 4e-4 after 2).
+    /// With the code's truncated loss only the kept rows reach the loss: changing the targets of
+    /// the others changes nothing, changing a kept row's does.
+    #[test]
+    fn truncated_loss_sees_only_its_rows() {
+        let cfg = NetConfig::direct(&crate::models::convnet::DirectParams::default());
+        let mut rng = crate::core::seed::rng(3, "t");
+        let (n, h, w) = (4, 128, 54);
+        let x = ndarray::Array4::from_shape_fn((n, 3, h, w), |_| rng.gen_range(0.0f32..50.0));
+        let y = ndarray::Array3::from_shape_fn((n, 10, 3), |_| rng.gen_range(0.0f32..1.5));
+        let l = ndarray::Array2::zeros((n, N_LINKS));
+        let dev = device_for(crate::models::Backend::Flex).unwrap().autodiff();
+        let loss = |y: &ndarray::Array3<f32>, rows: usize| {
+            let mut wt = Weights::init(3, 30, h, w, &mut crate::core::seed::rng(1, "init"));
+            let sizes: Vec<usize> = wt.tensors.iter().map(|t| t.len()).collect();
+            let mut adam = Adam::new(1e-3, 0.0, &sizes);
+            let step = Step {
+                cfg: &cfg,
+                x: &x,
+                y,
+                lengths: &l,
+                const_lengths: None,
+                engine: TrunkEngine::Cpu,
+                loss_rows: rows,
+            };
+            let mut d = crate::core::seed::rng(2, "dropout");
+            train_step(&step, &mut wt, &mut adam, &mut d, &dev).unwrap()
+        };
+        let mut y_late = y.clone();
+        y_late
+            .slice_mut(ndarray::s![2.., .., ..])
+            .mapv_inplace(|v| v + 0.5);
+        let mut y_early = y.clone();
+        y_early
+            .slice_mut(ndarray::s![0, .., ..])
+            .mapv_inplace(|v| v + 0.5);
+        assert_eq!(loss(&y, 2), loss(&y_late, 2));
+        assert_ne!(loss(&y, 2), loss(&y_early, 2));
+        assert_ne!(loss(&y, 4), loss(&y_late, 4));
+    }
+
+    #[test]
+    fn code_schedule_options() {
+        let t = crate::models::convnet::TruncatedLoss {
+            from_epoch: 4,
+            rows: 10,
+        };
+        assert_eq!(
+            [1, 3, 4, 9].map(|e| t.rows_at(e, 32)),
+            [32, 32, 10, 10],
+            "the whole batch in epochs 1-3, 10 rows from epoch 4"
+        );
+        assert_eq!(t.rows_at(5, 6), 6, "a short last batch keeps what it has");
+        let d = tempfile::tempdir().unwrap();
+        let run = |reset: Option<usize>, restart: Option<usize>| TrainRun {
+            epochs: 300,
+            lr: 1e-3,
+            wd: 0.0,
+            batch: 1,
+            adam_reset_epoch: reset,
+            restart_epoch: restart,
+            checkpoint_every: 1,
+            const_lengths: None,
+            dir: d.path(),
+            identity: String::new(),
+            engine: TrunkEngine::Cpu,
+            held_out: None,
+        };
+        let resets = |r: &TrainRun| -> Vec<usize> {
+            (1..=300).filter(|&e| adam_resets_before(r, e)).collect()
+        };
+        assert_eq!(resets(&run(None, None)), Vec::<usize>::new());
+        assert_eq!(resets(&run(Some(7), None)), [7]);
+        assert_eq!(
+            resets(&run(Some(7), Some(201))),
+            [7, 201, 207],
+            "the code: a second Adam at epoch 7, a restart at 201 with its own switch at 207"
+        );
+        assert_eq!(resets(&run(None, Some(201))), [201]);
+        let direct = NetConfig::direct(&crate::models::convnet::DirectParams::default());
+        let kin = NetConfig::kinematic(&crate::models::convnet::KinematicParams::default());
+        let code = Some(crate::models::DecayFor::CodeLoss);
+        assert_eq!(decay_factor(&direct, None), 1.0);
+        assert_eq!(decay_factor(&direct, code), 10.0);
+        assert_eq!(decay_factor(&kin, code), 13.5);
+        let kin_code = NetConfig::kinematic(&crate::models::convnet::KinematicParams {
+            loss: crate::models::convnet::LossKind::Code,
+            ..Default::default()
+        });
+        assert_eq!(
+            decay_factor(&kin_code, code),
+            1.0,
+            "already the code's loss"
+        );
+    }
+
     #[test]
     fn cpu_kernels_train_like_burns_ops() {
         let e = env();
@@ -643,6 +806,7 @@ mod tests {
                 wd: 5e-4,
                 batch: 16,
                 adam_reset_epoch: None,
+                restart_epoch: None,
                 checkpoint_every: 10,
                 const_lengths: None,
                 dir: d.path(),
@@ -860,6 +1024,7 @@ mod tests {
                 wd: 5e-4,
                 batch: 16,
                 adam_reset_epoch: None,
+                restart_epoch: None,
                 checkpoint_every: epochs,
                 const_lengths: None,
                 dir: d.path(),
