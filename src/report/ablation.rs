@@ -295,6 +295,8 @@ fn ablation_discard(
         y_desc: "Fraction of joints kept (dashed)".into(),
         y: (0.0, 1.0),
         y2: Some(("MPJPE of kept joints, mm (solid)".into(), (0.0, y2max))),
+        legend_upper: false,
+        x_integers: false,
     };
     out.figure(figures::lines(
         &out.stem("ablation_discard"),

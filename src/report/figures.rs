@@ -262,6 +262,10 @@ pub struct Axes {
     pub y_desc: String,
     pub y: (f64, f64),
     pub y2: Option<(String, (f64, f64))>,
+    /// Legend in the upper right instead of the lower right (where the lines end low).
+    pub legend_upper: bool,
+    /// Label the x axis with integers only (epochs).
+    pub x_integers: bool,
 }
 
 /// Lines on one or two y axes, legend in the lower right (§7.6: loc 4).
@@ -282,13 +286,19 @@ pub fn draw_lines<DB: DrawingBackend>(
             axes.x.0..axes.x.1,
             axes.y2.as_ref().map(|y| y.1 .0..y.1 .1).unwrap_or(0.0..1.0),
         );
-    chart
-        .configure_mesh()
-        .x_desc(&axes.x_desc)
+    let x_int = |x: &f64| format!("{x:.0}");
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc(&axes.x_desc)
         .y_desc(&axes.y_desc)
         .label_style(text_style(13.0))
-        .axis_desc_style(text_style(13.0))
-        .draw()?;
+        .axis_desc_style(text_style(13.0));
+    if axes.x_integers {
+        // One label per whole epoch (at most ~15, so they stay legible).
+        let span = (axes.x.1 - axes.x.0).max(1.0);
+        mesh.x_labels(((span as usize) + 1).min(15))
+            .x_label_formatter(&x_int);
+    }
+    mesh.draw()?;
     if let Some((desc, _)) = &axes.y2 {
         chart
             .configure_secondary_axes()
@@ -340,7 +350,11 @@ pub fn draw_lines<DB: DrawingBackend>(
     if !lines.is_empty() {
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
+            .position(if axes.legend_upper {
+                SeriesLabelPosition::UpperRight
+            } else {
+                SeriesLabelPosition::LowerRight
+            })
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(text_style(12.0))
@@ -464,6 +478,8 @@ mod tests {
             y_desc: "y".into(),
             y: (0.0, 1.0),
             y2: Some(("z".into(), (0.0, 10.0))),
+            legend_upper: false,
+            x_integers: false,
         };
         let l = vec![
             Line {

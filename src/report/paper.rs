@@ -332,6 +332,8 @@ fn discard_curves(
             y_desc: format!("Fraction of joints {what}"),
             y: (0.0, 1.0),
             y2: Some((format!("MPJPE of {what} joints (mm)"), (0.0, y2max))),
+            legend_upper: false,
+            x_integers: false,
         };
         let pts = |v: &Vec<f64>| {
             dc.threshold_mm
@@ -472,6 +474,8 @@ fn threshold_curves(
             y_desc: format!("Fraction of joints, error {what} threshold"),
             y: (0.0, 1.0),
             y2: None,
+            legend_upper: false,
+            x_integers: false,
         };
         out.figure(figures::lines(&out.stem(stem), (800, 450), &axes, ls)?);
         figure_section(
@@ -574,6 +578,8 @@ fn learning_curves(
         y_desc: "MPJPE on the fold's test frames (mm), dropout off".into(),
         y: ((lo * 0.9).max(0.0), hi * 1.05),
         y2: None,
+        legend_upper: true,
+        x_integers: true,
     };
     out.figure(figures::lines(
         &out.stem("learning_curve"),
