@@ -272,8 +272,9 @@ fn a_training_killed_after_an_epoch_resumes_to_the_same_bytes() {
         "nothing published by the killed run"
     );
     run("res");
+    // The unit's own files (results/_trained/ keeps a shared copy of the weights).
     let file = |root: &str, name: &str| -> PathBuf {
-        let f = find(&dir.join(root), |p| {
+        let f = find(&dir.join(root).join("k"), |p| {
             p.file_name().is_some_and(|n| n == name)
         });
         assert_eq!(f.len(), 1, "{root}: {name}: {f:?}");
@@ -325,12 +326,20 @@ fn an_mc_passes_sweep_trains_once_and_changes_no_byte() {
     )
     .unwrap();
     std::fs::write(dir.join("alone.toml"), spec("")).unwrap();
+    let mut logs = Vec::new();
     for (results, file) in [("res", "sweep.toml"), ("alone", "alone.toml")] {
-        bedpose()
+        let out = bedpose()
             .current_dir(dir)
-            .args(["run", "-q", "--jobs", "2", "--results", results, file])
-            .assert()
-            .success();
+            .args(["run", "--jobs", "2", "--results", results, file])
+            .output()
+            .unwrap();
+        let log = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(out.status.success(), "{log}");
+        logs.push(log);
     }
     let records = find(&dir.join("res/v"), |p| {
         p.extension().is_some_and(|e| e == "json")
@@ -338,22 +347,15 @@ fn an_mc_passes_sweep_trains_once_and_changes_no_byte() {
                 .is_some_and(|n| n.to_string_lossy().starts_with("fold-"))
     });
     assert_eq!(records.len(), 2, "{records:?}");
-    let mut sources: Vec<(u64, String)> = records
-        .iter()
-        .map(|r| {
-            let rec = UnitRecord::read(r).unwrap();
-            (
-                rec.info["mc_passes"].as_u64().unwrap(),
-                rec.info["weights"].as_str().unwrap().to_string(),
-            )
-        })
-        .collect();
-    sources.sort();
-    let kinds: Vec<&str> = sources.iter().map(|(_, s)| s.as_str()).collect();
-    assert!(
-        kinds == ["shared", "trained"] || kinds == ["trained", "shared"],
-        "one point trains, the other uses its weights: {sources:?}"
+    let count = |log: &str, what: &str| log.lines().filter(|l| l.contains(what)).count();
+    let shared = bedpose::models::convnet::train::SHARED_WEIGHTS_PHASE;
+    assert_eq!(
+        (count(&logs[0], "epoch 1/1"), count(&logs[0], shared)),
+        (1, 1),
+        "one point trains, the other uses its weights:\n{}",
+        logs[0]
     );
+    assert_eq!(count(&logs[1], shared), 0, "alone, it trains: {}", logs[1]);
     let trained = std::fs::read_dir(dir.join("res/_trained"))
         .unwrap()
         .filter(|e| e.as_ref().unwrap().path().is_dir())

@@ -239,6 +239,11 @@ pub fn decay_factor(cfg: &NetConfig, decay_for: Option<crate::models::DecayFor>)
     }
 }
 
+/// The progress phase (a log line without a progress bar) of a unit that uses the weights of an
+/// identical training instead of training ([`ModelContext::trained_dir`]).
+pub const SHARED_WEIGHTS_PHASE: &str =
+    "weights of an identical training (evaluation-only keys differ): not trained again";
+
 /// Does Adam start afresh before epoch `epoch` (1-based)?
 fn adam_resets_before(run: &TrainRun, epoch: usize) -> bool {
     let after_restart = match (run.restart_epoch, run.adam_reset_epoch) {
@@ -500,8 +505,13 @@ fn run_fold_inner(
     };
     // Shared weights first (another unit of the same training), then this unit's own (a
     // resumed run), else train.
+    // Where the weights came from is said in the log only: the unit's record is the same bytes
+    // whichever unit of a shared training trained and whether it was interrupted.
     let (wt, curve, source) = match ctx.trained_dir.and_then(load) {
-        Some((w, c)) => (w, c, "shared"),
+        Some((w, c)) => {
+            ctx.progress.phase(SHARED_WEIGHTS_PHASE, 0);
+            (w, c, "shared")
+        }
         None => match load(ctx.work_dir) {
             Some((w, c)) => (w, c, "resumed"),
             None => {
@@ -557,9 +567,6 @@ fn run_fold_inner(
         predict_s: Some(t1.elapsed().as_secs_f64()),
     };
     info.insert("mc_passes".into(), cfg.mc_passes.into());
-    // "trained" here, "shared" from another unit of the same training, "resumed" from this
-    // unit's own folder after an interruption.
-    info.insert("weights".into(), source.into());
     if let Some(c) = &const_lengths {
         info.insert(
             "const_lengths_m".into(),
