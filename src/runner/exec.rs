@@ -17,7 +17,7 @@
 //! the folds only; the stage's own parameters, e.g. `pretrain.stride`, subsample).
 //! Simulated datasets are materialised once into `data/sim-<hash>/` (or `$BEDPOSE_DATA_DIR`).
 
-use super::lock::{lock_timeout_from_env, lock_wait, Holder};
+use super::lock::{lock_timeout_from_env, lock_wait, Holder, LockGuard};
 use super::plan::{
     check_stage, plan_specs, sibling, DataRef, DataSource, PlannedStage, PlannedUnit,
 };
@@ -654,18 +654,24 @@ fn run_unit(
     if interrupted() {
         return UnitStatus::Interrupted;
     }
-    let lock = match lock_wait(
-        &u.lock_path(),
-        &|h| rep.log(&holder_msg(&label, h, lock_timeout)),
-        &interrupted,
-        lock_timeout,
-    ) {
-        Ok(Some(g)) => g,
-        Ok(None) => return UnitStatus::Interrupted,
-        Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
-            return UnitStatus::Failed(e.to_string())
+    let lock_unit = |path: &Path| -> Result<LockGuard, UnitStatus> {
+        match lock_wait(
+            path,
+            &|h| rep.log(&holder_msg(&label, h, lock_timeout)),
+            &interrupted,
+            lock_timeout,
+        ) {
+            Ok(Some(g)) => Ok(g),
+            Ok(None) => Err(UnitStatus::Interrupted),
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
+                Err(UnitStatus::Failed(e.to_string()))
+            }
+            Err(e) => Err(UnitStatus::Failed(format!("{}: {e}", path.display()))),
         }
-        Err(e) => return UnitStatus::Failed(format!("{}: {e}", u.lock_path().display())),
+    };
+    let lock = match lock_unit(&u.lock_path()) {
+        Ok(g) => g,
+        Err(status) => return status,
     };
     if u.is_cached() {
         return UnitStatus::Cached;
@@ -681,18 +687,9 @@ fn run_unit(
                     return UnitStatus::Failed(format!("{}: {e}", parent.display()));
                 }
             }
-            match lock_wait(
-                &lock_path,
-                &|h| rep.log(&holder_msg(&label, h, lock_timeout)),
-                &interrupted,
-                lock_timeout,
-            ) {
-                Ok(Some(g)) => Some(g),
-                Ok(None) => return UnitStatus::Interrupted,
-                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
-                    return UnitStatus::Failed(e.to_string())
-                }
-                Err(e) => return UnitStatus::Failed(format!("{}: {e}", lock_path.display())),
+            match lock_unit(&lock_path) {
+                Ok(g) => Some(g),
+                Err(status) => return status,
             }
         }
     };

@@ -342,7 +342,7 @@ impl PoseModel for DirectNet {
 }
 
 /// `mc_passes` (V) only sets how many dropout masks the test frames see.
-const EVALUATION_ONLY_KEYS: &[&str] = &["mc_passes"];
+pub(super) const EVALUATION_ONLY_KEYS: &[&str] = &["mc_passes"];
 
 pub struct KinematicNet {
     pub params: KinematicParams,

@@ -244,6 +244,17 @@ pub fn decay_factor(cfg: &NetConfig, decay_for: Option<crate::models::DecayFor>)
 pub const SHARED_WEIGHTS_PHASE: &str =
     "weights of an identical training (evaluation-only keys differ): not trained again";
 
+/// Where a fold's trained weights came from.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum WeightsFrom {
+    /// Another unit of the same training (`ctx.trained_dir`).
+    Shared,
+    /// This unit's own folder, after an interruption.
+    Resumed,
+    /// Trained here.
+    Trained,
+}
+
 /// Does Adam start afresh before epoch `epoch` (1-based)?
 fn adam_resets_before(run: &TrainRun, epoch: usize) -> bool {
     let after_restart = match (run.restart_epoch, run.adam_reset_epoch) {
@@ -346,11 +357,13 @@ fn identity(
     n: usize,
     ctx: &ModelContext,
 ) -> String {
-    // Without the evaluation-only `mc_passes`, so that weights shared through
+    // Without the evaluation-only keys (`mc_passes`), so that weights shared through
     // `ctx.trained_dir` match whatever V the unit that trained them had.
     let mut cfg = serde_json::to_value(cfg).unwrap_or_default();
     if let Some(o) = cfg.as_object_mut() {
-        o.remove("mc_passes");
+        for k in super::EVALUATION_ONLY_KEYS {
+            o.remove(*k);
+        }
     }
     let v = serde_json::json!({ "what": what, "cfg": cfg, "epochs": run_epochs, "lr": lr, "wd": wd, "n": n, "seed": ctx.seed, "batch": ctx.train.batch, "augment": ctx.augment });
     crate::core::canonical_json(&v)
@@ -510,21 +523,21 @@ fn run_fold_inner(
     let (wt, curve, source) = match ctx.trained_dir.and_then(load) {
         Some((w, c)) => {
             ctx.progress.phase(SHARED_WEIGHTS_PHASE, 0);
-            (w, c, "shared")
+            (w, c, WeightsFrom::Shared)
         }
         None => match load(ctx.work_dir) {
-            Some((w, c)) => (w, c, "resumed"),
+            Some((w, c)) => (w, c, WeightsFrom::Resumed),
             None => {
                 let (w, c) = train(cfg, &set, w0, &run, ctx)?;
-                (w, c, "trained")
+                (w, c, WeightsFrom::Trained)
             }
         },
     };
-    if source != "resumed" {
+    if source != WeightsFrom::Resumed {
         // The unit folder keeps its own copy: `bedpose predict` reads it there.
         save_trained(ctx.work_dir, WEIGHTS_FILE, &run.identity, &wt, &curve)?;
     }
-    if let (Some(dir), "trained") = (ctx.trained_dir, source) {
+    if let (Some(dir), WeightsFrom::Trained) = (ctx.trained_dir, source) {
         std::fs::create_dir_all(dir).map_err(|e| ModelError::Io {
             path: dir.to_path_buf(),
             msg: e.to_string(),
