@@ -6,10 +6,10 @@
 //! generator version (`bedpose::sim::GENERATOR_VERSION`) or `bedpose::runner::RESULTS_EPOCH`, so
 //! that stored results are not mixed with new ones, and update the pinned hashes.
 //!
-//! The pinned values: the tiny study and the baselines' folds are those of the reference run of
-//! these specs before this crate's layering refactor, which gave the same bytes after it; the
-//! ConvNets' folds changed once since, on purpose, when their trunk moved to the CPU kernels
-//! with counter-based dropout masks (results epoch 2).
+//! The pinned values: those of the second version of the simulated study (generator version 2),
+//! which changed the tiny study and so every fold on it, on purpose. The first version stays
+//! pinned on its own (`golden_first_version_study_is_unchanged`): `preset = "paper-v1"` must
+//! keep writing the first generator's bytes.
 
 use crate::util::{bedpose, find, sha256_file, simulate_tiny};
 
@@ -19,8 +19,35 @@ const CHANGED: &str = "golden snapshot changed: if this change of output is inte
 const TINY_STUDY: [(&str, &str); 6] = [
     (
         "manifest.toml",
-        "7b8574f6f950935490cdcda40a29ffaa4e773484bcfbdeb593d79cfca785fcc5",
+        "ecd7ce54ee4c260779b14def3ee5f16b70ab9372a29773bad5e58b4eb494a5a0",
     ),
+    (
+        "p2.npz",
+        "954809c8328ff3ff4ba775abdcaa9ef4c98187966c7e32d9a01d33507b2a9e0c",
+    ),
+    (
+        "p3.npz",
+        "a191851cb4ce02ea2e4ef7c08972372a363c7f4c47a7593661bfd035cd37bd96",
+    ),
+    (
+        "p4.npz",
+        "bdbcac5e4173f475da2df12f1142884a2b8129588a34d83ceadb3e238a99a65e",
+    ),
+    (
+        "p5.npz",
+        "5a66b2faa11296009c84f34d0d8d864166afe05f9453c960b5e0dd40f34c472d",
+    ),
+    (
+        "p6.npz",
+        "a8cfbaa09bee650d706d63b80ecffad5e4069adeb6857d7b89c8ebbcc54e6bce",
+    ),
+];
+
+/// The first version of the study (`preset = "paper-v1"`) with the tiny preset's sizes: the
+/// participants' NPZ files of the first generator, pinned before the second version existed.
+/// Its data must never change: it is the named baseline that the second version is compared with.
+const TINY_V1_CONFIG: &str = "[simulate]\npreset = \"paper-v1\"\n[simulate.participants]\nn_design = 2\nn_cv = 3\nn_female = 2\n[simulate.motion]\narm_sweep_frames = 4\nelbow_flex_frames = 3\narm_raised_frames = 3\nleg_air_frames = 3\nleg_mat_frames = 3\nseated_reach_frames = 3\nseated_knee_frames = 3\nuncertainty_frames_per_side = 2\ncycle_s = 1.0\n";
+const TINY_V1_NPZ: [(&str, &str); 5] = [
     (
         "p2.npz",
         "50ee4503432ebce2ceae30cdf37e8ac5e9aca3cee65fb37e7dd198e394d86a45",
@@ -48,37 +75,37 @@ const FOLD_P4: [(&str, &str, &str); 7] = [
     (
         "mean_pose",
         "kind = \"mean_pose\"",
-        "55254dd6559ee1f01e7bf14fbc1cdafff098ca1f85852aa90025024b2636f665",
+        "1caa5413e28ab211881967b70bfafd2fc932b8f33a2e88d01beeab0db04120f5",
     ),
     (
         "knn",
         "kind = \"knn\"",
-        "7e006ff7fd0ce9c32ea244843162bfae8ec43066feebde6caa03fee1cf51fc15",
+        "e586ed97f1d53dfc6ed32fe35257016cefac396b3f26d8d4110c70971f2b72fb",
     ),
     (
         "ridge",
         "kind = \"ridge\"",
-        "679f8389f67a0249322a13a9951fa682f42760357bb7e9654f0a4fe2e2ff7dfb",
+        "e1a1357d556d315cde25323fabe0326d90f120a3c5965d39666ddb2e3a94a08c",
     ),
     (
         "kernel_ridge",
         "kind = \"kernel_ridge\"",
-        "68a4fd72fe25a8345833d91ba61cc9057b798ed0ee4d02c856b41441d7e0919d",
+        "70bd8c91af90133f4be38e905440126f289796d93be1a7643b51199e374ae771",
     ),
     (
         "direct",
         "kind = \"direct\"\nmc_passes = 3",
-        "c180a38cec2a6c5c6eac235ba9daa1b5f9dc06d7b664f0fc99e1777f7b0c63b5",
+        "47137e7092e82d0911cfec0171f2e20d01974d47dff767fb39b7838e1f2d2931",
     ),
     (
         "kin_const",
         "kind = \"kinematic\"\nlengths = \"constant\"\nmc_passes = 3\n[model.pretrain]\nepochs = 1",
-        "5072063d6db0fc0e697cc604652dd12a81711ba7fbe0ce137c4e87aff945e4f0",
+        "ad8dd87b9302d94415082075610817d2af16c7ef8a7a8600b5834b0df35210c8",
     ),
     (
         "kin_regr",
         "kind = \"kinematic\"\nlengths = \"regressed\"\nmc_passes = 3\n[model.pretrain]\nepochs = 1",
-        "61eabb783bc14d8eabf54366a88a5bf2d84a572eba1f1b48e2b1ebc7f329f802",
+        "d83d38b791cbe14a28bb341f0491c3e8ae34554fd5aed2e8ffa62d35d52c1245",
     ),
 ];
 
@@ -104,6 +131,33 @@ fn golden_tiny_study() {
         diffs.push(format!("files written: {files:?}"));
     }
     assert_unchanged("bedpose simulate --preset tiny", &diffs);
+}
+
+#[test]
+fn golden_first_version_study_is_unchanged() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("tiny-v1.toml");
+    std::fs::write(&cfg, TINY_V1_CONFIG).unwrap();
+    let out = tmp.path().join("tiny-v1");
+    bedpose()
+        .args(["simulate", "--quiet", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let mut diffs = Vec::new();
+    for (file, want) in TINY_V1_NPZ {
+        let got = sha256_file(&out.join(file));
+        if got != want {
+            diffs.push(format!("{file}: sha256 {got}, pinned {want}"));
+        }
+    }
+    assert!(
+        diffs.is_empty(),
+        "the first version of the study (preset paper-v1) changed; it must stay as it was:\n{}",
+        diffs.join("\n")
+    );
 }
 
 /// The spec of one golden unit: the reference specs with the fold of participant 4 only.

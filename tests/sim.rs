@@ -124,6 +124,39 @@ fn inspect_prints_a_summary_and_draws_a_frame() {
     assert!(bytes.len() > 2000);
 }
 
+/// `inspect --diagnostics` on the tiny study: the table on stdout and the same numbers as JSON.
+#[test]
+fn inspect_diagnostics_print_and_write_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tiny");
+    simulate(&out, &[]);
+    let json = dir.path().join("d.json");
+    bedpose()
+        .arg("inspect")
+        .arg(&out)
+        .args(["--diagnostics", "--stride", "1", "--json"])
+        .arg(&json)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains(
+            "Oracle nearest other-participant pose",
+        ))
+        .stdout(predicate::str::contains("| sacrum |"));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let nn = v["oracle_nn_mm"].as_f64().unwrap();
+    let mp = v["mean_pose_mm"].as_f64().unwrap();
+    assert!(nn > 0.0 && mp > nn, "oracle {nn} mm, mean pose {mp} mm");
+    assert_eq!(v["participants"].as_array().unwrap().len(), 5);
+    assert_eq!(v["regions"].as_array().unwrap().len(), 5);
+    bedpose()
+        .arg("inspect")
+        .arg(&out)
+        .args(["--diagnostics", "--frame", "4:3"])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("--diagnostics and --frame"));
+}
+
 #[test]
 fn bad_arguments_exit_2_with_a_message() {
     let dir = tempfile::tempdir().unwrap();

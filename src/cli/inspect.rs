@@ -1,6 +1,8 @@
 //! `bedpose inspect <dataset>`: a summary of a dataset folder (participants, frames per posture,
 //! subset and motion, pressure statistics, force balance), or with `--frame P:N --png out.png`
-//! one frame drawn as a heat map with its 10 markers (docs/original-code.md §8.7).
+//! one frame drawn as a heat map with its 10 markers (docs/original-code.md §8.7), or with
+//! `--diagnostics` how hard and how real the data is (`eval::realism`; docs/simulator.md
+//! "Realism diagnostics"), the same measures for a simulated or a recorded dataset.
 //!
 //! Force balance: the force an image represents is Σ value / units_per_mmhg · 133.322 Pa ·
 //! pitch² (N); on a supine frame of an unsaturated mat it should equal body weight (docs/simulator.md
@@ -23,6 +25,16 @@ pub struct Args {
     /// Output image for `--frame` (.png or .svg).
     #[arg(long, value_name = "FILE")]
     pub png: Option<PathBuf>,
+    /// Print the realism diagnostics: pressure per body region, saturation, placement spread,
+    /// contact area against weight, oracle nearest-neighbour and mean-pose errors.
+    #[arg(long)]
+    pub diagnostics: bool,
+    /// With `--diagnostics`: query every N-th frame for the pose measures (0 skips them).
+    #[arg(long, default_value_t = 4, value_name = "N")]
+    pub stride: usize,
+    /// With `--diagnostics`: also write them as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
 }
 
 fn parse_frame(s: &str) -> anyhow::Result<(u32, usize)> {
@@ -57,7 +69,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .into());
         }
     }
+    if args.diagnostics && frame.is_some() {
+        return Err(CliError::arg("--diagnostics and --frame: give one of them").into());
+    }
     let ds = Dataset::load(&args.dataset)?;
+    if args.diagnostics {
+        let r = bedpose::eval::realism::diagnose(&ds, args.stride);
+        emit(&r.to_markdown());
+        if let Some(j) = &args.json {
+            let text = serde_json::to_string_pretty(&r)?;
+            bedpose::core::write_atomic(j, text.as_bytes())
+                .map_err(|e| CliError::failed(j.display().to_string(), e))?;
+        }
+        return Ok(());
+    }
     match frame {
         Some((pid, n)) => frame_view(&ds, pid, n, args.png.as_deref()),
         None => {

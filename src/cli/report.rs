@@ -24,11 +24,21 @@ pub struct Args {
     /// dataset diagnostics and the provenance, in one page that opens offline (paper's report only).
     #[arg(long)]
     pub html: bool,
+    /// Also compute the realism diagnostics of the dataset the first spec ran on (its folder must
+    /// be there, as after `bedpose run`) and show them in the report (paper's report only).
+    #[arg(long)]
+    pub diagnostics: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let collected = bedpose::runner::collect::collect(&args.inputs, &args.results)?;
+    let realism = if args.diagnostics && !collected.has_sweep {
+        realism_of(&args.inputs)?
+    } else {
+        None
+    };
     let opts = ReportOptions {
+        realism,
         inputs: args.inputs,
         out: args.out.clone(),
         baseline: args.baseline,
@@ -64,4 +74,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("browsable page: {}", p.display());
     }
     Ok(())
+}
+
+/// The realism diagnostics of the dataset of the first spec among `inputs` (None when no input
+/// is a spec); the dataset must be on disk.
+fn realism_of(inputs: &[PathBuf]) -> anyhow::Result<Option<bedpose::eval::realism::Realism>> {
+    let Some(spec_path) = inputs.iter().find(|p| p.is_file()) else {
+        return Ok(None);
+    };
+    let spec = bedpose::spec::load(spec_path)?;
+    let Some(point) = spec.points.first() else {
+        return Ok(None);
+    };
+    let data = bedpose::runner::plan::resolve_data(&point.spec, spec_path)?;
+    if !data.dir.join("manifest.toml").is_file() {
+        return Err(super::CliError::failed(
+            data.dir.display().to_string(),
+            "--diagnostics: the dataset is not there; run the spec first (`bedpose run`)",
+        )
+        .into());
+    }
+    let ds = bedpose::data::Dataset::load(&data.dir)?;
+    Ok(Some(bedpose::eval::realism::diagnose(&ds, 4)))
 }

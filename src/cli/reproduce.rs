@@ -121,6 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.no_html {
         a.push("--html".into());
     }
+    a.push("--diagnostics".into());
     a.extend(spec_args);
     verb(a)?;
     let total_s = started.elapsed().as_secs_f64();

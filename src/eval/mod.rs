@@ -7,6 +7,7 @@
 
 pub mod curves;
 pub mod paper_numbers;
+pub mod realism;
 pub mod stats;
 pub mod uncertainty;
 

@@ -31,6 +31,10 @@ pub struct ReportOptions {
     pub html: bool,
     /// The results cache the units were read from (the page links each unit's folder there).
     pub results: Option<PathBuf>,
+    /// The realism diagnostics of the dataset the units ran on (paper's report only): written as
+    /// `dataset_realism.md|json` and shown in the README, so that a reader can judge how hard the
+    /// data was.
+    pub realism: Option<crate::eval::realism::Realism>,
 }
 
 /// What `build` wrote.
@@ -234,6 +238,20 @@ pub fn build(c: &Collected, opts: &ReportOptions) -> Result<ReportSummary, Repor
     } else {
         super::paper::paper_report(c, &prov.note, &mut out)?
     };
+    let mut body = body;
+    if let (Some(r), false) = (&opts.realism, c.has_sweep) {
+        let md = r.to_markdown();
+        out.write(
+            "dataset_realism.md",
+            &format!("# Realism diagnostics of the dataset\n\n{md}"),
+        )?;
+        let json = serde_json::to_string_pretty(r).map_err(|e| ReportError::Write {
+            path: opts.out.join("dataset_realism.json"),
+            msg: e.to_string(),
+        })?;
+        out.write("dataset_realism.json", &json)?;
+        body = format!("## How hard the data was (realism diagnostics)\n\nHow much like a real mat and real people the dataset is, and how close the nearest pose of another participant lies (docs/simulator.md \"Realism diagnostics\"; also [dataset_realism.md](dataset_realism.md), [JSON](dataset_realism.json)).\n\n{md}\n{body}");
+    }
     let readme = readme(c, &prov, &body, opts);
     out.write("README.md", &readme)?;
     let html = if opts.html && !c.has_sweep {
@@ -386,6 +404,7 @@ mod tests {
         }
         let out = tmp.path().join("out");
         let opts = ReportOptions {
+            realism: None,
             inputs: vec![res.clone()],
             out: out.clone(),
             baseline: None,

@@ -84,11 +84,52 @@ pub struct Body {
     pub head_m: f64,
     pub thorax_width_m: f64,
     pub pelvis_width_m: f64,
+    /// Distance between the hip joint centres (m).
+    pub hip_joint_m: f64,
     pub trunk_capsules: usize,
     pub lordosis_m: f64,
     pub marker_radius_m: f64,
     /// Capsule radius of each segment (every trunk capsule of a segment has the same radius).
     pub radius_m: [f64; N_SEG],
+    /// Stiffness gains of the bony prominences (sacrum, heels, scapulae, occiput) and their
+    /// spread on the bed (m).
+    pub bony_gain: [f64; 4],
+    pub bony_sigma_m: f64,
+}
+
+/// Build beyond height and weight: factors on the breadths relative to height (1 = the
+/// fractions of `BodyParams` as they are).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Build {
+    /// Skeletal breadth of the shoulder girdle (sex, individual): shoulder joints and the
+    /// chest's breadth.
+    pub shoulder_bone: f64,
+    /// Skeletal breadth of the pelvis (sex, individual): hip joints and the pelvis's breadth.
+    pub hip_bone: f64,
+    /// Soft tissue (from BMI): the surface breadths of chest and pelvis, not the joints.
+    pub soft: f64,
+}
+
+impl Build {
+    pub const NOMINAL: Build = Build {
+        shoulder_bone: 1.0,
+        hip_bone: 1.0,
+        soft: 1.0,
+    };
+}
+
+/// The bony prominences, in the order of `Body::bony_gain`.
+pub const BONY_NAMES: [&str; 4] = ["sacrum", "heels", "scapulae", "occiput"];
+
+/// A bony prominence of a posed body: the segment it belongs to, where it is (world, m) and
+/// its stiffness gain.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prominence {
+    pub segment: usize,
+    /// Index into [`BONY_NAMES`].
+    pub kind: usize,
+    pub at: V3,
+    pub gain: f64,
 }
 
 /// Radius of a capsule of axis length `len` and volume `vol`: π r² len + 4/3 π r³ = vol.
@@ -110,6 +151,11 @@ fn capsule_radius(vol: f64, len: f64) -> f64 {
 
 impl Body {
     pub fn new(height_m: f64, mass_kg: f64, p: &BodyParams) -> Body {
+        Body::with_build(height_m, mass_kg, p, Build::NOMINAL)
+    }
+
+    /// [`Body::new`] with a build of its own.
+    pub fn with_build(height_m: f64, mass_kg: f64, p: &BodyParams, build: Build) -> Body {
         let h = height_m;
         let m = mass_kg;
         let trunk = p.trunk_mass_frac * m;
@@ -136,20 +182,23 @@ impl Body {
             thigh_m: p.thigh_len_frac * h,
             shank_m: p.shank_len_frac * h,
             foot_m: p.foot_len_frac * h,
-            shoulder_width_m: p.shoulder_width_frac * h,
-            hip_width_m: p.hip_width_frac * h,
+            shoulder_width_m: p.shoulder_width_frac * h * build.shoulder_bone,
+            hip_width_m: p.hip_width_frac * h * build.hip_bone * build.soft,
             pelvis_m: p.pelvis_len_frac * h,
             buttock_m: 0.035 * h,
             abdomen_m: p.abdomen_len_frac * h,
             thorax_m: p.thorax_len_frac * h,
             neck_m: p.neck_len_frac * h,
             head_m: p.head_len_frac * h,
-            thorax_width_m: p.thorax_width_frac * h,
-            pelvis_width_m: p.pelvis_width_frac * h,
+            thorax_width_m: p.thorax_width_frac * h * build.shoulder_bone * build.soft,
+            pelvis_width_m: p.pelvis_width_frac * h * build.hip_bone * build.soft,
+            hip_joint_m: p.hip_joint_spacing_frac * h * build.hip_bone,
             trunk_capsules: p.trunk_capsules,
             lordosis_m: p.lordosis_m,
             marker_radius_m: p.marker_radius_m,
             radius_m: [0.0; N_SEG],
+            bony_gain: [p.sacrum_gain, p.heel_gain, p.scapula_gain, p.occiput_gain],
+            bony_sigma_m: p.bony_sigma_m,
         };
         let rho = p.tissue_density_kg_m3;
         let nt = p.trunk_capsules as f64;
@@ -260,6 +309,8 @@ pub struct Posed {
     pub capsules: Vec<(usize, Capsule)>,
     pub markers: [V3; 10],
     pub joints_true: [V3; 5],
+    /// The bony prominences whose gain is not 0.
+    pub bony: Vec<Prominence>,
 }
 
 /// An orthonormal frame: lateral (toward the left), longitudinal (toward the head), front.
@@ -564,7 +615,7 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
     // Legs.
     for side in 0..2 {
         let sg = SIDE_SIGN[side];
-        let hip = axpy(p_hip, sg * 0.5 * body.hip_width_m, fp.x);
+        let hip = axpy(p_hip, sg * 0.5 * body.hip_joint_m, fp.x);
         joints[3 + side] = hip;
         let lp = &pose.legs[side];
         let foot_caps = |a: V3, sd: V3, ankle: f64| -> Capsule {
@@ -624,10 +675,41 @@ pub fn pose_body(body: &Body, pose: &Pose, bed: &Bed, placement: Placement) -> P
         markers[8 + side] = axpy(a, r[SHANK[side]] + mr, lat);
     }
     let _ = norm;
+    // Bony prominences: the sacrum on the spine a little above the hip joints, the heels at
+    // the back end of the feet and the lower legs, the scapulae on the upper back either side of the spine, the
+    // occiput under the head's centre.
+    let mut bony = Vec::new();
+    let mut add_bony = |segment: usize, kind: usize, at: V3| {
+        if body.bony_gain[kind] > 0.0 {
+            bony.push(Prominence {
+                segment,
+                kind,
+                at,
+                gain: body.bony_gain[kind],
+            });
+        }
+    };
+    add_bony(PELVIS, 0, axpy(p_hip, 0.4 * body.pelvis_m, fp.y));
+    // The heel is the back of the foot and the end of the lower leg, which rests on it.
+    for (k, c) in &caps {
+        if FOOT.contains(k) {
+            add_bony(*k, 1, c.a);
+        } else if SHANK.contains(k) {
+            // Where the lower leg's capsule meets the bed beside the heel: short of the
+            // ankle joint, before the capsule's end cap curves up.
+            add_bony(*k, 1, axpy(c.a, 0.92, sub(c.b, c.a)));
+        }
+    }
+    let scap = axpy(tb, 0.65 * body.thorax_m, ft.y);
+    for sg in SIDE_SIGN {
+        add_bony(THORAX, 2, axpy(scap, sg * 0.22 * body.thorax_width_m, ft.x));
+    }
+    add_bony(HEAD, 3, head_centre);
     Posed {
         capsules: caps,
         markers,
         joints_true: joints,
+        bony,
     }
 }
 

@@ -19,6 +19,11 @@
 //!   share L·sin²β presses on the flat section; the horizontal share L·sin β·cos β is shear
 //!   (friction), which a pressure mat does not sense. So the sensed total is the weight on the
 //!   flat part plus L·(cos β + sin²β) for the head-rest part.
+//! - Under a bony prominence (sacrum, heels, scapulae, occiput) the tissue between bone and
+//!   mattress is thin, so the body is locally stiffer: the stiffness at a bed point is
+//!   multiplied by w = 1 + Σ gain·exp(−d²/2σ²) over the segment's prominences, d the point's
+//!   distance on the bed plane from the prominence. The same load then sinks the segment less
+//!   and concentrates under the bone (w = 1 everywhere when every gain is 0).
 //! - Where footprints overlap (an arm beside the trunk), each bed point belongs to the segment
 //!   whose sunk surface is lowest there; loads are re-solved on those exclusive footprints for
 //!   `overlap_iterations` rounds, so that the force balance stays exact.
@@ -37,9 +42,10 @@ pub struct ContactSolver {
     pub pressure_pa: Vec<f64>,
     best: Vec<f64>,
     owner: Vec<u8>,
-    footprints: Vec<Vec<(u32, f64)>>,
+    /// Per segment: (bed point, floor height t, stiffness weight w).
+    footprints: Vec<Vec<(u32, f64, f64)>>,
     touched: Vec<u32>,
-    scratch: Vec<f64>,
+    scratch: Vec<(f64, f64)>,
 }
 
 /// What one solve found, per segment.
@@ -159,6 +165,17 @@ impl ContactSolver {
             let i0 = (bed.s_to_row(smax).ceil().max(rows.start as f64)) as usize;
             let i1 = ((bed.s_to_row(smin).floor() + 1.0).clamp(rows.start as f64, rows.end as f64))
                 as usize;
+            // This segment's prominences on its plane: (x, s, gain).
+            let bony: Vec<(f64, f64, f64)> = posed
+                .bony
+                .iter()
+                .filter(|b| b.segment == s)
+                .map(|b| {
+                    let q = bed.local(b.at, planes[s]);
+                    (q[0], q[1], b.gain)
+                })
+                .collect();
+            let inv2s2 = 0.5 / (body.bony_sigma_m * body.bony_sigma_m);
             let fp = &mut self.footprints[s];
             for i in i0..i1.max(i0) {
                 let qs = bed.row_s_m[i];
@@ -169,7 +186,12 @@ impl ContactSolver {
                         t = t.min(super::bed::capsule_floor(qx, qs, c.a, c.b, c.r));
                     }
                     if t < reach {
-                        fp.push(((i * bed.grid_cols + j) as u32, t));
+                        let mut w = 1.0;
+                        for &(bx, bs, gain) in &bony {
+                            let d2 = (qx - bx) * (qx - bx) + (qs - bs) * (qs - bs);
+                            w += gain * (-d2 * inv2s2).exp();
+                        }
+                        fp.push(((i * bed.grid_cols + j) as u32, t, w));
                     }
                 }
             }
@@ -187,7 +209,7 @@ impl ContactSolver {
             let exclusive = round > 0;
             if exclusive {
                 for s in 0..N_SEG {
-                    for &(idx, _) in &self.footprints[s] {
+                    for &(idx, _, _) in &self.footprints[s] {
                         self.best[idx as usize] = f64::INFINITY;
                         self.owner[idx as usize] = u8::MAX;
                     }
@@ -196,7 +218,7 @@ impl ContactSolver {
                     if force[s] <= 0.0 {
                         continue;
                     }
-                    for &(idx, t) in &self.footprints[s] {
+                    for &(idx, t, _) in &self.footprints[s] {
                         let v = t - sink[s];
                         let i = idx as usize;
                         if v < self.best[i] {
@@ -220,9 +242,9 @@ impl ContactSolver {
                 let mut carried_frac = 0.0;
                 if candidate[s] && load > 0.0 {
                     self.scratch.clear();
-                    for &(idx, t) in &self.footprints[s] {
+                    for &(idx, t, w) in &self.footprints[s] {
                         if !exclusive || self.owner[idx as usize] == s as u8 {
-                            self.scratch.push(t);
+                            self.scratch.push((t, w));
                         }
                     }
                     if !self.scratch.is_empty() {
@@ -255,7 +277,7 @@ impl ContactSolver {
         let exclusive = rounds > 1;
         if exclusive {
             for s in 0..N_SEG {
-                for &(idx, _) in &self.footprints[s] {
+                for &(idx, _, _) in &self.footprints[s] {
                     self.best[idx as usize] = f64::INFINITY;
                     self.owner[idx as usize] = u8::MAX;
                 }
@@ -266,7 +288,7 @@ impl ContactSolver {
                 if force[s] <= 0.0 {
                     continue;
                 }
-                for &(idx, t) in &self.footprints[s] {
+                for &(idx, t, _) in &self.footprints[s] {
                     let v = t - sink[s];
                     let i = idx as usize;
                     if v < self.best[i] {
@@ -281,9 +303,9 @@ impl ContactSolver {
                     continue;
                 }
                 self.scratch.clear();
-                for &(idx, t) in &self.footprints[s] {
+                for &(idx, t, w) in &self.footprints[s] {
                     if self.owner[idx as usize] == s as u8 {
-                        self.scratch.push(t);
+                        self.scratch.push((t, w));
                     }
                 }
                 if self.scratch.is_empty() {
@@ -298,14 +320,14 @@ impl ContactSolver {
             if force[s] <= 0.0 {
                 continue;
             }
-            for &(idx, t) in &self.footprints[s] {
+            for &(idx, t, w) in &self.footprints[s] {
                 let i = idx as usize;
                 if exclusive && self.owner[i] != s as u8 {
                     continue;
                 }
                 let pen = sink[s] - t;
                 if pen > 0.0 {
-                    self.pressure_pa[i] += k_pa_per_m * pen;
+                    self.pressure_pa[i] += k_pa_per_m * w * pen;
                     self.touched.push(idx);
                 }
             }
@@ -324,15 +346,17 @@ impl ContactSolver {
     }
 }
 
-/// Sink depth δ ≤ `max_sink` with ka·Σ max(0, δ − tᵢ) = `load`, and the force carried there.
-fn solve_sink(t: &[f64], ka: f64, load: f64, max_sink: f64) -> (f64, f64) {
-    let force = |d: f64| -> (f64, usize) {
+/// Sink depth δ ≤ `max_sink` with ka·Σ wᵢ·max(0, δ − tᵢ) = `load` over the points (tᵢ, wᵢ),
+/// and the force carried there.
+fn solve_sink(t: &[(f64, f64)], ka: f64, load: f64, max_sink: f64) -> (f64, f64) {
+    // (force, Σ w of the points in contact: the slope of the force in δ over ka).
+    let force = |d: f64| -> (f64, f64) {
         let mut f = 0.0;
-        let mut n = 0usize;
-        for &ti in t {
+        let mut n = 0.0;
+        for &(ti, wi) in t {
             if ti < d {
-                f += d - ti;
-                n += 1;
+                f += wi * (d - ti);
+                n += wi;
             }
         }
         (ka * f, n)
@@ -346,10 +370,10 @@ fn solve_sink(t: &[f64], ka: f64, load: f64, max_sink: f64) -> (f64, f64) {
     for _ in 0..100 {
         let (f, n) = force(d);
         let err = f - load;
-        if err.abs() <= 1e-12 * load.max(1e-12) || n == 0 {
+        if err.abs() <= 1e-12 * load.max(1e-12) || n == 0.0 {
             break;
         }
-        let next = d - err / (ka * n as f64);
+        let next = d - err / (ka * n);
         if (next - d).abs() < 1e-15 {
             break;
         }
@@ -365,7 +389,7 @@ mod tests {
 
     #[test]
     fn sink_solution_is_exact() {
-        let t = [0.0, 0.01, 0.02, 0.03];
+        let t = [(0.0, 1.0), (0.01, 1.0), (0.02, 1.0), (0.03, 1.0)];
         let (d, f) = solve_sink(&t, 1000.0, 25.0, 0.2);
         assert!((f - 25.0).abs() < 1e-9);
         // 1000·(d + d−0.01) = 25 → d = 0.0175 (below the third point).
@@ -373,5 +397,11 @@ mod tests {
         let (d, f) = solve_sink(&t, 1000.0, 1e9, 0.05);
         assert_eq!(d, 0.05);
         assert!((f - 1000.0 * (0.05 + 0.04 + 0.03 + 0.02)).abs() < 1e-9);
+        // A stiffer point (w = 3) carries three times the load per mm of penetration.
+        let t = [(0.0, 3.0), (0.01, 1.0)];
+        let (d, f) = solve_sink(&t, 1000.0, 25.0, 0.2);
+        assert!((f - 25.0).abs() < 1e-9);
+        // Only the first point touches (d < 0.01): 3000·d = 25 → d = 1/120.
+        assert!((d - 25.0 / 3000.0).abs() < 1e-12, "{d}");
     }
 }

@@ -10,9 +10,11 @@
 //! - [`motion`]: the six patterns per side at 7 Hz and the uncertainty-test subsets.
 //! - [`study`]: participants (11 M / 6 F, 1.57–1.83 m, 45–94 kg) and the parallel generation.
 //!
-//! Presets: `paper` has ids 2–8 (design, 1670 frames each) and 9–18 (cross-validation, 1720
+//! Presets: `paper` (the second version of the study: the variation of real people on a real
+//! mat, `SimParams::paper_v2`) and `paper-v1` (the first version, kept for comparison; its data
+//! are byte for byte what the first generator wrote) have ids 2–8 (design, 1670 frames each) and 9–18 (cross-validation, 1720
 //! main-set frames each plus the 50 leg-in-air and 50 leg-on-mat frames of the uncertainty test,
-//! subsets 1 and 2): 28,890 main-set frames, 29,890 in all. `tiny` (tests) has ids 2–3 (design,
+//! subsets 1 and 2): 28,890 main-set frames, 29,890 in all. `tiny` (tests; the second version's physics) has ids 2–3 (design,
 //! 38 frames) and 4–6 (cross-validation, 46 frames), with every motion, both postures and both
 //! uncertainty subsets.
 //!
@@ -37,7 +39,7 @@ use std::path::Path;
 
 /// Version of the generator: bump it whenever the same parameters would give other data, so
 /// that cached `data/sim-<hash>/` folders are not reused. Part of [`SimParams::hash`].
-pub const GENERATOR_VERSION: &str = "bedpose-sim 1";
+pub const GENERATOR_VERSION: &str = "bedpose-sim 2";
 
 /// Errors of the simulator: a bad parameter (named by its key) or a failure to write.
 #[derive(Debug, thiserror::Error)]

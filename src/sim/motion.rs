@@ -147,21 +147,29 @@ pub struct Habits {
     pub ankle_rest: f64,
     pub wrist_rest: f64,
     pub tempo: f64,
+    /// Share of each cycle held at the two ends of the range (0 = never still).
+    pub pause: f64,
 }
 
 impl Habits {
-    pub fn draw(p: &SimParams, rng: &mut impl Rng) -> Habits {
+    /// The habits from `rng` (one draw per range, in a fixed order) and the pause share from
+    /// `pause_u`, a uniform number in [0, 1) drawn elsewhere (so that the first version's
+    /// motion streams are unchanged).
+    pub fn draw(p: &SimParams, rng: &mut impl Rng, pause_u: f64) -> Habits {
+        let h = &p.motion.habits;
+        let mut u = |r: [f64; 2]| rng.gen_range(r[0]..r[1]);
         Habits {
-            arm_rest_az: rng.gen_range(0.12..0.32),
-            leg_rest_az: rng.gen_range(0.02..0.09),
-            sweep_max_az: rng.gen_range(2.4..2.9),
-            elbow_max: rng.gen_range(2.0..2.4),
-            leg_air_max_el: rng.gen_range(0.5..0.8),
-            leg_abd_max: rng.gen_range(0.45..0.7),
-            knee_max_el: rng.gen_range(0.8..1.05),
-            ankle_rest: p.body.ankle_plantarflex_deg.to_radians() + rng.gen_range(-0.1..0.1),
+            arm_rest_az: u(h.arm_rest_az_rad),
+            leg_rest_az: u(h.leg_rest_az_rad),
+            sweep_max_az: u(h.sweep_max_az_rad),
+            elbow_max: u(h.elbow_max_rad),
+            leg_air_max_el: u(h.leg_air_max_el_rad),
+            leg_abd_max: u(h.leg_abd_max_rad),
+            knee_max_el: u(h.knee_max_el_rad),
+            ankle_rest: p.body.ankle_plantarflex_deg.to_radians() + u(h.ankle_rest_jitter_rad),
             wrist_rest: p.body.wrist_flex_deg.to_radians(),
-            tempo: rng.gen_range(0.8..1.25),
+            tempo: u(h.tempo),
+            pause: p.motion.pause_max * pause_u,
         }
     }
 }
@@ -220,11 +228,17 @@ pub fn run_poses(
     let mut out = Vec::with_capacity(run.frames);
     for i in 0..run.frames {
         let t = i as f64 / m.rate_hz;
-        // Progress through the motion's range, 0 → 1 → 0 once per cycle.
+        // Progress through the motion's range, 0 → 1 → 0 once per cycle, held at both ends for
+        // the participant's pause share (exactly the cosine when the share is 0).
+        let hold = habits.pause;
         let prog = |k: usize, speed: f64| {
-            0.5 - 0.5
-                * (TAU * speed * t / cycle + TAU * phase0[0] + if k == 0 { 0.0 } else { phase0[k] })
-                    .cos()
+            let c = 0.5
+                - 0.5
+                    * (TAU * speed * t / cycle
+                        + TAU * phase0[0]
+                        + if k == 0 { 0.0 } else { phase0[k] })
+                    .cos();
+            ((c - 0.5 * hold) / (1.0 - hold)).clamp(0.0, 1.0)
         };
         let mut pose = *base;
         pose.bed_angle_deg = beta;

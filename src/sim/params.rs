@@ -85,9 +85,23 @@ pub struct ParticipantParams {
     /// correlates with height the way it does in people.
     pub bmi_mean_kg_m2: f64,
     pub bmi_sd_kg_m2: f64,
-    /// Lying offset on the mat: lateral and longitudinal standard deviation (m) and yaw (deg).
+    /// Lying offset on the mat: lateral standard deviation (m), longitudinal standard deviation
+    /// (m, how far from the head end a person settles) and yaw (deg).
     pub offset_sd_m: f64,
+    pub longitudinal_sd_m: f64,
     pub yaw_sd_deg: f64,
+    /// Body shape beyond height and weight. Trunk breadths (shoulders, chest, hips, pelvis)
+    /// relative to height are multiplied by `(BMI / bmi_mean)^width_bmi_exponent`, by the sex's
+    /// scale (women: `female_shoulder_scale` for shoulders and chest, `female_hip_scale` for
+    /// hips and pelvis) and by a per-person log-normal factor of standard deviation
+    /// `width_sd` (separately for the shoulder and the hip girdle).
+    pub width_bmi_exponent: f64,
+    pub female_shoulder_scale: f64,
+    pub female_hip_scale: f64,
+    pub width_sd: f64,
+    /// Per-session mattress stiffness: log-normal factor of this standard deviation (a
+    /// mattress's firmness changes with temperature, wear and how it was made up).
+    pub mattress_stiffness_sd: f64,
     /// Soft-tissue factor range: the body's compliance in series with the mattress divides the
     /// stiffness by this factor (1 = nominal).
     pub soft_tissue_min: f64,
@@ -147,6 +161,18 @@ pub struct BodyParams {
     pub wrist_sd_deg: f64,
     /// Radius of a mocap marker ball: its centre sits this far off the skin (m).
     pub marker_radius_m: f64,
+    /// Distance between the hip joint centres as a fraction of height (the legs hang from
+    /// these; `hip_width_frac` is the breadth of the hips' surface).
+    pub hip_joint_spacing_frac: f64,
+    /// Bony prominences: where bone lies close under the skin the tissue between bone and
+    /// mattress is thin, so the body is locally stiffer and the load concentrates there. The
+    /// effective stiffness under each prominence is multiplied by `1 + gain·exp(−d²/2σ²)`,
+    /// d the distance on the bed from the prominence, σ `bony_sigma_m`. 0 turns one off.
+    pub sacrum_gain: f64,
+    pub heel_gain: f64,
+    pub scapula_gain: f64,
+    pub occiput_gain: f64,
+    pub bony_sigma_m: f64,
 }
 
 /// Mattress and equilibrium (docs/simulator.md "Contact and pressure").
@@ -182,6 +208,15 @@ pub struct SensorParams {
     pub dead_band: f64,
     /// Round to integers, as the mat reports.
     pub quantise: bool,
+    /// Per-session sensor gain: log-normal factor of this standard deviation (calibration
+    /// drift between sessions).
+    pub gain_sd: f64,
+    /// Creep: the gain rises by this share over a participant's session (linearly in frame
+    /// order), as resistive pressure sensors do under sustained load.
+    pub creep: f64,
+    /// A cover sheet over the mat spreads each point's load: Gaussian of this standard
+    /// deviation (m) over the bed, before the taxels integrate it. 0 = no cover.
+    pub cover_spread_m: f64,
 }
 
 /// The motion patterns and their frame counts (docs/simulator.md "Motion patterns").
@@ -208,6 +243,36 @@ pub struct MotionParams {
     pub sway_m: f64,
     /// Length of one cycle of a periodic motion (s).
     pub cycle_s: f64,
+    /// Pauses: each participant holds at both ends of a motion's range for a share of each
+    /// cycle drawn uniformly in [0, pause_max].
+    pub pause_max: f64,
+    /// How each participant performs the motions and rests the limbs that do not move.
+    pub habits: HabitRanges,
+}
+
+/// The ranges each participant's habits are drawn from, uniformly (radians unless named
+/// otherwise). Azimuths as in the body model: 0 toward the feet, π/2 away from the body.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HabitRanges {
+    /// Rest azimuth of the arms that do not move.
+    pub arm_rest_az_rad: [f64; 2],
+    /// Rest azimuth (abduction) of the legs that do not move.
+    pub leg_rest_az_rad: [f64; 2],
+    /// How far overhead the arm sweep goes.
+    pub sweep_max_az_rad: [f64; 2],
+    /// The elbow's largest flexion.
+    pub elbow_max_rad: [f64; 2],
+    /// The raised leg's highest elevation.
+    pub leg_air_max_el_rad: [f64; 2],
+    /// The leg's largest abduction.
+    pub leg_abd_max_rad: [f64; 2],
+    /// The seated knee raise's highest thigh elevation.
+    pub knee_max_el_rad: [f64; 2],
+    /// Deviation of the relaxed ankle from `body.ankle_plantarflex_deg`.
+    pub ankle_rest_jitter_rad: [f64; 2],
+    /// Tempo: each cycle lasts `cycle_s` times this.
+    pub tempo: [f64; 2],
 }
 
 impl Default for MatParams {
@@ -263,7 +328,13 @@ impl Default for ParticipantParams {
             bmi_mean_kg_m2: 23.5,
             bmi_sd_kg_m2: 3.5,
             offset_sd_m: 0.02,
+            longitudinal_sd_m: 0.02,
             yaw_sd_deg: 2.0,
+            width_bmi_exponent: 0.0,
+            female_shoulder_scale: 1.0,
+            female_hip_scale: 1.0,
+            width_sd: 0.0,
+            mattress_stiffness_sd: 0.0,
             soft_tissue_min: 0.85,
             soft_tissue_max: 1.15,
         }
@@ -307,6 +378,12 @@ impl Default for BodyParams {
             wrist_flex_deg: 10.0,
             wrist_sd_deg: 8.0,
             marker_radius_m: 0.007,
+            hip_joint_spacing_frac: 0.191,
+            sacrum_gain: 0.0,
+            heel_gain: 0.0,
+            scapula_gain: 0.0,
+            occiput_gain: 0.0,
+            bony_sigma_m: 0.03,
         }
     }
 }
@@ -330,6 +407,9 @@ impl Default for SensorParams {
             noise_sd: 0.6,
             dead_band: 1.5,
             quantise: true,
+            gain_sd: 0.0,
+            creep: 0.0,
+            cover_spread_m: 0.0,
         }
     }
 }
@@ -348,13 +428,32 @@ impl Default for MotionParams {
             sway_deg: 2.0,
             sway_m: 0.004,
             cycle_s: 9.0,
+            pause_max: 0.0,
+            habits: HabitRanges::default(),
         }
     }
 }
+impl Default for HabitRanges {
+    fn default() -> Self {
+        Self {
+            arm_rest_az_rad: [0.12, 0.32],
+            leg_rest_az_rad: [0.02, 0.09],
+            sweep_max_az_rad: [2.4, 2.9],
+            elbow_max_rad: [2.0, 2.4],
+            leg_air_max_el_rad: [0.5, 0.8],
+            leg_abd_max_rad: [0.45, 0.7],
+            knee_max_el_rad: [0.8, 1.05],
+            ankle_rest_jitter_rad: [-0.1, 0.1],
+            tempo: [0.8, 1.25],
+        }
+    }
+}
+/// The defaults of every field are the first version of the study (preset `paper-v1`): a
+/// manifest written before a field existed reads back as what generated it.
 impl Default for SimParams {
     fn default() -> Self {
         Self {
-            preset: "paper".into(),
+            preset: "paper-v1".into(),
             seed: 0,
             mat: MatParams::default(),
             bed: BedParams::default(),
@@ -416,19 +515,23 @@ pub const MAX_TRUNK_CAPSULES: usize = 9;
 pub const MAX_OVERLAP_ITERATIONS: usize = 20;
 
 /// The names `SimParams::preset` accepts.
-pub const PRESETS: [&str; 2] = ["paper", "tiny"];
+pub const PRESETS: [&str; 3] = ["paper", "paper-v1", "tiny"];
 
 impl SimParams {
-    /// `paper`: the original study (17 participants, 28,890 main frames plus 100 uncertainty-set
-    /// frames per cross-validation participant). `tiny`: 2 design (ids 2–3) + 3 cross-validation (ids 4–6)
-    /// participants with a few frames per pattern, for tests.
+    /// `paper`: the original study's protocol (17 participants, 28,890 main frames plus 100
+    /// uncertainty-set frames per cross-validation participant) with the second version's
+    /// variation between people and sessions ([`SimParams::paper_v2`]). `paper-v1`: the same
+    /// protocol as the first version simulated it (every new source of variation off).
+    /// `tiny`: `paper` with 2 design (ids 2–3) + 3 cross-validation (ids 4–6) participants and a
+    /// few frames per pattern, for tests.
     pub fn preset(name: &str) -> Result<SimParams, SimError> {
         match name {
-            "paper" => Ok(SimParams::default()),
+            "paper" => Ok(SimParams::paper_v2()),
+            "paper-v1" => Ok(SimParams::default()),
             "tiny" => {
                 let mut p = SimParams {
                     preset: "tiny".into(),
-                    ..SimParams::default()
+                    ..SimParams::paper_v2()
                 };
                 p.participants.n_design = 2;
                 p.participants.n_cv = 3;
@@ -453,6 +556,56 @@ impl SimParams {
                 ),
             }),
         }
+    }
+
+    /// The second version of the study (docs/simulator.md "The second version" gives the
+    /// evidence for each value): people lie where and how they settle, differ in build beyond
+    /// height and weight, rest and move their limbs their own way with pauses, the trunk is not
+    /// still, load concentrates under bony prominences, a cover sheet spreads it, and the
+    /// mattress and sensor differ between sessions.
+    pub fn paper_v2() -> SimParams {
+        let mut p = SimParams {
+            preset: "paper".into(),
+            ..SimParams::default()
+        };
+        let q = &mut p.participants;
+        q.offset_sd_m = 0.03;
+        q.longitudinal_sd_m = 0.04;
+        q.yaw_sd_deg = 3.0;
+        q.width_bmi_exponent = 0.5;
+        q.female_shoulder_scale = 0.95;
+        q.female_hip_scale = 1.08;
+        q.width_sd = 0.04;
+        q.mattress_stiffness_sd = 0.1;
+        let b = &mut p.body;
+        b.hip_joint_spacing_frac = 0.105;
+        b.trunk_capsules = 5;
+        b.spine_roll_sd_deg = 2.5;
+        b.sacrum_gain = 5.0;
+        b.heel_gain = 20.0;
+        b.scapula_gain = 3.0;
+        b.occiput_gain = 0.8;
+        b.bony_sigma_m = 0.02;
+        p.contact.stiffness_pa_per_m = 1.5e5;
+        let s = &mut p.sensor;
+        s.gain_sd = 0.07;
+        s.creep = 0.04;
+        s.cover_spread_m = 0.01;
+        let m = &mut p.motion;
+        m.sway_m = 0.008;
+        m.pause_max = 0.3;
+        m.habits = HabitRanges {
+            arm_rest_az_rad: [0.05, 0.5],
+            leg_rest_az_rad: [0.0, 0.16],
+            sweep_max_az_rad: [2.1, 3.0],
+            elbow_max_rad: [1.7, 2.5],
+            leg_air_max_el_rad: [0.4, 0.9],
+            leg_abd_max_rad: [0.3, 0.75],
+            knee_max_el_rad: [0.7, 1.15],
+            ankle_rest_jitter_rad: [-0.2, 0.2],
+            tempo: [0.7, 1.4],
+        };
+        p
     }
 
     /// A `[simulate]` table: `preset = "…"` (default "paper") plus overrides of any of the
@@ -708,7 +861,39 @@ impl SimParams {
         pos!("participants.bmi_mean_kg_m2", p.bmi_mean_kg_m2);
         nonneg!("participants.bmi_sd_kg_m2", p.bmi_sd_kg_m2);
         nonneg!("participants.offset_sd_m", p.offset_sd_m);
+        nonneg!("participants.longitudinal_sd_m", p.longitudinal_sd_m);
         nonneg!("participants.yaw_sd_deg", p.yaw_sd_deg);
+        if !(p.width_bmi_exponent.is_finite() && p.width_bmi_exponent.abs() <= 2.0) {
+            return bad(
+                "participants.width_bmi_exponent",
+                format!("must be within ±2, got {}", p.width_bmi_exponent),
+            );
+        }
+        for (k, v) in [
+            (
+                "participants.female_shoulder_scale",
+                p.female_shoulder_scale,
+            ),
+            ("participants.female_hip_scale", p.female_hip_scale),
+        ] {
+            if !(v.is_finite() && (0.5..=2.0).contains(&v)) {
+                return bad(k, format!("must be within 0.5–2, got {v}"));
+            }
+        }
+        for (k, v) in [
+            ("participants.width_sd", p.width_sd),
+            (
+                "participants.mattress_stiffness_sd",
+                p.mattress_stiffness_sd,
+            ),
+        ] {
+            if !(v.is_finite() && (0.0..=0.5).contains(&v)) {
+                return bad(
+                    k,
+                    format!("must be within 0–0.5 (a log-normal sd), got {v}"),
+                );
+            }
+        }
         pos!("participants.soft_tissue_min", p.soft_tissue_min);
         pos!("participants.soft_tissue_max", p.soft_tissue_max);
         if p.soft_tissue_min > p.soft_tissue_max {
@@ -796,6 +981,34 @@ impl SimParams {
         }
         nonneg!("body.wrist_sd_deg", y.wrist_sd_deg);
         nonneg!("body.marker_radius_m", y.marker_radius_m);
+        if !(y.hip_joint_spacing_frac.is_finite()
+            && y.hip_joint_spacing_frac > 0.0
+            && y.hip_joint_spacing_frac < 0.5)
+        {
+            return bad(
+                "body.hip_joint_spacing_frac",
+                format!(
+                    "must be a fraction in (0, 0.5), got {}",
+                    y.hip_joint_spacing_frac
+                ),
+            );
+        }
+        for (k, v) in [
+            ("body.sacrum_gain", y.sacrum_gain),
+            ("body.heel_gain", y.heel_gain),
+            ("body.scapula_gain", y.scapula_gain),
+            ("body.occiput_gain", y.occiput_gain),
+        ] {
+            if !(v.is_finite() && (0.0..=50.0).contains(&v)) {
+                return bad(k, format!("must be within 0–50, got {v}"));
+            }
+        }
+        if !(y.bony_sigma_m.is_finite() && y.bony_sigma_m > 0.0 && y.bony_sigma_m <= 0.2) {
+            return bad(
+                "body.bony_sigma_m",
+                format!("must be within (0, 0.2] m, got {}", y.bony_sigma_m),
+            );
+        }
         let c = &self.contact;
         pos!("contact.stiffness_pa_per_m", c.stiffness_pa_per_m);
         nonneg!("contact.contact_gap_m", c.contact_gap_m);
@@ -852,11 +1065,62 @@ impl SimParams {
         }
         nonneg!("sensor.noise_sd", s.noise_sd);
         nonneg!("sensor.dead_band", s.dead_band);
+        if !(s.gain_sd.is_finite() && (0.0..=0.5).contains(&s.gain_sd)) {
+            return bad(
+                "sensor.gain_sd",
+                format!("must be within 0–0.5 (a log-normal sd), got {}", s.gain_sd),
+            );
+        }
+        if !(s.creep.is_finite() && (-0.5..=1.0).contains(&s.creep)) {
+            return bad(
+                "sensor.creep",
+                format!("must be within −0.5–1, got {}", s.creep),
+            );
+        }
+        // The blur's kernel reaches 3σ: keep it within a few taxels.
+        if !(s.cover_spread_m.is_finite() && (0.0..=0.1).contains(&s.cover_spread_m)) {
+            return bad(
+                "sensor.cover_spread_m",
+                format!("must be within 0–0.1 m, got {}", s.cover_spread_m),
+            );
+        }
         let mo = &self.motion;
         pos!("motion.rate_hz", mo.rate_hz);
         pos!("motion.cycle_s", mo.cycle_s);
         nonneg!("motion.sway_deg", mo.sway_deg);
         nonneg!("motion.sway_m", mo.sway_m);
+        if !(mo.pause_max.is_finite() && (0.0..0.9).contains(&mo.pause_max)) {
+            return bad(
+                "motion.pause_max",
+                format!("must be within [0, 0.9), got {}", mo.pause_max),
+            );
+        }
+        let h = &mo.habits;
+        for (k, [lo, hi]) in [
+            ("motion.habits.arm_rest_az_rad", h.arm_rest_az_rad),
+            ("motion.habits.leg_rest_az_rad", h.leg_rest_az_rad),
+            ("motion.habits.sweep_max_az_rad", h.sweep_max_az_rad),
+            ("motion.habits.elbow_max_rad", h.elbow_max_rad),
+            ("motion.habits.leg_air_max_el_rad", h.leg_air_max_el_rad),
+            ("motion.habits.leg_abd_max_rad", h.leg_abd_max_rad),
+            ("motion.habits.knee_max_el_rad", h.knee_max_el_rad),
+            (
+                "motion.habits.ankle_rest_jitter_rad",
+                h.ankle_rest_jitter_rad,
+            ),
+            ("motion.habits.tempo", h.tempo),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && lo < hi && lo.abs() <= 3.2 && hi.abs() <= 3.2)
+            {
+                return bad(
+                    k,
+                    format!("must be [low, high] with low < high within ±3.2, got [{lo}, {hi}]"),
+                );
+            }
+        }
+        if h.tempo[0] <= 0.0 {
+            return bad("motion.habits.tempo", "the tempo must be positive".into());
+        }
         for (k, v) in [
             ("motion.arm_sweep_frames", mo.arm_sweep_frames),
             ("motion.elbow_flex_frames", mo.elbow_flex_frames),

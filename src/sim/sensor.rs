@@ -1,6 +1,7 @@
-//! The pressure sensor (docs/simulator.md "Sensor"): each taxel reports the mean pressure over its
+//! The pressure sensor (docs/simulator.md "Sensor"): a cover sheet first spreads the load (a
+//! Gaussian blur of the bed's pressure field, which keeps its integral); each taxel reports the mean pressure over its
 //! area (the mean of its `subsamples`² sub-grid points), converted to sensor units
-//! (`units_per_mmhg` per mmHg, 1 mmHg = 133.322 Pa), then a crosstalk blur (a share of each
+//! (`units_per_mmhg` per mmHg, 1 mmHg = 133.322 Pa, times the session's gain), then a crosstalk blur (a share of each
 //! taxel's value leaks to each of its four neighbours; what leaks past the mat's edge is lost),
 //! additive Gaussian noise, a dead band (values below it read 0), integer rounding and
 //! saturation at the mat's ceiling.
@@ -23,6 +24,10 @@ pub struct SensorModel {
     pub quantise: bool,
     /// Saturation (sensor units); `f32::INFINITY` for none.
     pub saturation: f32,
+    /// Gain of this session at this frame (1 = calibrated).
+    pub gain: f64,
+    /// Standard deviation of the cover sheet's spread (m); 0 for none.
+    pub cover_spread_m: f64,
 }
 
 impl SensorModel {
@@ -34,6 +39,8 @@ impl SensorModel {
             dead_band: p.dead_band,
             quantise: p.quantise,
             saturation,
+            gain: 1.0,
+            cover_spread_m: p.cover_spread_m,
         }
     }
     /// No blur, noise, dead band, rounding or ceiling: the taxel-mean pressure itself.
@@ -45,6 +52,8 @@ impl SensorModel {
             dead_band: 0.0,
             quantise: false,
             saturation: f32::INFINITY,
+            gain: 1.0,
+            cover_spread_m: 0.0,
         }
     }
 }
@@ -60,7 +69,14 @@ pub fn read_mat(
     scratch: &mut [f64],
 ) {
     let (rows, cols, ns) = (bed.mat.rows, bed.mat.cols, bed.ns);
-    let to_units = model.units_per_mmhg / PA_PER_MMHG / (ns * ns) as f64;
+    let blurred;
+    let pressure_pa = if model.cover_spread_m > 0.0 {
+        blurred = cover_blur(bed, pressure_pa, model.cover_spread_m);
+        &blurred[..]
+    } else {
+        pressure_pa
+    };
+    let to_units = model.units_per_mmhg / PA_PER_MMHG / (ns * ns) as f64 * model.gain;
     for r in 0..rows {
         for c in 0..cols {
             let mut sum = 0.0;
@@ -108,6 +124,52 @@ pub fn read_mat(
             out[r * cols + c] = (v as f32).min(model.saturation);
         }
     }
+}
+
+/// The bed's pressure field spread by a cover sheet: a separable Gaussian of standard deviation
+/// `sigma_m` over the sub-grid (kernel to 3σ, normalised; what would spread past the grid's
+/// edge stays at the edge, so the field's integral is kept).
+fn cover_blur(bed: &Bed, field: &[f64], sigma_m: f64) -> Vec<f64> {
+    let (nr, nc) = (bed.grid_rows, bed.grid_cols);
+    let step = bed.mat.pitch_m / bed.ns as f64;
+    let sigma = sigma_m / step;
+    let reach = (3.0 * sigma).ceil() as isize;
+    let mut kernel: Vec<f64> = (-reach..=reach)
+        .map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp())
+        .collect();
+    let total: f64 = kernel.iter().sum();
+    kernel.iter_mut().for_each(|k| *k /= total);
+    let clampi = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
+    let mut across = vec![0.0; nr * nc];
+    for r in 0..nr {
+        let row = &field[r * nc..(r + 1) * nc];
+        if row.iter().all(|v| *v == 0.0) {
+            continue;
+        }
+        for (c, &v) in row.iter().enumerate() {
+            if v == 0.0 {
+                continue;
+            }
+            for (k, w) in kernel.iter().enumerate() {
+                let cc = clampi(c as isize + k as isize - reach, nc);
+                across[r * nc + cc] += w * v;
+            }
+        }
+    }
+    let mut out = vec![0.0; nr * nc];
+    for r in 0..nr {
+        for c in 0..nc {
+            let v = across[r * nc + c];
+            if v == 0.0 {
+                continue;
+            }
+            for (k, w) in kernel.iter().enumerate() {
+                let rr = clampi(r as isize + k as isize - reach, nr);
+                out[rr * nc + c] += w * v;
+            }
+        }
+    }
+    out
 }
 
 /// Total normal force (N) that an image in sensor units represents.

@@ -4,7 +4,9 @@
 //! depend on the number of threads), and the dataset manifest.
 
 use super::bed::Bed;
-use super::body::{pose_body, Body, Placement, Pose, JOINTS_TRUE_NAMES, N_SEG, SEGMENT_NAMES};
+use super::body::{
+    pose_body, Body, Build, Placement, Pose, Prominence, JOINTS_TRUE_NAMES, N_SEG, SEGMENT_NAMES,
+};
 use super::contact::ContactSolver;
 use super::motion::{base_pose, motion_names, run_poses, script, Habits};
 use super::params::SimParams;
@@ -33,6 +35,13 @@ pub struct Participant {
     pub yaw: f64,
     /// Soft-tissue factor: the mattress stiffness is divided by it.
     pub soft_tissue: f64,
+    /// Build beyond height and weight.
+    pub build: Build,
+    /// This session's mattress stiffness factor and sensor gain.
+    pub mattress: f64,
+    pub gain: f64,
+    /// Uniform in [0, 1): where in `[0, motion.pause_max]` this person's pause share lies.
+    pub pause_u: f64,
 }
 
 /// Draw the participants of the study from the seed.
@@ -58,15 +67,33 @@ pub fn draw_participants(p: &SimParams) -> Vec<Participant> {
             let bmi = (q.bmi_mean_kg_m2 + q.bmi_sd_kg_m2 * z.sample(&mut rng)).max(10.0);
             let w = (bmi * h * h).clamp(q.weight_min_kg, q.weight_max_kg);
             let dx = q.offset_sd_m * z.sample(&mut rng);
-            let dy = q.offset_sd_m * z.sample(&mut rng);
+            let dy = q.longitudinal_sd_m * z.sample(&mut rng);
             let yaw = q.yaw_sd_deg.to_radians() * z.sample(&mut rng);
             let soft = if q.soft_tissue_max > q.soft_tissue_min {
                 rng.gen_range(q.soft_tissue_min..q.soft_tissue_max)
             } else {
                 q.soft_tissue_min
             };
+            // The second version's sources of variation come from a stream of their own, so
+            // that the first version's draws above are the same numbers.
+            let id = q.first_id + i as u32;
+            let mut var = crate::core::seed::rng(p.seed, &format!("sim-variation-p{id}"));
+            let mut zv = || -> f64 { z.sample(&mut var) };
+            let (z_sh, z_hip, z_mat, z_gain) = (zv(), zv(), zv(), zv());
+            let pause_u: f64 = var.gen_range(0.0..1.0);
+            let sex_sh = if sex == "F" {
+                q.female_shoulder_scale
+            } else {
+                1.0
+            };
+            let sex_hip = if sex == "F" { q.female_hip_scale } else { 1.0 };
+            let build = Build {
+                shoulder_bone: sex_sh * (q.width_sd * z_sh).exp(),
+                hip_bone: sex_hip * (q.width_sd * z_hip).exp(),
+                soft: (w / (h * h) / q.bmi_mean_kg_m2).powf(q.width_bmi_exponent),
+            };
             Participant {
-                id: q.first_id + i as u32,
+                id,
                 role: if i < q.n_design {
                     Role::Design
                 } else {
@@ -79,6 +106,10 @@ pub fn draw_participants(p: &SimParams) -> Vec<Participant> {
                 dy_m: dy,
                 yaw,
                 soft_tissue: soft,
+                build,
+                mattress: (q.mattress_stiffness_sd * z_mat).exp(),
+                gain: (p.sensor.gain_sd * z_gain).exp(),
+                pause_u,
             }
         })
         .collect()
@@ -92,6 +123,8 @@ pub struct FrameOut {
     pub joints_true: [[f64; 3]; 5],
     pub contact: [bool; N_SEG],
     pub summary: super::contact::ContactSummary,
+    /// The bony prominences of the posed body (world, m).
+    pub bony: Vec<Prominence>,
 }
 
 /// Simulate one frame of `body` in `pose` (the building block of the study and of the tests).
@@ -144,6 +177,7 @@ pub fn simulate_frame(
         joints_true: posed.joints_true,
         contact: summary.contact,
         summary,
+        bony: posed.bony,
     }
 }
 
@@ -153,10 +187,10 @@ pub fn simulate_participant(
     who: &Participant,
     progress: &(dyn Fn(usize) + Sync),
 ) -> ParticipantData {
-    let body = Body::new(who.height_m, who.weight_kg, &p.body);
+    let body = Body::with_build(who.height_m, who.weight_kg, &p.body, who.build);
     let mut motion_rng = crate::core::seed::rng(p.seed, &format!("sim-motion-p{}", who.id));
     let mut sensor_rng = crate::core::seed::rng(p.seed, &format!("sim-sensor-p{}", who.id));
-    let habits = Habits::draw(p, &mut motion_rng);
+    let habits = Habits::draw(p, &mut motion_rng, who.pause_u);
     let mut base = base_pose(&habits);
     base.dx_m = who.dx_m;
     base.dy_m = who.dy_m;
@@ -172,7 +206,7 @@ pub fn simulate_participant(
     let mut posture = Array1::<u8>::zeros(n);
     let mut motion = Array1::<u8>::zeros(n);
     let mut subset = Array1::<u8>::zeros(n);
-    let sensor = SensorModel::new(&p.sensor, p.mat.saturation);
+    let session = SensorModel::new(&p.sensor, p.mat.saturation);
     let mut cache = None;
     let mut f = 0usize;
     let mut since = 0usize;
@@ -180,10 +214,15 @@ pub fn simulate_participant(
         let poses = run_poses(run, p, &habits, &base, &mut motion_rng);
         let seated = run.pattern.posture() == Posture::Seated;
         for pose in &poses {
+            // The session's gain, rising by `creep` over the recording.
+            let sensor = SensorModel {
+                gain: who.gain * (1.0 + p.sensor.creep * f as f64 / n.max(1) as f64),
+                ..session
+            };
             let out = simulate_frame(
                 p,
                 &body,
-                who.soft_tissue,
+                who.soft_tissue / who.mattress,
                 pose,
                 seated,
                 &sensor,
