@@ -934,4 +934,17 @@ fn reproduce_runs_a_profile_and_reports_it() {
     assert!(dir.join("figs/README.md").is_file());
     // reproduce writes the browsable page by default.
     assert!(dir.join("figs/index.html").is_file());
+    // ... and the realism diagnostics of the study it ran on, in the README, the page and a file.
+    let readme = std::fs::read_to_string(dir.join("figs/README.md")).unwrap();
+    assert!(
+        readme.contains("## How hard the data was") && readme.contains("Oracle nearest"),
+        "{readme}"
+    );
+    let page = std::fs::read_to_string(dir.join("figs/index.html")).unwrap();
+    assert!(page.contains("id=\"realism\""));
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("figs/dataset_realism.json")).unwrap())
+            .unwrap();
+    assert_eq!(r["source"], "preset tiny");
+    assert!(r["oracle_nn_mm"].as_f64().unwrap() > 0.0);
 }

@@ -196,6 +196,9 @@ fn page(c: &Collected, prov: &Provenance, opts: &ReportOptions, out: &Out) -> St
     figures_section(out, note, &mut s);
     browser_section(&lines, note, &mut s);
     dataset_section(c, &lines, &mut s);
+    if let Some(r) = &opts.realism {
+        realism_section(r, &mut s);
+    }
     provenance_section(c, prov, opts, &mut s);
     s.push_str("<pre id=\"selftest-result\" hidden></pre>\n");
     let _ = writeln!(s, "<script>\n{VIEWER_JS}</script>\n</body>\n</html>");
@@ -443,6 +446,80 @@ fn dataset_section(c: &Collected, lines: &[Table1Line], s: &mut String) {
         mt.rows.push(r);
     }
     s.push_str(&table_html(&mt, "dataset-motions"));
+    s.push_str("</section>\n");
+}
+
+/// The realism diagnostics of the dataset (`eval::realism`), as the README shows them.
+fn realism_section(r: &crate::eval::realism::Realism, s: &mut String) {
+    s.push_str("<section id=\"realism\">\n<h2>How hard the data was</h2>\n");
+    let _ = writeln!(
+        s,
+        "<p class=\"hint\">Computed from the dataset itself ({}; main set, {} supine frames, ceiling {}). See also <a href=\"dataset_realism.md\">dataset_realism.md</a>.</p>",
+        esc(&r.source),
+        r.supine_frames,
+        r.saturation
+    );
+    let opt = |v: Option<f64>, d: usize| v.map(|x| format!("{x:.d$}")).unwrap_or("–".into());
+    let mut t = Table::new("Realism diagnostics", &["Measure", "Value"]);
+    for (k, v) in [
+        (
+            "Supine frames with a ceiling taxel (%)",
+            format!("{:.1}", 100.0 * r.saturated_frame_share),
+        ),
+        (
+            "Frame peak, mean / max",
+            format!("{:.1} / {:.1}", r.mean_frame_peak, r.max_frame_peak),
+        ),
+        (
+            "Placement across participants, lateral sd / longitudinal sd (mm)",
+            format!("{:.1} / {:.1}", r.lateral_sd_mm, r.longitudinal_sd_mm),
+        ),
+        (
+            "Contact area per 10 kg of weight (m²)",
+            opt(r.area_per_10kg_m2, 4),
+        ),
+        (
+            "Oracle nearest other-participant pose (mm)",
+            opt(r.oracle_nn_mm, 1),
+        ),
+        (
+            "Mean pose of the other participants (mm)",
+            opt(r.mean_pose_mm, 1),
+        ),
+    ] {
+        t.rows.push(vec![
+            tables::Cell::text(k.to_string()),
+            tables::Cell::text(v),
+        ]);
+    }
+    s.push_str(&table_html(&t, "realism"));
+    if !r.regions.is_empty() {
+        let mut t = Table::new(
+            "Pressure per body region (supine, sensor units)",
+            &[
+                "Region",
+                "Mean peak",
+                "Max",
+                "Mean loaded taxel",
+                "Share of ceiling taxels (%)",
+            ],
+        );
+        for g in &r.regions {
+            t.rows.push(
+                [
+                    g.name.clone(),
+                    format!("{:.1}", g.mean_peak),
+                    format!("{:.0}", g.max_peak),
+                    format!("{:.1}", g.mean_loaded),
+                    format!("{:.1}", 100.0 * g.ceiling_share),
+                ]
+                .into_iter()
+                .map(tables::Cell::text)
+                .collect(),
+            );
+        }
+        s.push_str(&table_html(&t, "realism-regions"));
+    }
     s.push_str("</section>\n");
 }
 
