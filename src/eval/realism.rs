@@ -401,7 +401,7 @@ impl Realism {
             Some(x) => format!("{x:.d$}"),
             None => "–".into(),
         };
-        let _ = writeln!(s, "Dataset: {}. Computed by `bedpose inspect --diagnostics` from the dataset itself (main set; pressure on {} supine frames, ceiling {}).\n", self.source, self.supine_frames, self.saturation);
+        let _ = writeln!(s, "Dataset: {}. Computed from the dataset itself, as `bedpose inspect --diagnostics` does (main set; pressure on {} supine frames, ceiling {}).\n", self.source, self.supine_frames, self.saturation);
         let _ = writeln!(s, "| Measure | Value |\n|---|---|");
         let _ = writeln!(
             s,
