@@ -1077,11 +1077,19 @@ impl SimParams {
                 format!("must be within −0.5–1, got {}", s.creep),
             );
         }
-        // The blur's kernel reaches 3σ: keep it within a few taxels.
-        if !(s.cover_spread_m.is_finite() && (0.0..=0.1).contains(&s.cover_spread_m)) {
+        // The blur's kernel reaches 3σ: keep it within a few taxels (its cost grows with σ over
+        // the sub-grid step, so bound it by the pitch, not in metres alone).
+        if !(s.cover_spread_m.is_finite()
+            && s.cover_spread_m >= 0.0
+            && s.cover_spread_m <= 2.0 * m.pitch_m)
+        {
             return bad(
                 "sensor.cover_spread_m",
-                format!("must be within 0–0.1 m, got {}", s.cover_spread_m),
+                format!(
+                    "must be within 0 and 2 taxel pitches ({} m), got {}",
+                    2.0 * m.pitch_m,
+                    s.cover_spread_m
+                ),
             );
         }
         let mo = &self.motion;
@@ -1354,6 +1362,14 @@ mod tests {
                 "MAX_STUDY_PRESSURE_VALUES",
             ),
             ("[body]\ntrunk_capsules = 1000", "`body.trunk_capsules`", "MAX_TRUNK_CAPSULES"),
+            (
+                "[mat]\npitch_m = 0.00001\n[sensor]\ncover_spread_m = 0.01",
+                "`sensor.cover_spread_m`",
+                "2 taxel pitches",
+            ),
+            ("[motion.habits]\ntempo = [1.2, 0.9]", "`motion.habits.tempo`", "low < high"),
+            ("[motion.habits]\ntempo = [1.0]", "`motion.habits.tempo`", ""),
+            ("[body]\nheel_gain = nan", "`body.heel_gain`", "0–50"),
             (
                 "[contact]\noverlap_iterations = 1000",
                 "`contact.overlap_iterations`",
