@@ -51,3 +51,38 @@ fn the_six_quick_specs_resolve_to_the_same_folds_and_frames() {
         }
     }
 }
+
+/// `experiments/quick-v1/` is the quick profile on the first version of the study: each spec
+/// resolves to its quick twin with only the study's preset changed.
+#[test]
+fn the_quick_v1_specs_differ_from_quick_only_in_the_study() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+    let mut n = 0;
+    for e in std::fs::read_dir(root.join("quick-v1")).expect("experiments/quick-v1") {
+        let p = e.expect("entry").path();
+        if p.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        n += 1;
+        let load = |p: &Path| {
+            let f = bedpose::spec::load(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            assert_eq!(f.points.len(), 1);
+            f.points[0].spec.to_json()
+        };
+        let mut v1 = load(&p);
+        let mut quick = load(&root.join("quick").join(p.file_name().unwrap()));
+        assert_eq!(
+            v1["data"]["simulate"]["preset"],
+            "paper-v1",
+            "{}",
+            p.display()
+        );
+        assert_eq!(quick["data"]["simulate"]["preset"], "paper");
+        for j in [&mut v1, &mut quick] {
+            j["data"]["simulate"]["preset"] = serde_json::Value::Null;
+            j["name"] = serde_json::Value::Null;
+        }
+        assert_eq!(v1, quick, "{}", p.display());
+    }
+    assert_eq!(n, 6);
+}
