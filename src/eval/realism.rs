@@ -91,16 +91,14 @@ const CHEST: usize = 1;
 const KNEES: [usize; 2] = [6, 7];
 const ANKLES: [usize; 2] = [8, 9];
 
+/// Sample standard deviation and range; (0, 0) for fewer than two values.
 fn sd_and_range(v: &[f64]) -> (f64, f64) {
     if v.len() < 2 {
         return (0.0, 0.0);
     }
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0);
     let lo = v.iter().cloned().fold(f64::INFINITY, f64::min);
     let hi = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    (var.sqrt(), hi - lo)
+    (super::stats::std_sample(v), hi - lo)
 }
 
 /// Compute the diagnostics of `ds`; the pose measures query every `query_stride`-th frame
@@ -383,7 +381,7 @@ fn pose_measures(ds: &Dataset, stride: usize, out: &mut Realism) {
             .filter(|x| id.is_none_or(|i| x.0 == i))
             .map(|x| x.1)
             .collect();
-        (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
+        (!xs.is_empty()).then(|| super::stats::mean(&xs))
     };
     out.oracle_nn_mm = mean_of(&nn, None);
     out.mean_pose_mm = mean_of(&mp_all, None);
