@@ -7,7 +7,7 @@ reproduce profile="quick":
 
 # The test suite (the same command CI runs).
 test:
-    cargo test --locked
+    cargo test --locked --features wgpu
 
 # Benchmarks against scikit-learn and PyTorch on this machine, with the ratios.
 bench:

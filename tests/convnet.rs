@@ -206,6 +206,53 @@ fn bench_convnet_profile_prints_every_piece() {
         .code(2);
 }
 
+/// `bench backend`: flex against itself prints both networks' rows, every difference 0 and
+/// within tolerance (exit 0); a backend this binary was built without, or a zero count, is an
+/// input error (exit 2) that names the flag.
+#[test]
+fn bench_backend_compares_and_refuses_what_it_cannot_run() {
+    let out = bedpose()
+        .args([
+            "bench",
+            "backend",
+            "--backend",
+            "flex",
+            "--batch",
+            "0",
+            "--passes",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = String::from_utf8_lossy(&out.stdout);
+    for net in ["direct", "kinematic_regr"] {
+        let row = s
+            .lines()
+            .find(|l| l.starts_with(net))
+            .unwrap_or_else(|| panic!("no {net} row in:\n{s}"));
+        assert!(row.contains("0.00e0") && row.ends_with("yes"), "{row}");
+    }
+    let cuda = bedpose()
+        .args(["bench", "backend", "--backend", "cuda"])
+        .output()
+        .unwrap();
+    assert_eq!(cuda.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&cuda.stderr);
+    assert!(
+        err.contains("--backend cuda") && err.contains("--features cuda"),
+        "{err}"
+    );
+    bedpose()
+        .args(["bench", "backend", "--backend", "flex", "--passes", "0"])
+        .assert()
+        .code(2);
+}
+
 /// A Direct ConvNet unit killed (SIGKILL) right after its first epoch's checkpoint, at the
 /// `epoch1` pause point of `bedpose::core::test_hooks`, then rerun without it: it resumes from
 /// the checkpoint (the resumed record's first epoch is the checkpoint's own) and writes the

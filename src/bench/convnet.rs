@@ -103,8 +103,9 @@ pub fn nominal_peak_gflops(threads: usize) -> Option<f64> {
     Some(threads as f64 * mhz / 1000.0 * per_cycle)
 }
 
-/// Median ms of a training step at batch `batch` on the current pool, with the trunk on `engine`.
-pub fn time_step(a: &BenchArgs, batch: usize, engine: TrunkEngine) -> f64 {
+/// Median ms of a training step at batch `batch` on the current pool, with the trunk on `engine`,
+/// on `dev` (a backend's plain device; the step runs on its autodiff twin).
+pub fn time_step(a: &BenchArgs, batch: usize, engine: TrunkEngine, dev: &Device) -> f64 {
     let cfg = NetConfig::direct(&DirectParams::default());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut w = Weights::init(3, 30, 128, 54, &mut rng);
@@ -112,7 +113,7 @@ pub fn time_step(a: &BenchArgs, batch: usize, engine: TrunkEngine) -> f64 {
     let y = Array3::from_shape_fn((batch, 10, 3), |_| rng.gen_range(0.0f32..1.5));
     let sizes: Vec<usize> = w.tensors.iter().map(|t| t.len()).collect();
     let mut adam = Adam::new(2e-5, 5e-4, &sizes);
-    let dev = Device::flex().autodiff();
+    let dev = dev.clone().autodiff();
     let lengths = ndarray::Array2::zeros((batch, bedpose::models::convnet::kinematics::N_LINKS));
     let step = Step {
         cfg: &cfg,
@@ -135,12 +136,11 @@ pub fn time_step(a: &BenchArgs, batch: usize, engine: TrunkEngine) -> f64 {
     median(times)
 }
 
-/// Median ms of one frame's MC dropout (`passes` passes) on the current pool.
-pub fn time_mc(a: &BenchArgs, engine: TrunkEngine) -> f64 {
+/// Median ms of one frame's MC dropout (`passes` passes) on the current pool, on `pdev`.
+pub fn time_mc(a: &BenchArgs, engine: TrunkEngine, pdev: &Device) -> f64 {
     let cfg = NetConfig::direct(&DirectParams::default());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let w = Weights::init(3, 30, 128, 54, &mut rng);
-    let pdev = Device::flex();
     let x1 = Array4::from_shape_fn((1, 3, 128, 54), |_| rng.gen_range(0.0f32..50.0));
     let mut mc = Vec::new();
     for r in 0..a.mc_reps + 1 {
@@ -153,7 +153,7 @@ pub fn time_mc(a: &BenchArgs, engine: TrunkEngine) -> f64 {
             a.passes,
             r as u64,
             &[],
-            &pdev,
+            pdev,
             engine,
             &NoProgress,
         );
@@ -304,7 +304,12 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     for (k, (what, batch, threads)) in cases.iter().enumerate() {
         let mut times: Vec<(&str, Option<f64>)> = Vec::new();
         for (name, e) in &engines {
-            times.push((name, Some(pool(*threads, &|| time_step(&a, *batch, *e))?)));
+            times.push((
+                name,
+                Some(pool(*threads, &|| {
+                    time_step(&a, *batch, *e, &Device::flex())
+                })?),
+            ));
         }
         let torch = if k == 0 { &torch_big } else { &torch_small };
         times.push(("pytorch", tt(torch, |t| t.train_ms)));
@@ -317,7 +322,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     }
     let mut times: Vec<(&str, Option<f64>)> = Vec::new();
     for (name, e) in &engines {
-        times.push((name, Some(pool(all, &|| time_mc(&a, *e))?)));
+        times.push((name, Some(pool(all, &|| time_mc(&a, *e, &Device::flex()))?)));
     }
     times.push(("pytorch", tt(&torch_big, |t| t.mc_ms)));
     print_row(
@@ -421,7 +426,7 @@ pub fn profile_cpu(a: &BenchArgs) -> Vec<(String, f64)> {
     let mut t: [Vec<f64>; 3] = Default::default();
     for r in 0..a.steps + 1 {
         let t0 = Instant::now();
-        let f = trunk::forward(&s, &w, &x, Dropout::new(0.1, r as u64));
+        let f = trunk::forward_train(&s, &w, &x, Dropout::new(0.1, r as u64));
         let t_f = ms(t0);
         let t1 = Instant::now();
         let p = w.to_params(&dev, true);

@@ -2,6 +2,7 @@
 //! (scikit-learn, PyTorch), measured on the same machine in the same run and printed as ratios.
 //! Speed claims live here and in `benches/` (criterion), never in tests.
 
+pub mod backend;
 pub mod baselines;
 pub mod convnet;
 pub mod simulate;

@@ -9,6 +9,9 @@ pub struct Args {
 
 #[derive(clap::Subcommand, Debug)]
 pub enum What {
+    /// A GPU backend (wgpu, cuda) against flex: both networks' training step and MC estimate
+    /// compared number for number, then timed on each.
+    Backend(crate::bench::backend::BenchArgs),
     /// Fit and predict of KNN, ridge and kernel ridge on one fold's size, against scikit-learn.
     Baselines(crate::bench::baselines::BenchArgs),
     /// One training step at batch 128 and one frame × 25 MC passes, against PyTorch.
@@ -19,6 +22,7 @@ pub enum What {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
+        What::Backend(a) => crate::bench::backend::run(a),
         What::Baselines(a) => crate::bench::baselines::run(a),
         What::Convnet(a) => crate::bench::convnet::run(a),
         What::Simulate(a) => crate::bench::simulate::run(a),

@@ -48,11 +48,17 @@ pub fn available(test: &str, modules: &[&str]) -> bool {
     let Some(reason) = unavailable(modules) else {
         return true;
     };
+    skip(test, &reason);
+    false
+}
+
+/// Report that `test` cannot run here and why, on the test output; panics instead when a skip
+/// is not allowed (`BEDPOSE_REQUIRE_REFERENCES=1`).
+pub fn skip(test: &str, reason: &str) {
     if std::env::var(REQUIRE_ENV).is_ok_and(|v| v == "1") {
         panic!("{test}: the reference comparison cannot run: {reason} ({REQUIRE_ENV}=1 forbids skipping)");
     }
     let _ = writeln!(std::io::stderr().lock(), "skipped: {test}: {reason}");
-    false
 }
 
 /// Run `python3 -c script args…` and return its stdout; panics, with Python's stderr, when the

@@ -111,6 +111,9 @@ fn gemm(
 /// The im2col matrix of one image: `col[(c·k + i)·k + j][oh·w_out + ow] = x[c][oh·s + i − pad][ow·s + j − pad]`
 /// (0 outside the image), row r at `col[r·ld ..]` (`ld ≥ p`: several images side by side).
 pub fn im2col(g: &ConvGeom, x: &[f32], col: &mut [f32], ld: usize) {
+    if g.stride > 1 {
+        return im2col_strided(g, x, col, ld);
+    }
     let (ho, wo, p) = (g.h_out(), g.w_out(), g.p());
     debug_assert_eq!(x.len(), g.in_len());
     for c in 0..g.c_in {
@@ -120,25 +123,98 @@ pub fn im2col(g: &ConvGeom, x: &[f32], col: &mut [f32], ld: usize) {
                 let row = &mut col[((c * g.k + i) * g.k + j) * ld..][..p];
                 let (lo, hi) = valid_range(j, g.pad, g.stride, g.w, wo);
                 for oh in 0..ho {
-                    let out = &mut row[oh * wo..(oh + 1) * wo];
                     let ih = (oh * g.stride + i) as isize - g.pad as isize;
                     if ih < 0 || ih >= g.h as isize {
-                        out.iter_mut().for_each(|v| *v = 0.0);
+                        row[oh * wo..(oh + 1) * wo]
+                            .iter_mut()
+                            .for_each(|v| *v = 0.0);
                         continue;
                     }
-                    let xr = &xc[ih as usize * g.w..][..g.w];
+                    let ih = ih as usize;
+                    if g.stride == 1 && hi > lo {
+                        // The row's run is contiguous in the image; copy it before zeroing the
+                        // edges, because `copy_run` may write past it (see there).
+                        let start = c * g.h * g.w + ih * g.w + lo + j - g.pad;
+                        copy_run(row, oh * wo + lo, x, start, hi - lo);
+                    }
+                    let out = &mut row[oh * wo..(oh + 1) * wo];
                     out[..lo].iter_mut().for_each(|v| *v = 0.0);
-                    out[hi..].iter_mut().for_each(|v| *v = 0.0);
-                    if g.stride == 1 {
-                        let start = lo + j - g.pad;
-                        out[lo..hi].copy_from_slice(&xr[start..start + (hi - lo)]);
-                    } else {
+                    out[hi.max(lo)..].iter_mut().for_each(|v| *v = 0.0);
+                    if g.stride != 1 {
+                        let xr = &xc[ih * g.w..][..g.w];
                         for (ow, o) in out.iter_mut().enumerate().take(hi).skip(lo) {
                             *o = xr[ow * g.stride + j - g.pad];
                         }
                     }
                 }
             }
+        }
+    }
+}
+
+/// [`im2col`] for a stride `s` > 1 (conv1's 2): the image's columns are first split by phase,
+/// `phases[(c·h + r)·s + φ][m] = x[c][r][m·s + φ]` (each phase row padded to `⌈w/s⌉`), so that
+/// each run of an output row, `x[c][r][ow·s + j − pad]` for `ow` in `lo..hi`, is a contiguous
+/// run of phase `(j − pad) mod s` and is copied by [`copy_run`] instead of gathered one by one.
+fn im2col_strided(g: &ConvGeom, x: &[f32], col: &mut [f32], ld: usize) {
+    let (ho, wo, p, s) = (g.h_out(), g.w_out(), g.p(), g.stride);
+    debug_assert_eq!(x.len(), g.in_len());
+    let pw = g.w.div_ceil(s);
+    let mut phases = vec![0f32; g.c_in * g.h * s * pw];
+    for (r, xr) in x.chunks_exact(g.w).enumerate() {
+        for (m, v) in xr.iter().enumerate() {
+            phases[(r * s + m % s) * pw + m / s] = *v;
+        }
+    }
+    for c in 0..g.c_in {
+        for i in 0..g.k {
+            for j in 0..g.k {
+                let row = &mut col[((c * g.k + i) * g.k + j) * ld..][..p];
+                let (lo, hi) = valid_range(j, g.pad, s, g.w, wo);
+                // j − pad = q·s + φ with 0 ≤ φ < s: input column ow·s + j − pad is element
+                // ow + q of phase φ (ow + q ≥ 0 for ow ≥ lo).
+                let shift = j as isize - g.pad as isize;
+                let (q, phase) = (
+                    shift.div_euclid(s as isize),
+                    shift.rem_euclid(s as isize) as usize,
+                );
+                for oh in 0..ho {
+                    let ih = (oh * s + i) as isize - g.pad as isize;
+                    if ih < 0 || ih >= g.h as isize || hi <= lo {
+                        row[oh * wo..(oh + 1) * wo]
+                            .iter_mut()
+                            .for_each(|v| *v = 0.0);
+                        continue;
+                    }
+                    let prow = ((c * g.h + ih as usize) * s + phase) * pw;
+                    let start = (prow as isize + lo as isize + q) as usize;
+                    copy_run(row, oh * wo + lo, &phases, start, hi - lo);
+                    let out = &mut row[oh * wo..(oh + 1) * wo];
+                    out[..lo].iter_mut().for_each(|v| *v = 0.0);
+                    out[hi..].iter_mut().for_each(|v| *v = 0.0);
+                }
+            }
+        }
+    }
+}
+
+/// `dst[d0 .. d0 + len] = src[s0 .. s0 + len]` in fixed blocks of 16 floats, which compile to
+/// vector moves instead of a `memmove` call per run (the runs of a 3×3 convolution's im2col are
+/// 7–11 floats long). A block may also write `dst` past `d0 + len` (never past its end): the
+/// caller must write that part afterwards.
+#[inline(always)]
+fn copy_run(dst: &mut [f32], d0: usize, src: &[f32], s0: usize, len: usize) {
+    const B: usize = 16;
+    let mut k = 0;
+    while k < len {
+        if d0 + k + B <= dst.len() && s0 + k + B <= src.len() {
+            let d: &mut [f32; B] = (&mut dst[d0 + k..d0 + k + B]).try_into().unwrap();
+            let s: &[f32; B] = (&src[s0 + k..s0 + k + B]).try_into().unwrap();
+            *d = *s;
+            k += B;
+        } else {
+            dst[d0 + k..d0 + len].copy_from_slice(&src[s0 + k..s0 + len]);
+            return;
         }
     }
 }
@@ -160,12 +236,27 @@ pub fn col2im_add(g: &ConvGeom, dcol: &[f32], ld: usize, dx: &mut [f32]) {
                     }
                     let dr = &mut dxc[ih as usize * g.w..][..g.w];
                     let src = &row[oh * wo..(oh + 1) * wo];
-                    for ow in lo..hi {
-                        dr[ow * g.stride + j - g.pad] += src[ow];
+                    if g.stride == 1 {
+                        if hi > lo {
+                            add_run(&mut dr[lo + j - g.pad..hi + j - g.pad], &src[lo..hi]);
+                        }
+                    } else {
+                        for ow in lo..hi {
+                            dr[ow * g.stride + j - g.pad] += src[ow];
+                        }
                     }
                 }
             }
         }
+    }
+}
+
+/// `dst[q] += src[q]`: a stride-1 run of col2im, one addition per element as in the strided
+/// loop (so the same bits), without its index arithmetic and bounds checks.
+#[inline(always)]
+fn add_run(dst: &mut [f32], src: &[f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d += *s;
     }
 }
 
@@ -226,6 +317,99 @@ impl Dropout {
     }
 }
 
+/// Define `fn $name` over slices whose loop is compiled three times: for AVX-512, for AVX2 and
+/// for the baseline, and dispatched on what this CPU has. The loops are elementwise and use no
+/// fused or reassociated arithmetic, so every path gives the same bits (checked in the tests);
+/// only the vector width differs.
+macro_rules! simd_kernel {
+    ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$m])*
+        pub fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            fn portable($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+                unsafe fn v4($($arg: $ty),*) {
+                    portable($($arg),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn v3($($arg: $ty),*) {
+                    portable($($arg),*)
+                }
+                let widest = simd_level_cap();
+                if widest >= 4 && std::arch::is_x86_feature_detected!("avx512dq") {
+                    // SAFETY: the CPU has the features `v4` is compiled for.
+                    return unsafe { v4($($arg),*) };
+                }
+                if widest >= 3 && std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: as above, for `v3`.
+                    return unsafe { v3($($arg),*) };
+                }
+            }
+            portable($($arg),*)
+        }
+    };
+}
+
+#[cfg(test)]
+thread_local! {
+    /// The widest path the kernels may take on this thread (4: AVX-512, 3: AVX2, else the
+    /// baseline), so that a test can run each path and compare.
+    static SIMD_CAP: std::cell::Cell<u8> = const { std::cell::Cell::new(4) };
+}
+
+#[inline(always)]
+fn simd_level_cap() -> u8 {
+    #[cfg(test)]
+    return SIMD_CAP.with(|c| c.get());
+    #[cfg(not(test))]
+    4
+}
+
+simd_kernel! {
+    /// `v[q] ← v[q] · scale` where element `base + q` of `layer` is kept, else 0: inverted
+    /// dropout of a run of elements, the same arithmetic as [`Dropout::factor`] for each (the
+    /// hash is integer arithmetic). `v` must hold non-negative finite values (ReLU outputs), for
+    /// which `x · 0 = 0`.
+    pub fn apply_mask(drop: &Dropout, layer: u64, base: u64, v: &mut [f32]) {
+        if drop.is_none() {
+            return;
+        }
+        let (key, threshold, scale) = (drop.key, drop.threshold, drop.scale);
+        for (q, x) in v.iter_mut().enumerate() {
+            let keep = (mask_hash(key, layer, base + q as u64) as u64) >= threshold;
+            *x = if keep { *x * scale } else { 0.0 };
+        }
+    }
+}
+
+simd_kernel! {
+    /// The forward epilogue of one channel of one image: `dst[q] = mask · max(src[q] + b, 0)`,
+    /// the mask of element `base + q` of `layer` under `drop`.
+    pub fn bias_relu_mask(
+        src: &[f32],
+        b: f32,
+        dst: &mut [f32],
+        drop: &Dropout,
+        layer: u64,
+        base: u64,
+    ) {
+        if drop.is_none() {
+            for (d, v) in dst.iter_mut().zip(src) {
+                *d = (*v + b).max(0.0);
+            }
+            return;
+        }
+        let (key, threshold, scale) = (drop.key, drop.threshold, drop.scale);
+        for (q, (d, v)) in dst.iter_mut().zip(src).enumerate() {
+            let z = (*v + b).max(0.0);
+            let keep = (mask_hash(key, layer, base + q as u64) as u64) >= threshold;
+            *d = if keep { z * scale } else { 0.0 };
+        }
+    }
+}
+
 /// 32 well-mixed bits of (key, layer, index): SplitMix64's finaliser of a bijective combination.
 #[inline]
 pub fn mask_hash(key: u64, layer: u64, index: u64) -> u32 {
@@ -240,7 +424,8 @@ pub fn mask_hash(key: u64, layer: u64, index: u64) -> u32 {
 /// Forward of conv + bias + ReLU (+ dropout) for a group of images side by side in one GEMM:
 /// `outs[i] = mask ⊙ relu(W·im2col(xs[i]) + b)`. `first_image` is the batch index of `xs[0]`:
 /// element q of image i has the mask index `(first_image + i)·out_len + q` in `layer`.
-/// `col` is scratch, grown as needed.
+/// `col` is scratch, grown as needed; on return its first `kdim · n·p` values are the group's
+/// im2col matrix (what [`conv_backward_cols`] takes).
 #[allow(clippy::too_many_arguments)]
 pub fn conv_relu_forward(
     g: &ConvGeom,
@@ -265,33 +450,20 @@ pub fn conv_relu_forward(
         out.resize(g.out_len(), 0.0);
         let first = ((first_image + i) * g.out_len()) as u64;
         for co in 0..g.c_out {
-            let b = bias[co];
             let src = &res[co * ld + i * p..][..p];
             let dst = &mut out[co * p..(co + 1) * p];
-            if drop.is_none() {
-                for (d, v) in dst.iter_mut().zip(src) {
-                    *d = (*v + b).max(0.0);
-                }
-            } else {
-                let base = first + (co * p) as u64;
-                for (q, (d, v)) in dst.iter_mut().zip(src).enumerate() {
-                    let z = (*v + b).max(0.0);
-                    *d = if drop.keeps(layer, base + q as u64) {
-                        z * drop.scale
-                    } else {
-                        0.0
-                    };
-                }
-            }
+            bias_relu_mask(src, bias[co], dst, drop, layer, first + (co * p) as u64);
         }
     }
 }
 
-/// Turn the gradient of a layer's output into that of its pre-activation, in place:
-/// `d ← d · scale` where the output is positive (kept and active), else 0.
-pub fn relu_dropout_backward(out: &[f32], d: &mut [f32], scale: f32) {
-    for (g, &o) in d.iter_mut().zip(out) {
-        *g = if o > 0.0 { *g * scale } else { 0.0 };
+simd_kernel! {
+    /// Turn the gradient of a layer's output into that of its pre-activation, in place:
+    /// `d ← d · scale` where the output is positive (kept and active), else 0.
+    pub fn relu_dropout_backward(out: &[f32], d: &mut [f32], scale: f32) {
+        for (g, &o) in d.iter_mut().zip(out) {
+            *g = if o > 0.0 { *g * scale } else { 0.0 };
+        }
     }
 }
 
@@ -309,14 +481,40 @@ pub fn conv_backward(
     db: &mut [f32],
     dxs: Option<&mut [Vec<f32>]>,
 ) {
-    let (p, kd, n) = (g.p(), g.kdim(), xs.len());
-    let ld = n * p;
-    col.resize(kd * ld + g.c_out * ld, 0.0);
-    let (cols, dz) = col.split_at_mut(kd * ld);
+    let ld = xs.len() * g.p();
+    let mut cols = vec![0f32; g.kdim() * ld];
     for (i, x) in xs.iter().enumerate() {
-        im2col(g, x, &mut cols[i * p..], ld);
+        im2col(g, x, &mut cols[i * g.p()..], ld);
+    }
+    conv_backward_cols(g, &cols, weight, dzs, col, dw, db, dxs);
+}
+
+/// [`conv_backward`] from the group's im2col matrix `cols` (`kdim × n·p`, as the forward pass
+/// built it: the training step keeps it rather than build it twice).
+#[allow(clippy::too_many_arguments)]
+pub fn conv_backward_cols(
+    g: &ConvGeom,
+    cols: &[f32],
+    weight: &[f32],
+    dzs: &[&[f32]],
+    scratch: &mut Vec<f32>,
+    dw: &mut [f32],
+    db: &mut [f32],
+    dxs: Option<&mut [Vec<f32>]>,
+) {
+    let (p, kd, n) = (g.p(), g.kdim(), dzs.len());
+    let ld = n * p;
+    assert_eq!(
+        cols.len(),
+        kd * ld,
+        "conv_backward_cols: im2col of another shape"
+    );
+    let dcol_len = if dxs.is_some() { kd * ld } else { 0 };
+    scratch.resize(g.c_out * ld + dcol_len, 0.0);
+    let (dz, dcol) = scratch.split_at_mut(g.c_out * ld);
+    for (i, dzi) in dzs.iter().enumerate() {
         for co in 0..g.c_out {
-            dz[co * ld + i * p..][..p].copy_from_slice(&dzs[i][co * p..(co + 1) * p]);
+            dz[co * ld + i * p..][..p].copy_from_slice(&dzi[co * p..(co + 1) * p]);
         }
     }
     // dw (c_out × kdim) += dz (c_out × ld) · colsᵀ (ld × kdim)
@@ -325,10 +523,10 @@ pub fn conv_backward(
         db[co] += dz[co * ld..(co + 1) * ld].iter().sum::<f32>();
     }
     if let Some(dxs) = dxs {
-        // dcol (kdim × ld) = Wᵀ (kdim × c_out) · dz (c_out × ld), into `cols`.
-        gemm(kd, ld, g.c_out, cols, false, weight, 1, kd, dz, ld, 1);
+        // dcol (kdim × ld) = Wᵀ (kdim × c_out) · dz (c_out × ld).
+        gemm(kd, ld, g.c_out, dcol, false, weight, 1, kd, dz, ld, 1);
         for (i, dx) in dxs.iter_mut().enumerate() {
-            col2im_add(g, &cols[i * p..], ld, dx);
+            col2im_add(g, &dcol[i * p..], ld, dx);
         }
     }
 }
@@ -622,6 +820,53 @@ mod tests {
         assert_ne!(first, other, "layers draw different masks");
         assert!((0..1000).all(|i| Dropout::new(0.0, 5).keeps(0, i)));
         assert_eq!(Dropout::new(0.1, 5).scale, (1.0 / 0.9) as f32);
+    }
+
+    /// `apply_mask`, the fused epilogue and its backward give what the per-element `factor`
+    /// gives, bit for bit, on every SIMD path this CPU has, at an odd offset and length.
+    #[test]
+    fn masking_a_run_equals_the_per_element_factor() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let v: Vec<f32> = (0..1037).map(|_| rng.gen_range(0.0f32..3.0)).collect();
+        let d = Dropout::new(0.3, 987);
+        let want: Vec<f32> = v
+            .iter()
+            .enumerate()
+            .map(|(q, x)| x * d.factor(3, 1_000_003 + q as u64))
+            .collect();
+        let b = -0.7f32;
+        let src: Vec<f32> = v.iter().map(|x| x - 1.5).collect();
+        let want_fused: Vec<f32> = src
+            .iter()
+            .enumerate()
+            .map(|(q, x)| (x + b).max(0.0) * d.factor(3, 1_000_003 + q as u64))
+            .collect();
+        let grad: Vec<f32> = src.iter().map(|x| x * 3.0).collect();
+        let want_back: Vec<f32> = grad
+            .iter()
+            .zip(&want_fused)
+            .map(|(g, o)| if *o > 0.0 { g * d.scale } else { 0.0 })
+            .collect();
+        for cap in [4, 3, 0] {
+            SIMD_CAP.with(|c| c.set(cap));
+            let mut masked = v.clone();
+            apply_mask(&d, 3, 1_000_003, &mut masked);
+            assert_eq!(masked, want, "apply_mask, path {cap}");
+            let mut fused = vec![0.0; src.len()];
+            bias_relu_mask(&src, b, &mut fused, &d, 3, 1_000_003);
+            assert_eq!(fused, want_fused, "bias_relu_mask, path {cap}");
+            let mut back = grad.clone();
+            relu_dropout_backward(&fused, &mut back, d.scale);
+            assert_eq!(back, want_back, "relu_dropout_backward, path {cap}");
+        }
+        SIMD_CAP.with(|c| c.set(4));
+        assert!(
+            want.iter().filter(|x| **x == 0.0).count() > 200,
+            "some are dropped"
+        );
+        let mut none = v.clone();
+        apply_mask(&Dropout::none(), 3, 0, &mut none);
+        assert_eq!(none, v);
     }
 
     #[test]

@@ -35,6 +35,7 @@ pub mod loss;
 pub mod mc;
 pub mod net;
 pub mod optimiser;
+pub mod parity;
 pub mod predict;
 pub mod train;
 pub mod trunk;

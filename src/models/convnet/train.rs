@@ -291,8 +291,22 @@ pub fn train_step(
     dropout_rng: &mut rand_chacha::ChaCha8Rng,
     dev: &burn::tensor::Device,
 ) -> Result<f64, f64> {
+    let dropout = Dropout::new(step.cfg.dropout, dropout_rng.gen::<u64>());
+    let (lv, g) = loss_and_grads(step, w, dropout, dev)?;
+    adam.step(&mut w.tensors, &g);
+    Ok(lv)
+}
+
+/// The forward pass with `dropout`, the loss and the backward pass of one batch: the loss and
+/// the gradient of every parameter (host arrays in parameter order), or `Err(loss)` when the
+/// loss is not finite.
+pub fn loss_and_grads(
+    step: &Step,
+    w: &Weights,
+    dropout: Dropout,
+    dev: &burn::tensor::Device,
+) -> Result<(f64, Vec<Vec<f32>>), f64> {
     let cfg = step.cfg;
-    let dropout = Dropout::new(cfg.dropout, dropout_rng.gen::<u64>());
     let p = w.to_params(dev, true);
     let n = step.x.shape()[0];
     let r = step.loss_rows.clamp(1, n);
@@ -318,7 +332,7 @@ pub fn train_step(
             let s = trunk::Shapes::new(step.x.shape()[1], step.x.shape()[2], step.x.shape()[3]);
             let x = step.x.as_standard_layout();
             let x = x.as_slice().unwrap_or_default();
-            let fwd = trunk::forward(&s, w, x, dropout);
+            let fwd = trunk::forward_train(&s, w, x, dropout);
             let feats = Tensor::<2>::from_data(TensorData::new(fwd.features(), [n, s.flat()]), dev)
                 .require_grad();
             let loss = head_loss(net::fc(&p, feats.clone()));
@@ -333,9 +347,7 @@ pub fn train_step(
             (lv, g)
         }
     };
-    drop(p);
-    adam.step(&mut w.tensors, &g);
-    Ok(lv)
+    Ok((lv, g))
 }
 
 /// The loss as f64, or `Err(loss)` when it is not finite.

@@ -104,10 +104,14 @@ pub struct ImageCache {
     pub a4: Vec<f32>,
 }
 
-/// The forward pass of a batch: one cache per image.
+/// The forward pass of a batch: one cache per image, and for a training step each group's
+/// im2col matrices of conv1 … conv4 (the backward pass's GEMMs read them again).
 pub struct Forward {
     pub shapes: Shapes,
     pub images: Vec<ImageCache>,
+    /// Per group of [`GROUP`] images, the four layers' im2col matrices (empty: not kept, the
+    /// backward pass builds them again).
+    cols: Vec<Vec<Vec<f32>>>,
     drop: Dropout,
 }
 
@@ -124,6 +128,16 @@ impl Forward {
 
 /// conv1 + ReLU of a group of images (the deterministic prefix, before any dropout).
 pub fn prefix_group(s: &Shapes, w: &Weights, xs: &[&[f32]]) -> Vec<Vec<f32>> {
+    prefix_group_cols(s, w, xs, &mut None)
+}
+
+/// [`prefix_group`], which also hands back conv1's im2col matrix when `cols` is `Some`.
+fn prefix_group_cols(
+    s: &Shapes,
+    w: &Weights,
+    xs: &[&[f32]],
+    cols: &mut Option<Vec<Vec<f32>>>,
+) -> Vec<Vec<f32>> {
     let mut col = Vec::new();
     let mut a1 = vec![Vec::new(); xs.len()];
     kernels::conv_relu_forward(
@@ -137,35 +151,42 @@ pub fn prefix_group(s: &Shapes, w: &Weights, xs: &[&[f32]]) -> Vec<Vec<f32>> {
         &mut col,
         &mut a1,
     );
+    keep_cols(&s.conv[0], xs.len(), col, cols);
     a1
+}
+
+/// Keep the im2col part of a forward GEMM's scratch, when kept at all.
+fn keep_cols(g: &kernels::ConvGeom, n: usize, mut col: Vec<f32>, cols: &mut Option<Vec<Vec<f32>>>) {
+    if let Some(c) = cols {
+        col.truncate(g.kdim() * n * g.p());
+        c.push(col);
+    }
 }
 
 /// The rest of a group's forward from conv1's ReLU outputs `a1` (before their dropout);
 /// `first_image` is the batch index of the group's first image, which with `drop` decides the
 /// masks.
+/// When `cols` is `Some`, conv2 … conv4's im2col matrices are appended to it.
 fn suffix_group(
     s: &Shapes,
     w: &Weights,
     mut a1: Vec<Vec<f32>>,
     first_image: usize,
     drop: &Dropout,
+    cols: &mut Option<Vec<Vec<f32>>>,
 ) -> Vec<ImageCache> {
     let n = a1.len();
     let mut pooled = vec![vec![0.0; s.pool.out_len()]; n];
     let mut argmax = vec![vec![0u32; s.pool.out_len()]; n];
     for (i, a) in a1.iter_mut().enumerate() {
-        if !drop.is_none() {
-            let base = ((first_image + i) * a.len()) as u64;
-            for (q, v) in a.iter_mut().enumerate() {
-                *v *= drop.factor(DROP_LAYERS[0], base + q as u64);
-            }
-        }
+        let base = ((first_image + i) * a.len()) as u64;
+        kernels::apply_mask(drop, DROP_LAYERS[0], base, a);
         kernels::max_pool_forward(&s.pool, a, &mut pooled[i], &mut argmax[i]);
     }
-    let mut col = Vec::new();
     let mut run = |l: usize, xs: &[Vec<f32>]| {
         let refs: Vec<&[f32]> = xs.iter().map(|v| v.as_slice()).collect();
         let mut outs = vec![Vec::new(); n];
+        let mut col = Vec::new();
         kernels::conv_relu_forward(
             &s.conv[l],
             &refs,
@@ -177,6 +198,7 @@ fn suffix_group(
             &mut col,
             &mut outs,
         );
+        keep_cols(&s.conv[l], n, col, cols);
         outs
     };
     let a2 = run(1, &pooled);
@@ -210,21 +232,37 @@ fn groups(n: usize) -> impl IndexedParallelIterator<Item = std::ops::Range<usize
         .map(move |g| g * GROUP..((g + 1) * GROUP).min(n))
 }
 
-/// Forward of a batch `x` (`n × in_len`, NCHW) with dropout `drop`.
+/// Forward of a batch `x` (`n × in_len`, NCHW) with dropout `drop`, for inference: what
+/// [`backward`] needs is kept but for the im2col matrices (it builds them again if called).
 pub fn forward(s: &Shapes, w: &Weights, x: &[f32], drop: Dropout) -> Forward {
+    forward_keeping(s, w, x, drop, false)
+}
+
+/// Forward of a training step: also keeps every layer's im2col matrix for [`backward`]
+/// (3.1 MB an image at the paper's input size), which then does not build them again.
+pub fn forward_train(s: &Shapes, w: &Weights, x: &[f32], drop: Dropout) -> Forward {
+    forward_keeping(s, w, x, drop, true)
+}
+
+fn forward_keeping(s: &Shapes, w: &Weights, x: &[f32], drop: Dropout, keep: bool) -> Forward {
     let n = x.len() / s.in_len();
-    let per: Vec<Vec<ImageCache>> = groups(n)
+    let per: Vec<(Vec<ImageCache>, Vec<Vec<f32>>)> = groups(n)
         .map(|r| {
             let xs: Vec<&[f32]> = r
                 .clone()
                 .map(|b| &x[b * s.in_len()..(b + 1) * s.in_len()])
                 .collect();
-            suffix_group(s, w, prefix_group(s, w, &xs), r.start, &drop)
+            let mut cols = keep.then(Vec::new);
+            let a1 = prefix_group_cols(s, w, &xs, &mut cols);
+            let ims = suffix_group(s, w, a1, r.start, &drop, &mut cols);
+            (ims, cols.unwrap_or_default())
         })
         .collect();
+    let (images, cols): (Vec<Vec<ImageCache>>, Vec<Vec<Vec<f32>>>) = per.into_iter().unzip();
     Forward {
         shapes: *s,
-        images: per.into_iter().flatten().collect(),
+        images: images.into_iter().flatten().collect(),
+        cols: if keep { cols } else { Vec::new() },
         drop,
     }
 }
@@ -234,7 +272,7 @@ pub fn forward(s: &Shapes, w: &Weights, x: &[f32], drop: Dropout) -> Forward {
 /// features, row-major `passes × flat`.
 pub fn mc_features(s: &Shapes, w: &Weights, h1: &[f32], passes: usize, drop: Dropout) -> Vec<f32> {
     let per: Vec<Vec<ImageCache>> = groups(passes)
-        .map(|r| suffix_group(s, w, vec![h1.to_vec(); r.len()], r.start, &drop))
+        .map(|r| suffix_group(s, w, vec![h1.to_vec(); r.len()], r.start, &drop, &mut None))
         .collect();
     let mut f = Vec::with_capacity(passes * s.flat());
     for im in per.iter().flatten() {
@@ -257,10 +295,11 @@ pub fn backward(f: &Forward, w: &Weights, x: &[f32], dfeat: &[f32]) -> Vec<Vec<f
                 .map(|b| &x[b * s.in_len()..(b + 1) * s.in_len()])
                 .collect();
             let ims: Vec<&ImageCache> = r.clone().map(|b| &f.images[b]).collect();
+            let cols = f.cols.get(r.start / GROUP).map(|c| c.as_slice());
             let d: Vec<Vec<f32>> = r
                 .map(|b| dfeat[b * s.flat()..(b + 1) * s.flat()].to_vec())
                 .collect();
-            backward_group(s, w, &ims, &xs, d, f.drop.scale, &mut g);
+            backward_group(s, w, &ims, &xs, cols, d, f.drop.scale, &mut g);
             g
         })
         .collect();
@@ -273,16 +312,33 @@ pub fn backward(f: &Forward, w: &Weights, x: &[f32], dfeat: &[f32]) -> Vec<Vec<f
     total
 }
 
+/// `cols`: the group's four im2col matrices from [`forward_train`], or None to build them here.
 fn backward_group(
     s: &Shapes,
     w: &Weights,
     ims: &[&ImageCache],
     x: &[&[f32]],
+    cols: Option<&[Vec<f32>]>,
     mut d: Vec<Vec<f32>>,
     scale: f32,
     g: &mut [Vec<f32>],
 ) {
     let mut col = Vec::new();
+    // Layer l's im2col matrix of the group: the kept one, or built from its inputs.
+    let cols_of = |l: usize, inputs: &[&[f32]]| -> std::borrow::Cow<'_, [f32]> {
+        match cols {
+            Some(c) => std::borrow::Cow::Borrowed(c[l].as_slice()),
+            None => {
+                let geo = &s.conv[l];
+                let ld = inputs.len() * geo.p();
+                let mut built = vec![0f32; geo.kdim() * ld];
+                for (i, x) in inputs.iter().enumerate() {
+                    kernels::im2col(geo, x, &mut built[i * geo.p()..], ld);
+                }
+                std::borrow::Cow::Owned(built)
+            }
+        }
+    };
     for l in (1..4).rev() {
         let geo = &s.conv[l];
         let (inputs, outputs): (Vec<&[f32]>, Vec<&[f32]>) = ims
@@ -299,9 +355,9 @@ fn backward_group(
         let mut dx = vec![vec![0.0; geo.in_len()]; ims.len()];
         let refs: Vec<&[f32]> = d.iter().map(|v| v.as_slice()).collect();
         let (dw, rest) = g[2 * l..].split_at_mut(1);
-        kernels::conv_backward(
+        kernels::conv_backward_cols(
             geo,
-            &inputs,
+            &cols_of(l, &inputs),
             &w.tensors[2 * l],
             &refs,
             &mut col,
@@ -320,9 +376,9 @@ fn backward_group(
     let refs: Vec<&[f32]> = da1.iter().map(|v| v.as_slice()).collect();
     let (dw, rest) = g[0..].split_at_mut(1);
     // conv1's input is the image: no input gradient.
-    kernels::conv_backward(
+    kernels::conv_backward_cols(
         &s.conv[0],
-        x,
+        &cols_of(0, x),
         &w.tensors[0],
         &refs,
         &mut col,
@@ -395,6 +451,22 @@ mod tests {
                 &format!("grad {}", net::param_shapes(3, 30, 22_400)[i].0),
             );
         }
+    }
+
+    /// The training forward's kept im2col matrices give the backward pass the same bits as
+    /// building them again.
+    #[test]
+    fn kept_columns_change_no_gradient_bit() {
+        let (n, h, wd) = (6, 48, 32);
+        let (w, x, u) = setup(n, h, wd);
+        let s = Shapes::new(3, h, wd);
+        let drop = Dropout::new(0.2, 8);
+        let kept = forward_train(&s, &w, &x, drop);
+        let rebuilt = forward(&s, &w, &x, drop);
+        assert_eq!(kept.cols.len(), n.div_ceil(GROUP));
+        assert!(rebuilt.cols.is_empty());
+        assert_eq!(kept.features(), rebuilt.features());
+        assert_eq!(backward(&kept, &w, &x, &u), backward(&rebuilt, &w, &x, &u));
     }
 
     #[test]
