@@ -376,10 +376,12 @@ simd_kernel! {
         if drop.is_none() {
             return;
         }
-        let (key, threshold, scale) = (drop.key, drop.threshold, drop.scale);
         for (q, x) in v.iter_mut().enumerate() {
-            let keep = (mask_hash(key, layer, base + q as u64) as u64) >= threshold;
-            *x = if keep { *x * scale } else { 0.0 };
+            *x = if drop.keeps(layer, base + q as u64) {
+                *x * drop.scale
+            } else {
+                0.0
+            };
         }
     }
 }
@@ -401,11 +403,13 @@ simd_kernel! {
             }
             return;
         }
-        let (key, threshold, scale) = (drop.key, drop.threshold, drop.scale);
         for (q, (d, v)) in dst.iter_mut().zip(src).enumerate() {
             let z = (*v + b).max(0.0);
-            let keep = (mask_hash(key, layer, base + q as u64) as u64) >= threshold;
-            *d = if keep { z * scale } else { 0.0 };
+            *d = if drop.keeps(layer, base + q as u64) {
+                z * drop.scale
+            } else {
+                0.0
+            };
         }
     }
 }
@@ -481,12 +485,18 @@ pub fn conv_backward(
     db: &mut [f32],
     dxs: Option<&mut [Vec<f32>]>,
 ) {
+    conv_backward_cols(g, &group_im2col(g, xs), weight, dzs, col, dw, db, dxs);
+}
+
+/// The im2col matrix of a group of images side by side (`kdim × n·p`), as
+/// [`conv_relu_forward`] builds it.
+pub fn group_im2col(g: &ConvGeom, xs: &[&[f32]]) -> Vec<f32> {
     let ld = xs.len() * g.p();
     let mut cols = vec![0f32; g.kdim() * ld];
     for (i, x) in xs.iter().enumerate() {
         im2col(g, x, &mut cols[i * g.p()..], ld);
     }
-    conv_backward_cols(g, &cols, weight, dzs, col, dw, db, dxs);
+    cols
 }
 
 /// [`conv_backward`] from the group's im2col matrix `cols` (`kdim × n·p`, as the forward pass

@@ -328,15 +328,7 @@ fn backward_group(
     let cols_of = |l: usize, inputs: &[&[f32]]| -> std::borrow::Cow<'_, [f32]> {
         match cols {
             Some(c) => std::borrow::Cow::Borrowed(c[l].as_slice()),
-            None => {
-                let geo = &s.conv[l];
-                let ld = inputs.len() * geo.p();
-                let mut built = vec![0f32; geo.kdim() * ld];
-                for (i, x) in inputs.iter().enumerate() {
-                    kernels::im2col(geo, x, &mut built[i * geo.p()..], ld);
-                }
-                std::borrow::Cow::Owned(built)
-            }
+            None => std::borrow::Cow::Owned(kernels::group_im2col(&s.conv[l], inputs)),
         }
     };
     for l in (1..4).rev() {
