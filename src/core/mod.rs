@@ -1,7 +1,8 @@
 //! What every layer shares, and nothing else: atomic file writes, canonical JSON and content
 //! hashes, seeds, "did you mean" suggestions, TOML merging and dotted keys, the parameter error,
-//! the progress trait and the one thread-pool policy. `core` depends on no other module of the
-//! crate (the layering is stated in `lib.rs` and checked by `tests/architecture.rs`).
+//! the progress trait, the one thread-pool policy and the vector-register reset of `simd`.
+//! `core` depends on no other module of the crate (the layering is stated in `lib.rs` and
+//! checked by `tests/architecture.rs`).
 
 pub mod fs;
 pub mod hash;
@@ -11,6 +12,7 @@ pub mod pool;
 pub mod progress;
 pub mod reference;
 pub mod seed;
+pub mod simd;
 pub mod test_hooks;
 pub mod toml_ext;
 

@@ -117,6 +117,7 @@ fn exp_in_place(
     use rayon::prelude::*;
     let cols: Vec<_> = k.col_iter_mut().collect();
     cols.into_par_iter().enumerate().for_each(|(j, col)| {
+        crate::core::simd::clear_upper_state();
         let from = if lower { j } else { 0 };
         for (i, v) in col.iter_mut().enumerate().skip(from) {
             *v = (-gamma * d2(i, j, *v)).exp();
