@@ -21,3 +21,41 @@ pub fn clear_upper_state() {
         unsafe { std::arch::asm!("vzeroupper", clobber_abi("C")) };
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::clear_upper_state;
+
+    /// Values live in vector registers across the call (an AVX2 loop that calls it on every
+    /// iteration) come out as they would without it: the `clobber_abi` declaration is what makes
+    /// the compiler keep them elsewhere.
+    #[test]
+    fn leaves_the_values_of_the_program_intact() {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn wide(x: &[f32], reset: bool) -> Vec<f32> {
+            let mut acc = [0f32; 8];
+            let mut out = Vec::with_capacity(x.len());
+            for chunk in x.chunks_exact(8) {
+                for (a, v) in acc.iter_mut().zip(chunk) {
+                    *a = a.mul_add(0.5, *v);
+                }
+                if reset {
+                    clear_upper_state();
+                }
+                out.extend_from_slice(&acc);
+            }
+            out
+        }
+        let x: Vec<f32> = (0..256).map(|i| (i as f32 * 0.731).sin()).collect();
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features `wide` is compiled for.
+            let (plain, reset) = unsafe { (wide(&x, false), wide(&x, true)) };
+            assert_eq!(plain, reset);
+            assert!(plain.iter().any(|v| *v != 0.0));
+        }
+        clear_upper_state();
+    }
+}

@@ -425,11 +425,22 @@ pub fn mask_hash(key: u64, layer: u64, index: u64) -> u32 {
     (z >> 32) as u32
 }
 
+/// The first `len` values of `buf`, as scratch that the caller overwrites in full before reading
+/// it: `buf` is grown (zero-filled) only when it is too short, so that a buffer reused from call
+/// to call is not zeroed again (zeroing the im2col matrices was 5 to 8 % of a step's time).
+fn scratch(buf: &mut Vec<f32>, len: usize) -> &mut [f32] {
+    if buf.len() < len {
+        buf.resize(len, 0.0);
+    }
+    &mut buf[..len]
+}
+
 /// Forward of conv + bias + ReLU (+ dropout) for a group of images side by side in one GEMM:
 /// `outs[i] = mask ⊙ relu(W·im2col(xs[i]) + b)`. `first_image` is the batch index of `xs[0]`:
 /// element q of image i has the mask index `(first_image + i)·out_len + q` in `layer`.
-/// `col` is scratch, grown as needed; on return its first `kdim · n·p` values are the group's
-/// im2col matrix (what [`conv_backward_cols`] takes).
+/// `col` is scratch, grown as needed and never read before it is written (it may hold anything);
+/// on return its first `kdim · n·p` values are the group's im2col matrix (what
+/// [`conv_backward_cols`] takes).
 #[allow(clippy::too_many_arguments)]
 pub fn conv_relu_forward(
     g: &ConvGeom,
@@ -444,8 +455,7 @@ pub fn conv_relu_forward(
 ) {
     let (p, kd, n) = (g.p(), g.kdim(), xs.len());
     let ld = n * p;
-    col.resize(kd * ld + g.c_out * ld, 0.0);
-    let (cols, res) = col.split_at_mut(kd * ld);
+    let (cols, res) = scratch(col, kd * ld + g.c_out * ld).split_at_mut(kd * ld);
     for (i, x) in xs.iter().enumerate() {
         im2col(g, x, &mut cols[i * p..], ld);
     }
@@ -520,8 +530,7 @@ pub fn conv_backward_cols(
         "conv_backward_cols: im2col of another shape"
     );
     let dcol_len = if dxs.is_some() { kd * ld } else { 0 };
-    scratch.resize(g.c_out * ld + dcol_len, 0.0);
-    let (dz, dcol) = scratch.split_at_mut(g.c_out * ld);
+    let (dz, dcol) = self::scratch(scratch, g.c_out * ld + dcol_len).split_at_mut(g.c_out * ld);
     for (i, dzi) in dzs.iter().enumerate() {
         for co in 0..g.c_out {
             dz[co * ld + i * p..][..p].copy_from_slice(&dzi[co * p..(co + 1) * p]);
@@ -725,6 +734,52 @@ mod tests {
             for (o, r) in out.iter().zip(&r) {
                 assert!(close(*o as f64, r.max(0.0), scale), "{g:?}: {o} vs {r}");
             }
+        }
+    }
+
+    /// The scratch buffers are never read before they are written: a buffer left full of NaN
+    /// (longer than needed) gives the same bits as a fresh one, forward and backward.
+    #[test]
+    fn stale_scratch_does_not_leak_into_results() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for g in geoms() {
+            let x = rand_vec(g.in_len(), &mut rng);
+            let x2: Vec<f32> = x.iter().map(|v| v * 0.5 - 0.1).collect();
+            let w = rand_vec(g.c_out * g.kdim(), &mut rng);
+            let b = rand_vec(g.c_out, &mut rng);
+            let u = rand_vec(g.out_len(), &mut rng);
+            let run = |col: &mut Vec<f32>| {
+                let mut out = vec![Vec::new(), Vec::new()];
+                let drop = Dropout::none();
+                conv_relu_forward(&g, &[&x, &x2], &w, &b, &drop, 0, 0, col, &mut out);
+                let cols = col[..g.kdim() * 2 * g.p()].to_vec();
+                let (mut dw, mut db) = (vec![0.0; w.len()], vec![0.0; g.c_out]);
+                let mut dxs = vec![vec![0.0; x.len()]; 2];
+                conv_backward_cols(
+                    &g,
+                    &cols,
+                    &w,
+                    &[&u, &u],
+                    col,
+                    &mut dw,
+                    &mut db,
+                    Some(&mut dxs),
+                );
+                (out, dw, db, dxs)
+            };
+            let fresh = run(&mut Vec::new());
+            let mut stale = vec![f32::NAN; 3 * (g.kdim() + g.c_out) * 2 * g.p()];
+            let reused = run(&mut stale);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            for (a, b) in fresh.0.iter().zip(&reused.0) {
+                assert_eq!(bits(a), bits(b), "{g:?}: forward");
+            }
+            assert_eq!(bits(&fresh.1), bits(&reused.1), "{g:?}: dw");
+            assert_eq!(bits(&fresh.2), bits(&reused.2), "{g:?}: db");
+            for (a, b) in fresh.3.iter().zip(&reused.3) {
+                assert_eq!(bits(a), bits(b), "{g:?}: dx");
+            }
+            assert!(fresh.1.iter().all(|v| v.is_finite()));
         }
     }
 

@@ -126,6 +126,65 @@ impl Forward {
     }
 }
 
+thread_local! {
+    /// This thread's GEMM scratch for the layers whose im2col matrices are not kept (inference,
+    /// MC passes, the backward pass): reused from call to call, so that it is zero-filled once
+    /// per thread instead of once per layer and group (see [`kernels::conv_relu_forward`]).
+    static SCRATCH: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
+/// Run `f` on this thread's scratch (a fresh one if it is already in use further up the stack).
+fn with_scratch<T>(f: impl FnOnce(&mut Vec<f32>) -> T) -> T {
+    let mut buf = SCRATCH.take();
+    let out = f(&mut buf);
+    SCRATCH.set(buf);
+    out
+}
+
+/// The im2col buffers of earlier training steps, per layer, which [`Forward`] hands back when it
+/// is dropped: the next step's layer takes one of the same length, which is then not zero-filled
+/// again. At most [`KEPT_PER_LAYER`] are kept per layer.
+static KEPT_COLS: std::sync::Mutex<[Vec<Vec<f32>>; 4]> =
+    std::sync::Mutex::new([Vec::new(), Vec::new(), Vec::new(), Vec::new()]);
+const KEPT_PER_LAYER: usize = 64;
+
+fn kept_cols() -> std::sync::MutexGuard<'static, [Vec<Vec<f32>>; 4]> {
+    // A panic elsewhere cannot leave a pool of plain buffers inconsistent.
+    KEPT_COLS.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The scratch of layer `layer`'s forward GEMM: when its im2col matrix is to be kept, a buffer
+/// of an earlier step's (handed over), else this thread's reused one.
+fn forward_scratch<T>(
+    keep: bool,
+    layer: usize,
+    f: impl FnOnce(&mut Vec<f32>) -> T,
+) -> (T, Vec<f32>) {
+    if keep {
+        let mut col = kept_cols()[layer].pop().unwrap_or_default();
+        let out = f(&mut col);
+        (out, col)
+    } else {
+        (with_scratch(f), Vec::new())
+    }
+}
+
+impl Drop for Forward {
+    fn drop(&mut self) {
+        if self.cols.is_empty() {
+            return;
+        }
+        let mut pool = kept_cols();
+        for group in self.cols.drain(..) {
+            for (l, buf) in group.into_iter().enumerate() {
+                if pool[l].len() < KEPT_PER_LAYER {
+                    pool[l].push(buf);
+                }
+            }
+        }
+    }
+}
+
 /// conv1 + ReLU of a group of images (the deterministic prefix, before any dropout).
 pub fn prefix_group(s: &Shapes, w: &Weights, xs: &[&[f32]]) -> Vec<Vec<f32>> {
     prefix_group_cols(s, w, xs, &mut None)
@@ -138,27 +197,28 @@ fn prefix_group_cols(
     xs: &[&[f32]],
     cols: &mut Option<Vec<Vec<f32>>>,
 ) -> Vec<Vec<f32>> {
-    let mut col = Vec::new();
     let mut a1 = vec![Vec::new(); xs.len()];
-    kernels::conv_relu_forward(
-        &s.conv[0],
-        xs,
-        &w.tensors[0],
-        &w.tensors[1],
-        &Dropout::none(),
-        0,
-        0,
-        &mut col,
-        &mut a1,
-    );
-    keep_cols(&s.conv[0], xs.len(), col, cols);
+    let ((), col) = forward_scratch(cols.is_some(), 0, |col| {
+        kernels::conv_relu_forward(
+            &s.conv[0],
+            xs,
+            &w.tensors[0],
+            &w.tensors[1],
+            &Dropout::none(),
+            0,
+            0,
+            col,
+            &mut a1,
+        )
+    });
+    keep_cols(col, cols);
     a1
 }
 
-/// Keep the im2col part of a forward GEMM's scratch, when kept at all.
-fn keep_cols(g: &kernels::ConvGeom, n: usize, mut col: Vec<f32>, cols: &mut Option<Vec<Vec<f32>>>) {
+/// Keep a forward GEMM's scratch, when kept at all: its first `kdim · n·p` values are the
+/// im2col matrix (the rest, the GEMM's output, stays allocated for the buffer's next use).
+fn keep_cols(col: Vec<f32>, cols: &mut Option<Vec<Vec<f32>>>) {
     if let Some(c) = cols {
-        col.truncate(g.kdim() * n * g.p());
         c.push(col);
     }
 }
@@ -186,19 +246,20 @@ fn suffix_group(
     let mut run = |l: usize, xs: &[Vec<f32>]| {
         let refs: Vec<&[f32]> = xs.iter().map(|v| v.as_slice()).collect();
         let mut outs = vec![Vec::new(); n];
-        let mut col = Vec::new();
-        kernels::conv_relu_forward(
-            &s.conv[l],
-            &refs,
-            &w.tensors[2 * l],
-            &w.tensors[2 * l + 1],
-            drop,
-            DROP_LAYERS[l],
-            first_image,
-            &mut col,
-            &mut outs,
-        );
-        keep_cols(&s.conv[l], n, col, cols);
+        let ((), col) = forward_scratch(cols.is_some(), l, |col| {
+            kernels::conv_relu_forward(
+                &s.conv[l],
+                &refs,
+                &w.tensors[2 * l],
+                &w.tensors[2 * l + 1],
+                drop,
+                DROP_LAYERS[l],
+                first_image,
+                col,
+                &mut outs,
+            )
+        });
+        keep_cols(col, cols);
         outs
     };
     let a2 = run(1, &pooled);
@@ -319,15 +380,32 @@ fn backward_group(
     ims: &[&ImageCache],
     x: &[&[f32]],
     cols: Option<&[Vec<f32>]>,
-    mut d: Vec<Vec<f32>>,
+    d: Vec<Vec<f32>>,
     scale: f32,
     g: &mut [Vec<f32>],
 ) {
-    let mut col = Vec::new();
+    with_scratch(|col| backward_group_on(s, w, ims, x, cols, d, scale, g, col))
+}
+
+/// [`backward_group`] on the GEMM scratch `col`.
+fn backward_group_on(
+    s: &Shapes,
+    w: &Weights,
+    ims: &[&ImageCache],
+    x: &[&[f32]],
+    cols: Option<&[Vec<f32>]>,
+    mut d: Vec<Vec<f32>>,
+    scale: f32,
+    g: &mut [Vec<f32>],
+    col: &mut Vec<f32>,
+) {
     // Layer l's im2col matrix of the group: the kept one, or built from its inputs.
     let cols_of = |l: usize, inputs: &[&[f32]]| -> std::borrow::Cow<'_, [f32]> {
         match cols {
-            Some(c) => std::borrow::Cow::Borrowed(c[l].as_slice()),
+            Some(c) => {
+                let g = &s.conv[l];
+                std::borrow::Cow::Borrowed(&c[l][..g.kdim() * inputs.len() * g.p()])
+            }
             None => std::borrow::Cow::Owned(kernels::group_im2col(&s.conv[l], inputs)),
         }
     };
@@ -352,7 +430,7 @@ fn backward_group(
             &cols_of(l, &inputs),
             &w.tensors[2 * l],
             &refs,
-            &mut col,
+            col,
             &mut dw[0],
             &mut rest[0],
             Some(&mut dx),
@@ -373,7 +451,7 @@ fn backward_group(
         &cols_of(0, x),
         &w.tensors[0],
         &refs,
-        &mut col,
+        col,
         &mut dw[0],
         &mut rest[0],
         None,
