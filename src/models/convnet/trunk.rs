@@ -109,8 +109,9 @@ pub struct ImageCache {
 pub struct Forward {
     pub shapes: Shapes,
     pub images: Vec<ImageCache>,
-    /// Per group of [`GROUP`] images, the four layers' im2col matrices (empty: not kept, the
-    /// backward pass builds them again).
+    /// Per group of [`GROUP`] images, the four layers' forward GEMM buffers, whose first
+    /// `kdim · n·p` values are the layer's im2col matrix (empty: not kept, the backward pass
+    /// builds them again). Dropping the `Forward` hands them to the next step.
     cols: Vec<Vec<Vec<f32>>>,
     drop: Dropout,
 }
@@ -153,19 +154,22 @@ fn kept_cols() -> std::sync::MutexGuard<'static, [Vec<Vec<f32>>; 4]> {
     KEPT_COLS.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// The scratch of layer `layer`'s forward GEMM: when its im2col matrix is to be kept, a buffer
-/// of an earlier step's (handed over), else this thread's reused one.
-fn forward_scratch<T>(
-    keep: bool,
+/// Run layer `layer`'s forward GEMM `f` on its scratch. When `cols` is `Some` (a training step,
+/// which keeps the im2col matrices), that is a buffer of an earlier step's, appended to `cols`
+/// afterwards: its first `kdim · n·p` values are the im2col matrix, and the rest, the GEMM's
+/// output, stays allocated for the buffer's next use. Otherwise it is this thread's scratch.
+fn on_forward_scratch(
     layer: usize,
-    f: impl FnOnce(&mut Vec<f32>) -> T,
-) -> (T, Vec<f32>) {
-    if keep {
-        let mut col = kept_cols()[layer].pop().unwrap_or_default();
-        let out = f(&mut col);
-        (out, col)
-    } else {
-        (with_scratch(f), Vec::new())
+    cols: &mut Option<Vec<Vec<f32>>>,
+    f: impl FnOnce(&mut Vec<f32>),
+) {
+    match cols {
+        Some(kept) => {
+            let mut col = kept_cols()[layer].pop().unwrap_or_default();
+            f(&mut col);
+            kept.push(col);
+        }
+        None => with_scratch(f),
     }
 }
 
@@ -198,7 +202,7 @@ fn prefix_group_cols(
     cols: &mut Option<Vec<Vec<f32>>>,
 ) -> Vec<Vec<f32>> {
     let mut a1 = vec![Vec::new(); xs.len()];
-    let ((), col) = forward_scratch(cols.is_some(), 0, |col| {
+    on_forward_scratch(0, cols, |col| {
         kernels::conv_relu_forward(
             &s.conv[0],
             xs,
@@ -211,16 +215,7 @@ fn prefix_group_cols(
             &mut a1,
         )
     });
-    keep_cols(col, cols);
     a1
-}
-
-/// Keep a forward GEMM's scratch, when kept at all: its first `kdim · n·p` values are the
-/// im2col matrix (the rest, the GEMM's output, stays allocated for the buffer's next use).
-fn keep_cols(col: Vec<f32>, cols: &mut Option<Vec<Vec<f32>>>) {
-    if let Some(c) = cols {
-        c.push(col);
-    }
 }
 
 /// The rest of a group's forward from conv1's ReLU outputs `a1` (before their dropout);
@@ -246,7 +241,7 @@ fn suffix_group(
     let mut run = |l: usize, xs: &[Vec<f32>]| {
         let refs: Vec<&[f32]> = xs.iter().map(|v| v.as_slice()).collect();
         let mut outs = vec![Vec::new(); n];
-        let ((), col) = forward_scratch(cols.is_some(), l, |col| {
+        on_forward_scratch(l, cols, |col| {
             kernels::conv_relu_forward(
                 &s.conv[l],
                 &refs,
@@ -259,7 +254,6 @@ fn suffix_group(
                 &mut outs,
             )
         });
-        keep_cols(col, cols);
         outs
     };
     let a2 = run(1, &pooled);
