@@ -269,6 +269,13 @@ impl ParamRef {
         };
         d.try_into_vec_as::<f32>().unwrap_or_default()
     }
+    pub fn num_elements(&self) -> usize {
+        match self {
+            ParamRef::R1(t) => t.shape().num_elements(),
+            ParamRef::R2(t) => t.shape().num_elements(),
+            ParamRef::R4(t) => t.shape().num_elements(),
+        }
+    }
 }
 
 /// The inverted-dropout mask of a `[B, C, H, W]` activation after conv `layer` (1 … 4), as a

@@ -62,17 +62,26 @@ impl Adam {
 
 /// Gradients of the parameters as host arrays (zeros where none).
 pub(super) fn grads_of(p: &Params, grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
+    grads_from(p, grads, 0)
+}
+
+/// [`grads_of`] for the parameters from number `first` on (in `Params::list` order).
+pub(super) fn grads_from(
+    p: &Params,
+    grads: &burn::tensor::Gradients,
+    first: usize,
+) -> Vec<Vec<f32>> {
     p.list()
         .iter()
+        .skip(first)
         .map(|r| {
             let d = match r {
                 ParamRef::R1(t) => t.grad(grads).map(|g| g.to_data()),
                 ParamRef::R2(t) => t.grad(grads).map(|g| g.to_data()),
                 ParamRef::R4(t) => t.grad(grads).map(|g| g.to_data()),
             };
-            let n = r.to_vec().len();
             d.and_then(|d| d.try_into_vec_as::<f32>().ok())
-                .unwrap_or_else(|| vec![0.0; n])
+                .unwrap_or_else(|| vec![0.0; r.num_elements()])
         })
         .collect()
 }

@@ -17,7 +17,7 @@ use super::config::{device_for, select_channels, Head, NetConfig, TrunkEngine};
 use super::head::{apply_head, batch_loss};
 use super::kinematics::{self, N_LINKS};
 use super::net::{self, Dropout, Weights};
-use super::optimiser::{grads_of, Adam};
+use super::optimiser::{grads_from, grads_of, Adam};
 use super::trunk;
 use super::{Lengths, PretrainParams, CONST_LENGTHS_FILE, PRETRAINED_FILE, WEIGHTS_FILE};
 use crate::data::Frames;
@@ -343,7 +343,8 @@ pub fn loss_and_grads(
                 .and_then(|g| g.into_data().try_into_vec_as::<f32>().ok())
                 .unwrap_or_else(|| vec![0.0; n * s.flat()]);
             let mut g = trunk::backward(&fwd, w, x, &dfeat);
-            g.extend(grads_of(&p, &grads).drain(8..));
+            // The trunk's 8 parameters got their gradients above; burn has the rest.
+            g.extend(grads_from(&p, &grads, 8));
             (lv, g)
         }
     };
