@@ -428,7 +428,7 @@ pub fn mask_hash(key: u64, layer: u64, index: u64) -> u32 {
 /// The first `len` values of `buf`, as scratch that the caller overwrites in full before reading
 /// it: `buf` is grown (zero-filled) only when it is too short, so that a buffer reused from call
 /// to call is not zeroed again (zeroing the im2col matrices was 5 to 8 % of a step's time).
-fn scratch(buf: &mut Vec<f32>, len: usize) -> &mut [f32] {
+fn scratch_of(buf: &mut Vec<f32>, len: usize) -> &mut [f32] {
     if buf.len() < len {
         buf.resize(len, 0.0);
     }
@@ -455,7 +455,7 @@ pub fn conv_relu_forward(
 ) {
     let (p, kd, n) = (g.p(), g.kdim(), xs.len());
     let ld = n * p;
-    let (cols, res) = scratch(col, kd * ld + g.c_out * ld).split_at_mut(kd * ld);
+    let (cols, res) = scratch_of(col, kd * ld + g.c_out * ld).split_at_mut(kd * ld);
     for (i, x) in xs.iter().enumerate() {
         im2col(g, x, &mut cols[i * p..], ld);
     }
@@ -530,7 +530,7 @@ pub fn conv_backward_cols(
         "conv_backward_cols: im2col of another shape"
     );
     let dcol_len = if dxs.is_some() { kd * ld } else { 0 };
-    let (dz, dcol) = self::scratch(scratch, g.c_out * ld + dcol_len).split_at_mut(g.c_out * ld);
+    let (dz, dcol) = scratch_of(scratch, g.c_out * ld + dcol_len).split_at_mut(g.c_out * ld);
     for (i, dzi) in dzs.iter().enumerate() {
         for co in 0..g.c_out {
             dz[co * ld + i * p..][..p].copy_from_slice(&dzi[co * p..(co + 1) * p]);
