@@ -354,7 +354,7 @@ pub fn backward(f: &Forward, w: &Weights, x: &[f32], dfeat: &[f32]) -> Vec<Vec<f
             let d: Vec<Vec<f32>> = r
                 .map(|b| dfeat[b * s.flat()..(b + 1) * s.flat()].to_vec())
                 .collect();
-            backward_group(s, w, &ims, &xs, cols, d, f.drop.scale, &mut g);
+            with_scratch(|col| backward_group(s, w, &ims, &xs, cols, d, f.drop.scale, &mut g, col));
             g
         })
         .collect();
@@ -367,22 +367,9 @@ pub fn backward(f: &Forward, w: &Weights, x: &[f32], dfeat: &[f32]) -> Vec<Vec<f
     total
 }
 
-/// `cols`: the group's four im2col matrices from [`forward_train`], or None to build them here.
+/// `cols`: the group's four im2col matrices from [`forward_train`], or None to build them here;
+/// `col`: GEMM scratch.
 fn backward_group(
-    s: &Shapes,
-    w: &Weights,
-    ims: &[&ImageCache],
-    x: &[&[f32]],
-    cols: Option<&[Vec<f32>]>,
-    d: Vec<Vec<f32>>,
-    scale: f32,
-    g: &mut [Vec<f32>],
-) {
-    with_scratch(|col| backward_group_on(s, w, ims, x, cols, d, scale, g, col))
-}
-
-/// [`backward_group`] on the GEMM scratch `col`.
-fn backward_group_on(
     s: &Shapes,
     w: &Weights,
     ims: &[&ImageCache],
