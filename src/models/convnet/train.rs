@@ -343,8 +343,10 @@ pub fn loss_and_grads(
                 .and_then(|g| g.into_data().try_into_vec_as::<f32>().ok())
                 .unwrap_or_else(|| vec![0.0; n * s.flat()]);
             let mut g = trunk::backward(&fwd, w, x, &dfeat);
-            // The trunk's 8 parameters got their gradients above; burn has the rest.
-            g.extend(grads_from(&p, &grads, 8));
+            // The trunk's parameters, which come first, got their gradients above; burn has the
+            // rest.
+            let trunk_params = g.len();
+            g.extend(grads_from(&p, &grads, trunk_params));
             (lv, g)
         }
     };
