@@ -51,7 +51,7 @@ fn knn_query_batch(c: &mut Criterion) {
 /// Forward kinematics of a batch of 128 poses on burn's flex backend.
 fn fk_batch(c: &mut Criterion) {
     use bedpose::models::convnet::kinematics::{forward_kinematics, RightWrist};
-    use burn::tensor::{Device, Tensor, TensorData};
+    use burn_tensor::{Device, Tensor, TensorData};
     let dev = Device::flex();
     let mut r = rng(3);
     let b = 128;
@@ -81,7 +81,7 @@ fn train_step_batch32(c: &mut Criterion) {
     use bedpose::models::convnet::net::Weights;
     use bedpose::models::convnet::train::{train_step, Step};
     use bedpose::models::convnet::{Adam, DirectParams, NetConfig};
-    use burn::tensor::Device;
+    use burn_tensor::Device;
     use ndarray::{Array3, Array4};
     let batch = 32;
     let cfg = NetConfig::direct(&DirectParams::default());

@@ -15,7 +15,11 @@
 //!   dict into frames, as `import-original` does;
 //! - [`npz`]: one `p<ID>.npz` participant file, checked against a fixed manifest;
 //! - [`manifest`]: a dataset's `manifest.toml`;
-//! - [`spec`]: an experiment spec (its includes, sweeps and every bound).
+//! - [`spec`]: an experiment spec (its includes, sweeps and every bound);
+//! - [`slp_mat`]: a subject's `joints_gt_RGB.mat` of the SLP dataset, through the MAT-file
+//!   reader and the check of `joints_gt`'s dimensions, as `import-slp` reads it;
+//! - [`slp_tree`]: one file of a small SLP tree (`fuzz/seeds/slp_tree/`) replaced by the bytes,
+//!   then the whole tree read and converted as `import-slp` does.
 
 use crate::data::import_original::{convert_file, parse_file_name, pickle as pickle_reader};
 use crate::data::{npz::read_participant, Manifest, MatGeometry};
@@ -23,8 +27,9 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 /// The targets by name, as the fuzz crate's binaries and the corpus test call them. `npz` needs
-/// a manifest: [`npz_with`] with the one in `fuzz/seeds/dataset/`.
-pub const TARGETS: [&str; 4] = ["pickle", "npz", "manifest", "spec"];
+/// a manifest: [`npz_with`] with the one in `fuzz/seeds/dataset/`; `slp_tree` a tree:
+/// [`slp_tree_with`] with the one in `fuzz/seeds/slp_tree/`.
+pub const TARGETS: [&str; 6] = ["pickle", "npz", "manifest", "spec", "slp_mat", "slp_tree"];
 
 static SCRATCH: OnceLock<PathBuf> = OnceLock::new();
 
@@ -119,6 +124,68 @@ pub fn spec(data: &[u8]) {
         // is named by the key `include`).
         let names = ["fuzz.toml", "common.toml", "include"];
         check_refusal("spec", e.is_input(), &e.to_string(), &names);
+    }
+}
+
+/// Read `data` as a subject's `joints_gt_RGB.mat` of the SLP dataset.
+pub fn slp_mat(data: &[u8]) {
+    let path = put("slp_mat/joints_gt_RGB.mat", data);
+    if let Err(e) = crate::data::import_slp::subject::read_joints(&path, None) {
+        check_refusal(
+            "slp_mat",
+            e.is_input(),
+            &e.to_string(),
+            &["joints_gt_RGB.mat"],
+        );
+    }
+}
+
+/// The files of the `slp_tree` template that an input may replace; the input's first byte
+/// chooses one (modulo their number), the rest is its content.
+pub const SLP_TREE_FILES: [&str; 5] = [
+    "physiqueData.npy",
+    "00001/PMcali.npy",
+    "00001/align_PTr_RGB.npy",
+    "00001/joints_gt_RGB.mat",
+    "00001/PMarray/uncover/000001.npy",
+];
+
+/// Copy the folder `from` into `to`.
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("scratch folder");
+    for e in std::fs::read_dir(from)
+        .expect("the slp_tree template")
+        .flatten()
+    {
+        let t = to.join(e.file_name());
+        if e.path().is_dir() {
+            copy_tree(&e.path(), &t);
+        } else {
+            std::fs::write(&t, std::fs::read(e.path()).expect("template file")).expect("copy");
+        }
+    }
+}
+
+/// Replace one file of a copy of the SLP tree `template` (a `danaLab` folder) by `data` (see
+/// [`SLP_TREE_FILES`]) and read the tree as `import-slp` does.
+pub fn slp_tree_with(template: &Path, data: &[u8]) {
+    let Some((&which, content)) = data.split_first() else {
+        return;
+    };
+    let dana = scratch().join("slp_tree/danaLab");
+    if !dana.is_dir() {
+        copy_tree(template, &dana);
+    }
+    let rel = SLP_TREE_FILES[which as usize % SLP_TREE_FILES.len()];
+    let path = dana.join(rel);
+    let original = std::fs::read(template.join(rel)).expect("template file");
+    std::fs::write(&path, content).expect("scratch file");
+    let opts = crate::data::import_slp::SlpOptions::default();
+    let r = crate::data::import_slp::read_folder(&dana, &opts, None, &mut |_| {});
+    std::fs::write(&path, original).expect("scratch file");
+    if let Err(e) = r {
+        let name = rel.rsplit('/').next().unwrap_or(rel);
+        check_refusal("slp_tree", e.is_input(), &e.to_string(), &[name]);
     }
 }
 

@@ -10,7 +10,7 @@
 //! | `fuzz`     | fuzz targets: hostile bytes through each reader of outside data, with oracles |
 //! | `runner`   | planning units and their hashes, the cache, locks, parallel runs, provenance  |
 //! | `report`   | tables and figures from loaded results (never plans, never trains)            |
-//! | `eval`     | per-joint error, MPJPE, t-tests, discard and threshold curves                 |
+//! | `eval`     | per-joint error, MPJPE, participant-level inference, discard and threshold curves |
 //! | `spec`     | the experiment schema, include, diagnostics, sweep expansion                  |
 //! | `models`   | the model trait, the HOG baselines, the ConvNets                              |
 //! | `features` | crop and upsample, Sobel, the bed-height channel, augmentations, HOG          |

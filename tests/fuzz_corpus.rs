@@ -38,7 +38,7 @@ fn replay(target: &str, run: impl Fn(&[u8])) {
 fn every_target_is_replayed() {
     assert_eq!(
         bedpose::fuzz::TARGETS,
-        ["pickle", "npz", "manifest", "spec"]
+        ["pickle", "npz", "manifest", "spec", "slp_mat", "slp_tree"]
     );
 }
 
@@ -66,4 +66,22 @@ fn manifest_corpus() {
 #[test]
 fn spec_corpus() {
     replay("spec", bedpose::fuzz::spec);
+}
+
+#[test]
+fn slp_mat_corpus() {
+    // The seeds are the importer's fixtures, which the reader accepts.
+    let seed = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/slp_mat/plain_subject1.mat");
+    let m = bedpose::data::import_slp::subject::read_joints(&seed, None).unwrap();
+    assert_eq!(m.0.dims, [3, 14, 45]);
+    replay("slp_mat", bedpose::fuzz::slp_mat);
+}
+
+#[test]
+fn slp_tree_corpus() {
+    let template = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds/slp_tree/danaLab");
+    let opts = bedpose::data::import_slp::SlpOptions::default();
+    let imp = bedpose::data::import_slp::read_folder(&template, &opts, None, &mut |_| {}).unwrap();
+    assert_eq!(imp.participants.len(), 1);
+    replay("slp_tree", |d| bedpose::fuzz::slp_tree_with(&template, d));
 }

@@ -389,6 +389,58 @@ fn a_zip_bomb_of_zeros_is_refused_not_inflated() {
     );
 }
 
+/// `pressure` as a deflate member that inflates by `stream` and declares `size` bytes and `crc`.
+fn deflated(stream: Vec<u8>, size: usize, crc: u32) -> Entry {
+    Entry {
+        name: "pressure.npy".into(),
+        method: 8,
+        size: size as u32,
+        crc,
+        data: stream,
+    }
+}
+
+#[test]
+fn a_deflate_member_that_inflates_to_more_or_fewer_bytes_than_declared_is_refused() {
+    let (_t, ds) = tiny();
+    let entries = entries_of(&ds, 2);
+    let legit = entries[0].data.clone();
+    let (n, crc) = (legit.len(), crc32(&legit));
+    // The legitimate bytes, then 1 + 258·4 zeros more: a short stream (within what the reader
+    // reads of a member of this size), refused at its first byte past the declared size.
+    let more = deflated(deflate_then_zeros(&legit, 4), n, crc);
+    replace_pressure(&ds, 2, &entries, more);
+    let what = format!("inflates to more than the {n} bytes its zip entry and .npy header declare");
+    refused(&ds, &["p2.npz", "`pressure`", &what]);
+    // All but the last 100 bytes, then one zero: the stream ends 99 bytes short.
+    let fewer = deflated(deflate_then_zeros(&legit[..n - 100], 0), n, crc);
+    replace_pressure(&ds, 2, &entries, fewer);
+    let what = format!(
+        "inflates to only {} of the {n} bytes declared (truncated)",
+        n - 99
+    );
+    refused(&ds, &["p2.npz", "`pressure`", &what]);
+}
+
+#[test]
+fn a_member_whose_crc_does_not_match_is_refused() {
+    let (_t, ds) = tiny();
+    let entries = entries_of(&ds, 2);
+    let legit = entries[0].data.clone();
+    let n = legit.len();
+    // Deflated: the declared number of bytes, and a CRC-32 that is not theirs.
+    let mut made = legit[..n - 1].to_vec();
+    made.push(0);
+    let bad = deflated(deflate_then_zeros(&legit[..n - 1], 0), n, !crc32(&made));
+    replace_pressure(&ds, 2, &entries, bad);
+    refused(&ds, &["p2.npz", "`pressure`", "CRC-32 mismatch"]);
+    // Stored: one byte of the data changed after the CRC was taken.
+    let mut stored = Entry::stored("pressure", legit.clone());
+    stored.data[n - 2] ^= 0x01;
+    replace_pressure(&ds, 2, &entries, stored);
+    refused(&ds, &["p2.npz", "`pressure`", "CRC-32 mismatch"]);
+}
+
 #[test]
 fn a_tampered_byte_is_refused_by_its_sha256() {
     let (_t, ds) = tiny();

@@ -389,6 +389,40 @@ fn html_page_is_self_contained_and_deterministic() {
         page.contains("Cut-down profile (quick)"),
         "no budget banner"
     );
+    // The findings, tested per held-out participant, lead the tables: every cell is the one of
+    // findings.csv (its first columns), and the paper's pooled tests come after, labelled.
+    let want = csv(&tmp.path().join("a/findings.csv"));
+    assert!(want.len() > 1, "no findings: {want:?}");
+    let start = page
+        .find("<table id=\"findings\"")
+        .expect("a findings table");
+    let end = start + page[start..].find("</table>").unwrap();
+    let unesc = |x: &str| {
+        x.replace("&quot;", "\"")
+            .replace("&#39;", "'")
+            .replace("&lt;", "<")
+            .replace("&gt;", ">")
+            .replace("&amp;", "&")
+    };
+    let rows: Vec<Vec<String>> = page[start..end]
+        .split("<tr>")
+        .skip(2)
+        .map(|r| {
+            r.split("data-raw=\"")
+                .skip(1)
+                .map(|c| unesc(&c[..c.find('"').unwrap()]))
+                .collect()
+        })
+        .collect();
+    assert_eq!(rows.len(), want.len() - 1);
+    for (got, w) in rows.iter().zip(&want[1..]) {
+        assert_eq!(got.len(), 14);
+        assert_eq!(got[..], w[..14]);
+    }
+    let sig = page
+        .find("The paper's significance tests")
+        .expect("the paper's tests, labelled");
+    assert!(start < sig && page[sig..].contains("independent"));
     // Without --html no page.
     let o = bedpose()
         .arg("report")

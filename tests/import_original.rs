@@ -135,7 +135,7 @@ fn round_trip_equals_what_the_generator_wrote() {
 
 #[test]
 fn the_library_loads_the_imported_dataset() {
-    // Review of src/data/npz.rs on an importer's output: Dataset::load checks every array.
+    // The dataset reader (data::npz) on an importer's output: Dataset::load checks every array.
     let tmp = tempfile::tempdir().unwrap();
     let (ds, _) = import_good(tmp.path());
     let d = bedpose::data::Dataset::load(&ds).expect("Dataset::load");

@@ -1,8 +1,10 @@
 //! End-to-end tests of `bedpose import-slp` on the fixtures of tests/fixtures/slp/ (written by
 //! tests/fixtures/slp/make_fixtures.py with numpy and scipy, the MAT files of subjects 2 and 95
 //! compressed): the round trip in 2D, in 3D and resampled to the paper's mat, against what the
-//! generator computed independently; each broken input → exit 2 naming the file and the fault,
-//! nothing written; hostile files under a memory and time limit.
+//! generator computed independently; subject 7 on its real published homography
+//! (tests/fixtures/slp/real7/) against the authors' calibration; each broken input → exit 2
+//! naming the file and the fault, nothing written; hostile files and trees (FIFOs, devices,
+//! compressed decoys, degenerate homographies) under a memory and time limit.
 
 use crate::util::{bedpose, exe};
 use ndarray::{ArrayD, IxDyn};
@@ -97,7 +99,7 @@ fn round_trip_2d_equals_what_the_generator_computed() {
     let mat = m["mat"].as_table().unwrap();
     assert_eq!(mat["rows"].as_integer(), Some(192));
     assert_eq!(mat["cols"].as_integer(), Some(84));
-    assert_eq!(mat["pitch_m"].as_float(), Some(0.01));
+    assert_eq!(mat["pitch_m"].as_float(), Some(0.0102));
     assert_eq!(mat["head_rest_rows"].as_integer(), Some(0));
     let labels = m["params"]["labels"].as_table().unwrap();
     assert_eq!(labels["dims"].as_integer(), Some(2));
@@ -234,8 +236,8 @@ fn resampling_to_the_paper_mat_conserves_force() {
                 .iter()
                 .map(|v| *v as f64)
                 .sum::<f64>()
-                * 0.01
-                * 0.01;
+                * 0.0102
+                * 0.0102;
             let fb: f64 = b
                 .index_axis(ndarray::Axis(0), f)
                 .iter()
@@ -246,11 +248,12 @@ fn resampling_to_the_paper_mat_conserves_force() {
             close(fb, fa, 1e-3, &format!("p{sid} frame {f} force"));
         }
         // The markers move with the grid: same mat point, new origin (centred 64×27 grid,
-        // 3.39 cm in from the side, 4.48 cm in from the head end, pad 10 at 2.86 cm).
+        // 4.23 cm in from the side of SLP's 0.8568 m, 6.40 cm in from the head end of its
+        // 1.9584 m, pad 10 at 2.86 cm).
         let ma = npz::<f32>(&native.join(format!("p{sid}.npz")), "markers");
         let mb = npz::<f32>(&paper.join(format!("p{sid}.npz")), "markers");
-        let u = |x: f32| x as f64 - 10.0 * 0.01; // native: x = u − 0.5 cm + pad
-        let x_paper = |xa: f32| (u(xa) + 0.005 - 0.0339) + 10.0 * 0.0286 - 0.5 * 0.0286;
+        let u = |x: f32| x as f64 - 10.0 * 0.0102; // native: x = u − ½ pitch + pad
+        let x_paper = |xa: f32| (u(xa) + 0.0051 - 0.0423) + 10.0 * 0.0286 - 0.5 * 0.0286;
         close(
             mb[[0, 0, 0]] as f64,
             x_paper(ma[[0, 0, 0]]),
@@ -262,21 +265,27 @@ fn resampling_to_the_paper_mat_conserves_force() {
 
 // ---- broken inputs ----------------------------------------------------------------------
 
-/// A copy of the fixture tree (without the 3D joints) in `dir/src`.
-fn copy_fixture(dir: &Path) -> PathBuf {
-    fn cp(from: &Path, to: &Path) {
-        std::fs::create_dir_all(to).unwrap();
-        for e in std::fs::read_dir(from).unwrap().flatten() {
-            let t = to.join(e.file_name());
-            if e.path().is_dir() {
-                cp(&e.path(), &t);
-            } else {
-                std::fs::copy(e.path(), t).unwrap();
-            }
+/// Copy the folder `from` to `to`, recursively (copies are writable).
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let t = to.join(e.file_name());
+        if e.path().is_dir() {
+            copy_dir(&e.path(), &t);
+        } else {
+            std::fs::copy(e.path(), &t).unwrap();
+            let mut perm = std::fs::metadata(&t).unwrap().permissions();
+            #[allow(clippy::permissions_set_readonly_false)]
+            perm.set_readonly(false);
+            std::fs::set_permissions(&t, perm).unwrap();
         }
     }
+}
+
+/// A copy of the fixture tree (without the 3D joints) in `dir/src`.
+fn copy_fixture(dir: &Path) -> PathBuf {
     let src = dir.join("src");
-    cp(&fixtures().join("danaLab"), &src.join("danaLab"));
+    copy_dir(&fixtures().join("danaLab"), &src.join("danaLab"));
     src
 }
 
@@ -362,7 +371,7 @@ fn broken_inputs_are_refused_naming_the_file() {
             )
             .unwrap()
         },
-        &["00001/align_PTr_RGB.npy", "not a homography onto the mat"],
+        &["00001/align_PTr_RGB.npy", "singular"],
     );
     refused(
         |d| {
@@ -570,6 +579,481 @@ fn hostile_files_are_refused_before_allocating() {
         "00085/joints_gt_RGB.mat",
         mat_with(&body),
         &["joints_gt"],
+    );
+}
+
+// ---- hostile trees and the mechanisms behind them ------------------------------------------
+
+/// [`import_limited`], also returning how long it took.
+fn import_timed(src: &Path, out: &Path) -> (Option<i32>, String, Duration) {
+    let start = Instant::now();
+    let (code, stderr) = import_limited(src, out);
+    (code, stderr, start.elapsed())
+}
+
+/// Break a copy of the fixture tree with `edit`, import it under the limits, and expect exit 2
+/// within `within`, naming `rel` and every fragment, and nothing at `--out`.
+fn hostile_tree(
+    name: &str,
+    rel: &str,
+    edit: impl FnOnce(&Path),
+    within: Duration,
+    fragments: &[&str],
+) {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = copy_fixture(tmp.path());
+    edit(&src.join("danaLab"));
+    let out = tmp.path().join("ds");
+    let (code, stderr, took) = import_timed(&src, &out);
+    assert_eq!(code, Some(2), "{name}: {stderr}");
+    assert!(took < within, "{name}: took {took:?}, more than {within:?}");
+    assert!(
+        stderr.contains(rel),
+        "{name}: the message names {rel}: {stderr}"
+    );
+    for f in fragments {
+        assert!(stderr.contains(f), "{name}: expected `{f}` in: {stderr}");
+    }
+    assert!(!out.exists(), "{name}: --out was written");
+}
+
+fn mkfifo(path: &Path) {
+    let _ = std::fs::remove_file(path);
+    let st = Command::new("mkfifo").arg(path).status().expect("mkfifo");
+    assert!(st.success());
+}
+
+#[test]
+fn fifos_devices_and_folders_in_place_of_files_are_refused_at_once() {
+    let quick = Duration::from_secs(5);
+    // A FIFO as a pose frame: opening it would wait for a writer forever.
+    hostile_tree(
+        "fifo frame",
+        "00001/PMarray/uncover/000001.npy",
+        |d| mkfifo(&d.join("00001/PMarray/uncover/000001.npy")),
+        quick,
+        &["not a regular file", "FIFO"],
+    );
+    hostile_tree(
+        "fifo mat",
+        "00095/joints_gt_RGB.mat",
+        |d| mkfifo(&d.join("00095/joints_gt_RGB.mat")),
+        quick,
+        &["not a regular file"],
+    );
+    // A device (its read never ends) in place of the calibration.
+    hostile_tree(
+        "device",
+        "00002/PMcali.npy",
+        |d| {
+            let p = d.join("00002/PMcali.npy");
+            std::fs::remove_file(&p).unwrap();
+            std::os::unix::fs::symlink("/dev/zero", &p).unwrap();
+        },
+        quick,
+        &["not a regular file", "device"],
+    );
+    // A folder in place of the joint file, and a FIFO in place of the physique table.
+    hostile_tree(
+        "folder",
+        "00085/joints_gt_RGB.mat",
+        |d| {
+            let p = d.join("00085/joints_gt_RGB.mat");
+            std::fs::remove_file(&p).unwrap();
+            std::fs::create_dir(&p).unwrap();
+        },
+        quick,
+        &["a folder"],
+    );
+    hostile_tree(
+        "fifo physique",
+        "physiqueData.npy",
+        |d| mkfifo(&d.join("physiqueData.npy")),
+        quick,
+        &["not a regular file"],
+    );
+}
+
+fn tag(ty: u32, len: usize) -> Vec<u8> {
+    let mut v = ty.to_le_bytes().to_vec();
+    v.extend((len as u32).to_le_bytes());
+    v
+}
+
+fn pad8(v: &mut Vec<u8>) {
+    while !v.len().is_multiple_of(8) {
+        v.push(0);
+    }
+}
+
+/// A `miMATRIX` element of doubles (tag included), as scipy writes one; `data` column-major.
+fn mat_var(name: &str, dims: &[usize], data: &[f64]) -> Vec<u8> {
+    let mut body = tag(6, 8);
+    body.extend(6u32.to_le_bytes());
+    body.extend(0u32.to_le_bytes());
+    body.extend(tag(5, 4 * dims.len()));
+    for d in dims {
+        body.extend((*d as i32).to_le_bytes());
+    }
+    pad8(&mut body);
+    body.extend(tag(1, name.len()));
+    body.extend(name.as_bytes());
+    pad8(&mut body);
+    body.extend(tag(9, 8 * data.len()));
+    body.extend(f64s(data));
+    pad8(&mut body);
+    let mut el = tag(14, body.len());
+    el.extend(body);
+    el
+}
+
+/// `el` as a `miCOMPRESSED` element (zlib at `level`).
+fn compressed(el: &[u8], level: u32) -> Vec<u8> {
+    use std::io::Write;
+    let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(level));
+    e.write_all(el).unwrap();
+    let z = e.finish().unwrap();
+    let mut v = tag(15, z.len());
+    v.extend(z);
+    v
+}
+
+/// The fixture's `joints_gt` of `subject`, as (dims, column-major values), read back from its
+/// uncompressed MAT file (subjects 1 and 85).
+fn fixture_joints(subject: &str) -> Vec<f64> {
+    let b = std::fs::read(
+        fixtures()
+            .join("danaLab")
+            .join(subject)
+            .join("joints_gt_RGB.mat"),
+    )
+    .unwrap();
+    // scipy: header 128, matrix tag 8, flags 16, dims 8 + 12 (+4 pad), name 8 + 9 (+7 pad),
+    // data tag 8, then 3 × 14 × 45 doubles.
+    let at = 128 + 8 + 16 + 24 + 24 + 8;
+    b[at..at + 8 * 3 * 14 * 45]
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+        .collect()
+}
+
+#[test]
+fn a_mat_file_of_compressed_decoys_is_read_in_a_few_seconds() {
+    // Decoys of 64 MiB each (the most one variable may declare), zeros: about 64 kB each
+    // compressed, as many as fit under the 16 MiB file limit. Only a short prefix of each is
+    // inflated, for its name.
+    let n = (64usize << 20) / 8 - 8;
+    let mut decoy = mat_var("decoy", &[1, n], &[]);
+    let data_tag = decoy.len() - 8;
+    decoy[data_tag + 4..data_tag + 8].copy_from_slice(&((8 * n) as u32).to_le_bytes());
+    let declared = (decoy.len() - 8 + 8 * n) as u32;
+    decoy[4..8].copy_from_slice(&declared.to_le_bytes());
+    decoy.resize(decoy.len() + 8 * n, 0);
+    assert_eq!(decoy.len(), 64 << 20);
+    let decoy = compressed(&decoy, 9);
+    let joints = fixture_joints("00001");
+    let real = compressed(&mat_var("joints_gt", &[3, 14, 45], &joints), 6);
+    let count = ((15usize << 20) - real.len()) / decoy.len();
+    assert!(count >= 100, "{count} decoys");
+    let mut body = Vec::new();
+    for _ in 0..count {
+        body.extend(&decoy);
+    }
+    body.extend(&real);
+    let tmp = tempfile::tempdir().unwrap();
+    let src = copy_fixture(tmp.path());
+    std::fs::write(src.join("danaLab/00001/joints_gt_RGB.mat"), mat_with(&body)).unwrap();
+    let out = tmp.path().join("ds");
+    let (code, stderr, took) = import_timed(&src, &out);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        took < Duration::from_secs(5),
+        "{count} decoys took {took:?}"
+    );
+    // The same markers as from the fixture's own file.
+    let m = npz::<f32>(&out.join("p1.npz"), "markers");
+    let want = &expected()["subjects"]["1"]["markers_2d"];
+    assert!((m[[0, 0, 0]] as f64 - want[0][0][0].as_f64().unwrap()).abs() < 2e-5);
+    // Decoys that each declare more than the limit are refused from their tag.
+    let mut big = Vec::new();
+    for _ in 0..4 {
+        let mut el = tag(14, 100 << 20);
+        el.extend([0u8; 64]);
+        big.extend(compressed(&el, 1));
+    }
+    big.extend(&real);
+    hostile_tree(
+        "oversized decoys",
+        "00001/joints_gt_RGB.mat",
+        |d| std::fs::write(d.join("00001/joints_gt_RGB.mat"), mat_with(&big)).unwrap(),
+        Duration::from_secs(5),
+        &["MAX_MAT_INFLATED_BYTES"],
+    );
+    // More variables than a file may hold.
+    let mut many = Vec::new();
+    for _ in 0..2000 {
+        many.extend(mat_var("x", &[1, 1], &[0.0]));
+    }
+    hostile_tree(
+        "many variables",
+        "00001/joints_gt_RGB.mat",
+        |d| std::fs::write(d.join("00001/joints_gt_RGB.mat"), mat_with(&many)).unwrap(),
+        Duration::from_secs(5),
+        &["MAX_MAT_VARIABLES", "none named `joints_gt`"],
+    );
+}
+
+#[test]
+fn a_wrong_adler32_or_a_cut_stream_is_refused_naming_the_file() {
+    // Subject 2's MAT file is one compressed variable: its zlib stream ends the file, with the
+    // Adler-32 checksum in the last four bytes.
+    let orig = std::fs::read(fixtures().join("danaLab/00002/joints_gt_RGB.mat")).unwrap();
+    let mut bad = orig.clone();
+    *bad.last_mut().unwrap() ^= 0x01;
+    hostile(
+        "adler",
+        "00002/joints_gt_RGB.mat",
+        bad,
+        &["offset 128", "Adler-32 checksum"],
+    );
+    // The stream cut short inside its deflate data (the element's size says what is there).
+    let mut cut = orig[..orig.len() - 40].to_vec();
+    let len = (cut.len() - 136) as u32;
+    cut[132..136].copy_from_slice(&len.to_le_bytes());
+    hostile(
+        "cut stream",
+        "00002/joints_gt_RGB.mat",
+        cut,
+        &["offset 128", "corrupt or truncated"],
+    );
+}
+
+#[test]
+fn degenerate_homographies_are_refused_naming_the_file() {
+    let write = |d: &Path, h: [f64; 9]| {
+        std::fs::write(
+            d.join("00085/align_PTr_RGB.npy"),
+            npy_bytes("<f8", &[3, 3], &f64s(&h)),
+        )
+        .unwrap()
+    };
+    // Rank 1: every joint of the participant to one mat point (40, 90).
+    refused(
+        |d| write(d, [0.0, 0.0, 40.0, 0.0, 0.0, 90.0, 0.0, 0.0, 1.0]),
+        &["00085/align_PTr_RGB.npy", "singular"],
+    );
+    // The horizon crosses the mat: the map folds the image over.
+    refused(
+        |d| {
+            write(
+                d,
+                [-0.35, 0.15, -60.0, 0.0, -0.25, -40.0, 0.0, -0.0025, 1.0],
+            )
+        },
+        &["00085/align_PTr_RGB.npy", "folded"],
+    );
+    // One direction collapsed a hundred times.
+    refused(
+        |d| write(d, [0.25, 0.0, -60.0, 0.0, 25.0, -4000.0, 0.0, 0.0, 1.0]),
+        &["00085/align_PTr_RGB.npy", "collapsed"],
+    );
+    // The whole mat inside a thousandth of a pixel.
+    refused(
+        |d| write(d, [1e5, 0.0, 0.0, 0.0, 1e5, 0.0, 0.0, 0.0, 1.0]),
+        &["00085/align_PTr_RGB.npy", "absurdly scaled"],
+    );
+}
+
+fn real7() -> PathBuf {
+    fixtures().join("real7")
+}
+
+#[test]
+fn subject_7_on_its_published_patch_matches_the_authors_calibration() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ds");
+    let (code, stdout, stderr) = import(&real7(), &out, &[]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        stdout.contains("imported 1 participants, 1 frames"),
+        "{stdout}"
+    );
+    let exp: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(real7().join("expected.json")).unwrap())
+            .unwrap();
+    // The markers: the notebook's joints through the real homography, at 1.02 cm a pixel.
+    let m = npz::<f32>(&out.join("p7.npz"), "markers");
+    for (k, xyz) in exp["markers_2d"].as_array().unwrap().iter().enumerate() {
+        for a in 0..3 {
+            let w = xyz[a].as_f64().unwrap();
+            let got = m[[0, k, a]] as f64;
+            assert!((got - w).abs() < 2e-5, "marker {k} axis {a}: {got} vs {w}");
+        }
+    }
+    // The head lies 1.02 cm × its mat row from the head end's row (pixel 21.9), not 1 cm ×.
+    let py = exp["mat_pixels"][13][1].as_f64().unwrap();
+    let y_head = m[[0, 0, 1]] as f64;
+    close(y_head, (191.0 + 10.0 - py) * 0.0102, 1e-6, "head y");
+    // The frame's force over the body weight: the authors' calibration makes it 9.8/9.81
+    // (it would read 0.961 on a 1 cm pitch).
+    let man = manifest(&out);
+    let ratio = man["params"]["realism"]["force_over_weight_mean"]
+        .as_float()
+        .unwrap();
+    close(
+        ratio,
+        exp["force_over_weight"].as_f64().unwrap(),
+        1e-9,
+        "force over weight",
+    );
+    assert_eq!(man["mat"]["pitch_m"].as_float(), Some(0.0102));
+}
+
+#[test]
+fn subject_7_without_the_published_patch_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("src");
+    copy_dir(&real7().join("danaLab"), &src.join("danaLab"));
+    // The patch's homography with one entry (row 0, column 2) changed in its last digit.
+    let p = src.join("danaLab/00007/align_PTr_RGB.npy");
+    let mut b = std::fs::read(&p).unwrap();
+    let n = b.len();
+    b[n - 72 + 16] ^= 0x01;
+    std::fs::write(&p, b).unwrap();
+    let out = tmp.path().join("ds");
+    let (code, _, stderr) = import(&src, &out, &[]);
+    assert_eq!(code, Some(2), "{stderr}");
+    for f in [
+        "00007/align_PTr_RGB.npy",
+        "published patch of subject 7",
+        "1abaaedadde4",
+    ] {
+        assert!(stderr.contains(f), "expected `{f}` in: {stderr}");
+    }
+    assert!(!out.exists());
+}
+
+#[test]
+fn occluded_joints_keep_their_labels() {
+    // The third row of joints_gt is if_occluded (1 = occluded): the fixture flags about a fifth
+    // of the joints, and every one of them is imported at its labelled position (the round trip
+    // compares all markers).
+    let exp = expected();
+    let occluded: usize = exp["subjects"]
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|e| e["occluded_markers"].as_array().unwrap().iter())
+        .map(|f| f.as_array().unwrap().len())
+        .sum();
+    assert!(occluded >= 10, "{occluded} occluded markers in the fixture");
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = import_fixture(tmp.path(), "slp", &[]);
+    check_markers(&ds, "markers_2d");
+    // A joints_gt of the wrong shape is refused, saying what the rows are.
+    refused(
+        |d| {
+            std::fs::write(
+                d.join("00001/joints_gt_RGB.mat"),
+                mat_with(&mat_var("joints_gt", &[3, 13, 45], &[1.0; 3 * 13 * 45])),
+            )
+            .unwrap()
+        },
+        &["00001/joints_gt_RGB.mat", "x, y, if_occluded"],
+    );
+}
+
+#[test]
+fn only_the_values_an_import_uses_are_checked() {
+    let cali_with = |d: &Path, c: usize, pose: usize| {
+        let mut v = vec![0.02; 3 * 45];
+        v[c * 45 + pose - 1] = f64::NAN;
+        std::fs::write(
+            d.join("00001/PMcali.npy"),
+            npy_bytes("<f8", &[3, 45], &f64s(&v)),
+        )
+        .unwrap();
+    };
+    // Subject 1 has frames uncover 1, 16, 31, cover1 1 and cover2 16: a NaN factor of cover2
+    // pose 45 is read by nothing.
+    let tmp = tempfile::tempdir().unwrap();
+    let src = copy_fixture(tmp.path());
+    cali_with(&src.join("danaLab"), 2, 45);
+    // Nor is another subject's physique row (subject 50's), nor the joints of a pose without
+    // a frame (subject 1's pose 44), nor the if_occluded row.
+    let ppath = src.join("danaLab/physiqueData.npy");
+    let phys = std::fs::read(&ppath).unwrap();
+    let mut phys_nan = phys.clone();
+    let row50 = phys.len() - 102 * 10 * 8 + 49 * 10 * 8;
+    phys_nan[row50..row50 + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+    std::fs::write(&ppath, &phys_nan).unwrap();
+    let mut joints = fixture_joints("00001");
+    for j in 0..14 {
+        joints[3 * j + 3 * 14 * 43] = f64::NAN; // x of pose 44
+        joints[3 * j + 2] = f64::NAN; // if_occluded of pose 1
+    }
+    std::fs::write(
+        src.join("danaLab/00001/joints_gt_RGB.mat"),
+        mat_with(&mat_var("joints_gt", &[3, 14, 45], &joints)),
+    )
+    .unwrap();
+    let out = tmp.path().join("ds");
+    let (code, _, stderr) = import(&src, &out, &[]);
+    assert_eq!(code, Some(0), "{stderr}");
+    check_markers(&out, "markers_2d");
+    // Where the value is used, it is refused, naming the file and the index.
+    refused(
+        |d| cali_with(d, 0, 16),
+        &[
+            "00001/PMcali.npy",
+            "element 15 (cover 0, pose 16) is NaN",
+            "finite and positive",
+        ],
+    );
+    refused(
+        |d| {
+            let mut p = phys.clone();
+            let at = p.len() - 102 * 10 * 8 + (84 * 10 + 2) * 8;
+            p[at..at + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+            std::fs::write(d.join("physiqueData.npy"), p).unwrap();
+        },
+        &[
+            "physiqueData.npy",
+            "row 84 (subject 85), column 2 (weight, kg): NaN",
+        ],
+    );
+    refused(
+        |d| {
+            let mut j = fixture_joints("00001");
+            j[3 * 13 + 3 * 14 * 15] = f64::NAN; // the head's x in pose 16
+            std::fs::write(
+                d.join("00001/joints_gt_RGB.mat"),
+                mat_with(&mat_var("joints_gt", &[3, 14, 45], &j)),
+            )
+            .unwrap();
+        },
+        &[
+            "00001/joints_gt_RGB.mat",
+            "joint Head of pose 16",
+            "not finite",
+        ],
+    );
+    // A float pressure frame with a NaN taxel.
+    refused(
+        |d| {
+            let mut v = vec![0.0f32; 192 * 84];
+            v[84 + 3] = f32::NAN;
+            let b: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+            std::fs::write(
+                d.join("00002/PMarray/uncover/000016.npy"),
+                npy_bytes("<f4", &[192, 84], &b),
+            )
+            .unwrap();
+        },
+        &[
+            "00002/PMarray/uncover/000016.npy",
+            "element 87 (row 1, column 3) is NaN",
+        ],
     );
 }
 

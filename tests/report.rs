@@ -329,6 +329,170 @@ fn paper_report_numbers_figures_and_scipy() {
         assert_eq!(row[col("Folds run")], "3");
     }
     assert_eq!(t[1][col("Supine paper")], "102.01");
+    // Each pooled MPJPE has its participant-bootstrap interval beside it, inside the range of
+    // the folds' own MPJPEs (a resample of participants cannot leave it).
+    for row in &t[1..] {
+        for p in ["Supine", "Seated", "Overall"] {
+            let x: f64 = row[col(p)].parse().unwrap();
+            let lo: f64 = row[col(&format!("{p} ci95 low"))].parse().unwrap();
+            let hi: f64 = row[col(&format!("{p} ci95 high"))].parse().unwrap();
+            assert!(lo <= x && x <= hi && lo < hi, "{p} {lo} {x} {hi}: {row:?}");
+        }
+        assert_eq!(col("Supine ci95 low"), col("Supine") + 1);
+    }
+
+    // Findings, tested per held-out participant (findings.csv). Every method's error is its base
+    // plus a pattern shared by all methods, so the MPJPE differences are the same in every fold:
+    // a zero-width interval, the paper's side decided by the sign.
+    let fnd = csv(&out.join("findings.csv"));
+    let fh = &fnd[0];
+    assert_eq!(
+        fh[..14],
+        [
+            "finding",
+            "method_a",
+            "method_b",
+            "subset",
+            "folds",
+            "seeds",
+            "mean_diff_mm",
+            "ci95_low_mm",
+            "ci95_high_mm",
+            "t",
+            "df",
+            "p",
+            "mdd_mm",
+            "verdict"
+        ]
+    );
+    let fc = |name: &str| fh.iter().position(|h| h == name).unwrap();
+    let finding = |f: &str, a: &str, b: &str, subset: &str| {
+        fnd.iter()
+            .find(|r| r[0] == f && r[1].starts_with(a) && r[2].starts_with(b) && r[3] == subset)
+            .unwrap_or_else(|| panic!("{f} {a} {b} {subset} in {fnd:?}"))
+            .clone()
+    };
+    // 9 ConvNet–baseline pairs, regressed vs constant, direct vs regressed: 3 subsets each; the
+    // knee, the ankle and the discard gain.
+    assert_eq!(fnd.len() - 1, 11 * 3 + 3, "{fnd:?}");
+    for (f, a, b, d, verdict) in [
+        (
+            "convnet_vs_baseline",
+            "Direct ConvNet",
+            "KNN",
+            -20.0,
+            "reproduced",
+        ),
+        (
+            "convnet_vs_baseline",
+            "Kin. ConvNet const. len.",
+            "KRR",
+            3.0,
+            "contradicted",
+        ),
+        (
+            "regressed_vs_constant",
+            "Kin. ConvNet regr. len.",
+            "Kin. ConvNet const. len.",
+            -26.0,
+            "reproduced",
+        ),
+        (
+            "direct_vs_regressed",
+            "Direct ConvNet",
+            "Kin. ConvNet regr. len.",
+            -2.0,
+            "reproduced",
+        ),
+    ] {
+        for subset in ["overall", "supine", "seated"] {
+            let r = finding(f, a, b, subset);
+            assert_eq!(
+                (r[fc("folds")].as_str(), r[fc("seeds")].as_str()),
+                ("3", "1")
+            );
+            close(&r[fc("mean_diff_mm")], d, "mean difference");
+            close(&r[fc("ci95_low_mm")], d, "ci low");
+            close(&r[fc("ci95_high_mm")], d, "ci high");
+            assert_eq!(r[fc("df")], "2");
+            assert_eq!(r[fc("verdict")], verdict, "{r:?}");
+            // The frame-paired difference clustered by participant: the same frames, the same gap.
+            close(&r[fc("clustered_mean_diff_mm")], d, "clustered");
+            assert_eq!(
+                r[fc("frame_pairs")],
+                if subset == "overall" {
+                    "180"
+                } else if subset == "supine" {
+                    "120"
+                } else {
+                    "60"
+                }
+            );
+        }
+    }
+    // Finding 5 by hand: per fold, the MPJPE of all main-set joints minus that of the joints
+    // with MC std ≤ the fold's 90 % quantile of the stds (the regressed-length net: std 0.3·e).
+    let gains: Vec<f64> = (0..3)
+        .map(|f| {
+            let e: Vec<f64> = (0..2)
+                .flat_map(|p| {
+                    (0..N_IMG[p]).flat_map(move |i| (0..10).map(move |j| err(72.0, f, p, i, j)))
+                })
+                .collect();
+            let mut s: Vec<f64> = e.iter().map(|x| x * 0.3).collect();
+            s.sort_by(f64::total_cmp);
+            let h = (s.len() - 1) as f64 * 0.9;
+            let k = h.floor() as usize;
+            let tau = s[k] + (h - h.floor()) * (s[k + 1] - s[k]);
+            let kept: Vec<f64> = e.iter().copied().filter(|x| x * 0.3 <= tau).collect();
+            mean(&e) - mean(&kept)
+        })
+        .collect();
+    let g = mean(&gains);
+    let sd = var1(&gains).sqrt();
+    let r = finding(
+        "discard_gain",
+        "Kin. ConvNet regr. len.",
+        "Kin. ConvNet regr. len.",
+        "overall",
+    );
+    close(&r[fc("mean_diff_mm")], g, "discard gain");
+    close(&r[fc("t")], g / (sd / 3f64.sqrt()), "discard gain t");
+    // scipy.stats.t.ppf(0.975, 2)
+    let q = 4.302652729749464;
+    near(
+        &r[fc("ci95_low_mm")],
+        g - q * sd / 3f64.sqrt(),
+        "discard gain ci",
+    );
+    let lo: f64 = r[fc("ci95_low_mm")].parse().unwrap();
+    assert_eq!(r[fc("verdict")] == "reproduced", lo > 0.0, "{r:?}");
+    // Finding 4: the knee and the ankle, per held-out participant; the leg in the air has three
+    // times the std on the mat in every fold.
+    for joint in ["knee", "ankle"] {
+        let r = finding(
+            "leg_air_uncertainty",
+            "Kin. ConvNet regr. len.",
+            "Kin. ConvNet regr. len.",
+            joint,
+        );
+        assert!(r[fc("mean_diff_mm")].parse::<f64>().unwrap() > 0.0);
+        assert_eq!(r[fc("verdict")], "reproduced", "{r:?}");
+    }
+    // The README states exactly these verdicts; the paper's pooled tests are labelled as such.
+    let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(readme.contains("## Findings of the paper, tested per held-out participant"));
+    let stated = readme.matches("**reproduced**").count()
+        + readme.matches("**contradicted**").count()
+        + readme.matches("**inconclusive").count();
+    // The three verdict words once each in the section's explanation, then one per line.
+    assert_eq!(stated, 3 + fnd.len() - 1, "{readme}");
+    let sig = std::fs::read_to_string(out.join("significance.md")).unwrap();
+    assert!(
+        sig.starts_with("The paper's test")
+            && sig.contains("independent")
+            && sig.contains("findings.csv")
+    );
 
     for f in [
         "table1.md",
@@ -604,6 +768,14 @@ fn paper_report_numbers_figures_and_scipy() {
 }
 
 /// Parse a CSV number and compare it with `want` to 1e-9 (relative; absolute near 0).
+/// `close` for values through a Student t quantile (statrs' inverse CDF, to about 1e-9).
+fn near(x: &str, want: f64, what: &str) {
+    let x: f64 = x
+        .parse()
+        .unwrap_or_else(|_| panic!("{what}: `{x}` is not a number"));
+    assert!((x - want).abs() <= 1e-6, "{what}: {x} vs {want} by hand");
+}
+
 fn close(x: &str, want: f64, what: &str) {
     let x: f64 = x
         .parse()
@@ -690,6 +862,15 @@ fn ablation_report_rows_baseline_and_paired_test() {
     assert!((d - (overall(k1) - overall(base_row))).abs() < 1e-9);
     assert_eq!(k1[col("Shared folds")], "3");
     assert_eq!(k1[col("df")], "2");
+    // Fold differences 5, 7.5, 10 (sd 2.5): the 95 % interval 7.5 ± t(0.975, 2)·2.5/√3, the
+    // MDD (t(0.975, 2) + t(0.8, 2))·2.5/√3 (scipy.stats.t.ppf), above zero: "higher".
+    let (q, q80) = (4.302652729749464, 1.0606601717798212);
+    let se = 2.5 / 3f64.sqrt();
+    near(&k1[col("Δ ci95 low")], 7.5 - q * se, "ci low");
+    near(&k1[col("Δ ci95 high")], 7.5 + q * se, "ci high");
+    near(&k1[col("MDD")], (q + q80) * se, "mdd");
+    assert_eq!(k1[col("Δ verdict")], "higher");
+    assert_eq!(base_row[col("Δ verdict")], "—");
     assert!(out.join("ablation_bars.png").is_file() && out.join("ablation_bars.svg").is_file());
     let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
     assert!(readme.contains("Ablation") && readme.contains("ablation_bars.png"));

@@ -148,7 +148,7 @@ fn plan_run_and_second_run_does_nothing() {
         assert_eq!(rec["model_kind"], "mean_pose");
         assert_eq!(rec["dataset_kind"], "simulated");
         assert!(rec["provenance"]["peak_rss_mb"].as_f64().unwrap() > 0.0);
-        assert!(rec["provenance"]["crate_versions"]["burn"].is_string());
+        assert!(rec["provenance"]["crate_versions"]["burn-tensor"].is_string());
         let cores = std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1);

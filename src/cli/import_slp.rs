@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Grid {
-    /// SLP's own 192×84 mat at 1 cm.
+    /// SLP's own 192×84 mat at 1.02 cm.
     Native,
     /// The paper's 64×27 mat at 2.86 cm, area-weighted (force-conserving over the covered part).
     Paper,
@@ -30,7 +30,8 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "native")]
     pub resample: Grid,
     /// 3D joints, `<folder>/<subject>/<cover>/<pose>_gt_jtr.npy` (24 SMPL joints × 3, e.g.
-    /// BodyMAP's released ground truth); without it the labels are SLP's 2D joints.
+    /// BodyMAP's released ground truth, in BodyPressure's mat frame of 1 cm per SLP pixel);
+    /// without it the labels are SLP's 2D joints.
     #[arg(long, value_name = "FOLDER")]
     pub joints_3d: Option<PathBuf>,
     /// Unit of the 3D joint files.

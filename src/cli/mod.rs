@@ -2,6 +2,7 @@
 //! 1 a run failed, 2 bad input; [`exit_code`] decides by the types in the error's chain.
 
 pub mod bench;
+pub mod errors;
 pub mod features;
 pub mod import_original;
 pub mod import_slp;
@@ -87,37 +88,12 @@ impl CliError {
             reason: reason.to_string(),
         }
     }
-    fn is_input(&self) -> bool {
+    pub fn is_input(&self) -> bool {
         matches!(self, Self::BadArgument { .. })
     }
 }
 
-/// 2 when any error in the chain is bad input, 1 otherwise (ripgrep's way: decide by type).
-pub fn exit_code(e: &anyhow::Error) -> i32 {
-    let input = e.chain().any(|c| {
-        macro_rules! input_if {
-            ($($t:ty),*) => { $( if let Some(x) = c.downcast_ref::<$t>() { return x.is_input(); } )* };
-        }
-        input_if!(
-            CliError,
-            bedpose::spec::SpecError,
-            bedpose::data::DataError,
-            bedpose::data::import_original::ImportError,
-            bedpose::sim::SimError,
-            bedpose::results::StoreError,
-            bedpose::runner::RunnerError,
-            bedpose::report::ReportError,
-            bedpose::models::ModelError,
-            bedpose::models::convnet::PredictError
-        );
-        false
-    });
-    if input {
-        2
-    } else {
-        1
-    }
-}
+pub use errors::exit_code;
 
 pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {

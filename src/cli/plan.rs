@@ -4,12 +4,13 @@
 //! the datasets and stages, then a dependent job array of the pending units, with the resources
 //! of the `--slurm-*` flags.
 
-use bedpose::runner::plan::{emit_shell, emit_slurm, plan_specs, EmitContext, SlurmOptions};
+use bedpose::runner::emit::{emit_shell, emit_slurm, EmitContext, EmitError, SlurmOptions};
+use bedpose::runner::plan::plan_specs;
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Emit {
-    /// A table: hash, state, spec, point, fold.
+    /// A table: hash, state, spec, fold, point.
     Table,
     /// One self-contained `bedpose run --unit` command per pending unit.
     Shell,
@@ -45,8 +46,13 @@ pub struct Args {
     /// Slurm: GPUs per unit task (`--gpus`; the prepare job gets none).
     #[arg(long)]
     pub slurm_gpus: Option<u32>,
-    /// Slurm: a further `#SBATCH` option for both jobs, e.g. `--account=lab` (repeatable).
-    #[arg(long = "slurm-option", value_name = "OPTION")]
+    /// Slurm: a further sbatch option for both jobs, one argument each, e.g. `--account=lab`
+    /// (repeatable).
+    #[arg(
+        long = "slurm-option",
+        value_name = "OPTION",
+        allow_hyphen_values = true
+    )]
     pub slurm_options: Vec<String>,
 }
 
@@ -55,7 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let ctx = EmitContext::current(&args.results);
     let mut out = String::new();
     match args.emit {
-        Emit::Shell => out = emit_shell(&units, &ctx),
+        Emit::Shell => out = emit_shell(&units, &ctx).map_err(|e| bad_value("shell", e))?,
         Emit::Slurm => {
             let opts = SlurmOptions {
                 partition: args.slurm_partition.clone(),
@@ -65,19 +71,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 gpus: args.slurm_gpus,
                 extra: args.slurm_options.clone(),
             };
-            for (flag, v) in [
-                ("--slurm-partition", &opts.partition),
-                ("--slurm-mem", &opts.mem),
-                ("--slurm-time", &opts.time),
-            ] {
-                if let Some(v) = v {
-                    check_sbatch_value(flag, v)?;
-                }
-            }
-            for v in &opts.extra {
-                check_sbatch_value("--slurm-option", v)?;
-            }
-            out = emit_slurm(&units, &ctx, &opts)
+            out = emit_slurm(&units, &ctx, &opts).map_err(|e| bad_value("slurm", e))?
         }
         Emit::Json => {
             for u in &units {
@@ -138,12 +132,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A value that goes into an `#SBATCH` line: one line, no shell quoting games.
-fn check_sbatch_value(flag: &str, v: &str) -> Result<(), super::CliError> {
-    if v.trim().is_empty() || v.contains(['\n', '\r', '\'', '"', '`', '$']) {
-        return Err(super::CliError::arg(format!(
-            "{flag} `{v}`: an #SBATCH value must be one non-empty line without quotes, `$` or backticks"
-        )));
-    }
-    Ok(())
+/// A path or a `--slurm-*` value that the emitted commands cannot carry: bad input (exit 2).
+fn bad_value(emit: &str, e: EmitError) -> super::CliError {
+    super::CliError::arg(format!("plan --emit {emit}: {e}"))
 }

@@ -4,12 +4,13 @@
 //! constant-length kinematic net) and the unit's `fold-<id>.json` record, whose resolved spec
 //! gives the model's parameters; the record may also be given with `--record`. The estimate is the
 //! MC-dropout mean with its per-joint uncertainty (docs/original-code.md §4.5), in millimetres;
-//! the work is `bedpose::models::convnet::predict`'s.
+//! the work is `bedpose::models::convnet::predict`'s, which checks every file of the unit before
+//! using it: a unit that cannot be used is bad input (exit 2) naming the file and the key.
 
 use super::CliError;
 use bedpose::data::{Dataset, MARKER_NAMES};
 use bedpose::models::convnet::kinematics::EXTRA_JOINT_NAMES;
-use bedpose::models::convnet::{FrameQuery, TrainedUnit};
+use bedpose::models::convnet::{FrameQuery, TrainedUnit, MAX_MC_PASSES};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -38,8 +39,15 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    if a.passes == Some(0) {
-        return Err(CliError::arg("--passes must be ≥ 1").into());
+    match a.passes {
+        Some(0) => return Err(CliError::arg("--passes must be ≥ 1").into()),
+        Some(n) if n > MAX_MC_PASSES => {
+            return Err(CliError::arg(format!(
+                "--passes: {n} is more than allowed (at most {MAX_MC_PASSES}, `MAX_MC_PASSES`)"
+            ))
+            .into())
+        }
+        _ => {}
     }
     let unit = TrainedUnit::open(&a.unit, a.record.as_deref())?;
     let ds = Dataset::load(&a.dataset)?;

@@ -23,7 +23,9 @@
 //! `ckpt-written` (a checkpoint's temporary folder is complete), `ckpt-aside` (the previous
 //! checkpoint was moved aside), `ckpt-renamed` (the new one is in place, the old one not yet
 //! deleted); `trained-weights`, `trained-json` (the finished weights, then their marker,
-//! written; the checkpoint not yet deleted).
+//! written; the checkpoint not yet deleted); `replace-staged`, `replace-old-moved`,
+//! `replace-new-in-place`, `replace-old-removed` (the steps of replacing a folder by a staged one,
+//! [`super::replace`]: a dataset written by `simulate` or an importer).
 
 use super::progress::Progress;
 use std::collections::HashMap;

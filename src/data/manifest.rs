@@ -59,9 +59,9 @@ pub struct Manifest {
 }
 
 impl Manifest {
-    /// Read and check `dir/manifest.toml` (at most [`MAX_MANIFEST_BYTES`]). A folder that an
-    /// interrupted [`Dataset::write`](super::Dataset::write) left without its dataset (the
-    /// previous one renamed to `<dir>.old-<pid>`) is put back first.
+    /// Read and check `dir/manifest.toml` (at most [`MAX_MANIFEST_BYTES`]). A dataset that an
+    /// interrupted [`Dataset::write`](super::Dataset::write) moved aside (leaving `dir` missing)
+    /// is put back first.
     pub fn read(dir: &Path) -> Result<Self, DataError> {
         super::npz::recover_interrupted_write(dir);
         let path = dir.join("manifest.toml");

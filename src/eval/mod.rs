@@ -6,6 +6,7 @@
 //! Units: millimetres.
 
 pub mod curves;
+pub mod inference;
 pub mod paper_numbers;
 pub mod realism;
 pub mod stats;

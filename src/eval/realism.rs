@@ -101,6 +101,45 @@ fn sd_and_range(v: &[f64]) -> (f64, f64) {
     (super::stats::std_sample(v), hi - lo)
 }
 
+/// The regions' centres and radii on the mat plane, (region, x, y, radius) in metres, from one
+/// frame's markers (`mk(marker, axis)`, metres); the heels have one disc per ankle.
+fn region_centres(mk: impl Fn(usize, usize) -> f64) -> Vec<(usize, f64, f64, f64)> {
+    let knee = (
+        0.5 * (mk(KNEES[0], 0) + mk(KNEES[1], 0)),
+        0.5 * (mk(KNEES[0], 1) + mk(KNEES[1], 1)),
+    );
+    let sac = (
+        mk(CHEST, 0) + 0.47 * (knee.0 - mk(CHEST, 0)),
+        mk(CHEST, 1) + 0.47 * (knee.1 - mk(CHEST, 1)),
+    );
+    vec![
+        (0, mk(HEAD, 0), mk(HEAD, 1), 0.08),
+        (1, mk(CHEST, 0), mk(CHEST, 1), 0.12),
+        (2, sac.0, sac.1, 0.08),
+        (3, mk(ANKLES[0], 0), mk(ANKLES[0], 1), 0.08),
+        (3, mk(ANKLES[1], 0), mk(ANKLES[1], 1), 0.08),
+    ]
+}
+
+/// Least-squares slope of the second coordinate on the first, per 10 units of the first, and
+/// Pearson's r, over (weight, area) pairs; `None` for fewer than three pairs or no spread.
+fn slope_and_r(pairs: &[(f64, f64)]) -> (Option<f64>, Option<f64>) {
+    if pairs.len() < 3 {
+        return (None, None);
+    }
+    let n = pairs.len() as f64;
+    let mx = pairs.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = pairs.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxy: f64 = pairs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = pairs.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let syy: f64 = pairs.iter().map(|p| (p.1 - my).powi(2)).sum();
+    if sxx > 0.0 && syy > 0.0 {
+        (Some(10.0 * sxy / sxx), Some(sxy / (sxx * syy).sqrt()))
+    } else {
+        (None, None)
+    }
+}
+
 /// Compute the diagnostics of `ds`; the pose measures query every `query_stride`-th frame
 /// (0 skips them).
 pub fn diagnose(ds: &Dataset, query_stride: usize) -> Realism {
@@ -139,22 +178,8 @@ pub fn diagnose(ds: &Dataset, query_stride: usize) -> Realism {
             let mut n_loaded = 0usize;
             let mut any_sat = false;
             // Region centres and radii on the mat plane.
-            let centres: Vec<(usize, f64, f64, f64)> = if paper_markers {
-                let knee = (
-                    0.5 * (mk(KNEES[0], 0) + mk(KNEES[1], 0)),
-                    0.5 * (mk(KNEES[0], 1) + mk(KNEES[1], 1)),
-                );
-                let sac = (
-                    mk(CHEST, 0) + 0.47 * (knee.0 - mk(CHEST, 0)),
-                    mk(CHEST, 1) + 0.47 * (knee.1 - mk(CHEST, 1)),
-                );
-                vec![
-                    (0, mk(HEAD, 0), mk(HEAD, 1), 0.08),
-                    (1, mk(CHEST, 0), mk(CHEST, 1), 0.12),
-                    (2, sac.0, sac.1, 0.08),
-                    (3, mk(ANKLES[0], 0), mk(ANKLES[0], 1), 0.08),
-                    (3, mk(ANKLES[1], 0), mk(ANKLES[1], 1), 0.08),
-                ]
+            let centres = if paper_markers {
+                region_centres(mk)
             } else {
                 Vec::new()
             };
@@ -231,21 +256,7 @@ pub fn diagnose(ds: &Dataset, query_stride: usize) -> Realism {
         .filter(|w| w.weight_kg > 0.0 && w.contact_area_m2 > 0.0)
         .map(|w| (w.weight_kg, w.contact_area_m2))
         .collect();
-    let (slope, r) = if pairs.len() >= 3 {
-        let n = pairs.len() as f64;
-        let mx = pairs.iter().map(|p| p.0).sum::<f64>() / n;
-        let my = pairs.iter().map(|p| p.1).sum::<f64>() / n;
-        let sxy: f64 = pairs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-        let sxx: f64 = pairs.iter().map(|p| (p.0 - mx).powi(2)).sum();
-        let syy: f64 = pairs.iter().map(|p| (p.1 - my).powi(2)).sum();
-        if sxx > 0.0 && syy > 0.0 {
-            (Some(10.0 * sxy / sxx), Some(sxy / (sxx * syy).sqrt()))
-        } else {
-            (None, None)
-        }
-    } else {
-        (None, None)
-    };
+    let (slope, r) = slope_and_r(&pairs);
     let mut out = Realism {
         source: m.source.clone(),
         saturation: sat,

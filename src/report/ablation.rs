@@ -1,6 +1,7 @@
 //! The ablation report (any input with a sweep): one row per (spec, sweep point), one function
 //! per artefact, each writing its files and appending its section of the README: the table (Δ
-//! against a baseline row, the spread over shared folds, a paired t-test over shared folds), the
+//! against a baseline row, the spread over shared folds, a paired t-test over shared folds with
+//! the 95 % interval of the fold-paired Δ and its minimum detectable difference), the
 //! bar figure, the time per row, and the uncertainty-discard curves of the rows with MC-dropout
 //! stds (docs/original-code.md §7.6). Units: mm, seconds.
 

@@ -184,8 +184,64 @@ impl Out {
     }
 }
 
+/// A sweep point's label without its `seed` axis (`model.k=5,seed=2019` → `model.k=5`).
+fn without_seed(point: &str) -> String {
+    point
+        .split(',')
+        .filter(|p| !p.starts_with("seed="))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// Rows that differ only in the seed (sweep points `seed=…`, e.g. `[sweep] "seed" = [2018,
+/// 2019, 2020]`) are replicates of one method: merged into one row holding every seed's folds
+/// (several folds with one fold id), which the findings average within the fold. A sweep over
+/// the seed alone so makes the paper's report, not an ablation.
+pub fn merge_seed_replicates(c: &Collected) -> Collected {
+    let mut rows: Vec<Row> = Vec::new();
+    for r in &c.rows {
+        let point = without_seed(&r.point);
+        match rows
+            .iter_mut()
+            .find(|x| x.spec_name == r.spec_name && x.point == point)
+        {
+            Some(x) => {
+                x.folds.extend(r.folds.iter().cloned());
+                if x.method.is_none() {
+                    x.method = r.method;
+                }
+            }
+            None => rows.push(Row { point, ..r.clone() }),
+        }
+    }
+    for r in &mut rows {
+        r.folds.sort_by(|a, b| {
+            a.record
+                .fold_id
+                .cmp(&b.record.fold_id)
+                .then(a.record.seed.cmp(&b.record.seed))
+        });
+    }
+    Collected {
+        has_sweep: c.has_sweep && rows.iter().any(|r| !r.point.is_empty()),
+        rows,
+        missing: c.missing.clone(),
+    }
+}
+
 /// Build the report folder.
 pub fn build(c: &Collected, opts: &ReportOptions) -> Result<ReportSummary, ReportError> {
+    let seeded = c
+        .rows
+        .iter()
+        .any(|r| r.point.split(',').any(|p| p.starts_with("seed=")));
+    let merged;
+    let c = if seeded {
+        merged = merge_seed_replicates(c);
+        &merged
+    } else {
+        c
+    };
     if c.n_folds() == 0 {
         let mut msg =
             String::from("no stored fold results to report (run `bedpose run <spec>` first)");
@@ -373,6 +429,54 @@ pub(super) fn tables_of(r: &Row) -> Vec<&PredictionTable> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn seed_points_are_replicates_of_one_row() {
+        use super::super::input::{Collected, Row};
+        use crate::eval::tests::{record, table};
+        use crate::results::FoldResult;
+        let row = |point: &str, seed: u64| Row {
+            spec_name: "knn".into(),
+            point: point.into(),
+            spec_path: None,
+            method: Some(crate::eval::Method::Knn),
+            folds: ["a", "b"]
+                .iter()
+                .map(|f| {
+                    let mut r = record(f);
+                    r.seed = seed;
+                    FoldResult {
+                        record: r,
+                        table: table(0.0, 1, &["supine"]),
+                    }
+                })
+                .collect(),
+        };
+        let c = Collected {
+            rows: vec![row("seed=2018", 2018), row("seed=2019", 2019)],
+            missing: vec![],
+            has_sweep: true,
+        };
+        let m = super::merge_seed_replicates(&c);
+        assert!(!m.has_sweep);
+        assert_eq!(m.rows.len(), 1);
+        assert_eq!(m.rows[0].folds.len(), 4);
+        assert_eq!(m.rows[0].fold_ids(), ["a", "a", "b", "b"]);
+        // Another axis stays a sweep; its seeds merge within each point.
+        let c = Collected {
+            rows: vec![
+                row("model.k=1,seed=1", 1),
+                row("model.k=1,seed=2", 2),
+                row("model.k=2,seed=1", 1),
+            ],
+            missing: vec![],
+            has_sweep: true,
+        };
+        let m = super::merge_seed_replicates(&c);
+        assert!(m.has_sweep);
+        let points: Vec<&str> = m.rows.iter().map(|r| r.point.as_str()).collect();
+        assert_eq!(points, ["model.k=1", "model.k=2"]);
+        assert_eq!(m.rows[0].folds.len(), 4);
+    }
 
     #[test]
     fn the_protocol_label_is_the_protocols_own() {

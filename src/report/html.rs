@@ -1,8 +1,9 @@
 //! `index.html`: the paper's report as one self-contained page that opens from `file://` with no
-//! network: Table I, the significance and uncertainty tables (sortable, the same cells as their
-//! CSV files), the per-joint, discard and threshold figures (their SVG inlined), a case browser
-//! (`browser`: the data; `viewer.js`: the project's own small script drawing the mat, the bed
-//! and the skeletons in 3D on a canvas), the dataset diagnostics and the provenance of every
+//! network: Table I, the findings tested per held-out participant, the paper's significance and
+//! uncertainty tables (sortable, the same cells as their CSV files), the per-joint, discard and
+//! threshold figures (their SVG inlined), a case browser (`browser`: the data; `viewer.js`: the
+//! project's own small script drawing the mat, the bed and the skeletons in 3D on a canvas), the
+//! dataset diagnostics and the provenance of every
 //! unit. Data and script are inlined; the page is a function of the stored results only (no
 //! timestamps, sorted maps), so the same results give the same bytes.
 //!
@@ -209,12 +210,29 @@ fn tables_section(lines: &[Table1Line], note: &str, s: &mut String) {
     s.push_str("<section id=\"tables\">\n<h2>Table I: MPJPE</h2>\n");
     s.push_str("<p class=\"hint\">Click a column's header to sort. The paper's numbers are the grey “paper” columns beside each of ours, with the difference (Δ) after them. The cells are those of <a href=\"table1.csv\">table1.csv</a> (rounded here; hover shows the full value).</p>\n");
     s.push_str(&table_html(&tables::table1(lines, note), "table1"));
+    s.push_str(
+        "<h2 id=\"findings-heading\">Findings of the paper, tested per held-out participant</h2>\n",
+    );
+    let found = tables::findings::findings(
+        lines,
+        super::paper::uncertainty_row(lines),
+        tables::findings::BOOTSTRAP,
+    );
+    if found.is_empty() {
+        s.push_str("<p>Not tested: no pair of the paper's methods was run on shared folds.</p>\n");
+    } else {
+        s.push_str("<p class=\"hint\">The unit of inference is the held-out participant: the per-fold difference a − b, its 95 % t interval over folds, the paired t and the minimum detectable difference; the verdict is decided on the interval. The cells of <a href=\"findings.csv\">findings.csv</a>, which also holds the participant-bootstrap intervals and the frame-paired differences clustered by participant.</p>\n");
+        s.push_str(&table_html(
+            &tables::findings::findings_table(&found, note),
+            "findings",
+        ));
+    }
     let tests = tables::significance(lines);
-    s.push_str("<h2>Significance tests</h2>\n");
+    s.push_str("<h2>The paper's significance tests (unpaired, over pooled errors)</h2>\n");
     if tests.is_empty() {
         s.push_str("<p>Not computed: fewer than two methods were run.</p>\n");
     } else {
-        s.push_str("<p class=\"hint\">The paper publishes no per-test numbers to set beside these (<a href=\"significance.csv\">significance.csv</a>).</p>\n");
+        s.push_str("<p class=\"hint\">These tests assume every (image, joint) error independent of every other; the errors of one participant are not, so their p-values are far too small. The participant-level answer is the findings table above. The paper publishes no per-test numbers to set beside these (<a href=\"significance.csv\">significance.csv</a>).</p>\n");
         s.push_str(&table_html(
             &tables::significance_table(&tests, note),
             "significance",

@@ -2,8 +2,9 @@
 //! §7–§8), rendered from loaded fold results only: nothing here finds, plans or trains. The
 //! runner loads the folds and groups them into rows (`input::Collected`); the report renders.
 //! - `input`: the rows a report is drawn from;
-//! - `tables`: Table I, the t-tests (§7.4), the uncertainty test (§7.5), the ablation table, as
-//!   Markdown, LaTeX (booktabs) and CSV;
+//! - `tables`: Table I, the paper's findings tested per held-out participant
+//!   (`tables::findings`, with `eval::inference`), the paper's t-tests (§7.4), the uncertainty
+//!   test (§7.5), the ablation table, as Markdown, LaTeX (booktabs) and CSV;
 //! - `figures`: the per-joint error bars (§8.2), the discard (§7.6) and error-threshold (§8.3)
 //!   curves, the ablation bars, the pressure map with the estimate and its MC samples (§8.7);
 //! - `pressure_map`: the pressure image as a heat map with markers on it;

@@ -1,24 +1,28 @@
 //! The paper's report (inputs without a sweep): one function per artefact, each writing its files
 //! and appending its section of the README, in the order the page shows them: the findings
-//! checked, Table I (paper §V, Table I), the ConvNets' learning curves, the per-joint figures (§8.2), the t-tests (§7.4), the
-//! uncertainty test (§7.5), the discard curves (§7.6), a pressure map per posture with the
-//! estimate and its MC samples (§8.7, paper Fig. 7), the error-threshold curves (§8.3) and
-//! `summary.json`. Section numbers are those of docs/original-code.md. Units: mm.
+//! tested per held-out participant (`findings.md|csv`), Table I (paper §V, Table I), the
+//! ConvNets' learning curves, the per-joint figures (§8.2), the t-tests (§7.4), the uncertainty
+//! test (§7.5), the discard curves (§7.6), a pressure map per posture with the estimate and its
+//! MC samples (§8.7, paper Fig. 7), the error-threshold curves (§8.3) and `summary.json`. The
+//! three curve figures (learning, discard, error-threshold) are drawn in `curves`. Section
+//! numbers are those of docs/original-code.md. Units: mm.
 
 use super::build::{figure_section, table_section, tables_of, Out};
-use super::figures::{self, method_color, method_dashed, Axes, BarSeries, Line};
+use super::figures::{self, method_color, BarSeries};
 use super::input::{Collected, Row};
 use super::tables::{self, method_rows, Table1Line, TestLine};
 use super::ReportError;
 use crate::data::{Posture, MARKER_LABELS, MARKER_NAMES};
-use crate::eval::curves::{discard_curve, error_threshold_curve, N_DISCARD_THRESHOLDS};
 use crate::eval::paper_numbers::{
     PAPER_SEATED_MEAN_MM, PAPER_SEATED_STD_MM, PAPER_SUPINE_MEAN_MM, PAPER_SUPINE_STD_MM,
 };
 use crate::eval::uncertainty::uncertainty_test;
-use crate::eval::{errors, errors_and_stds, per_joint, Method, Selection};
-use plotters::style::RGBColor;
+use crate::eval::{per_joint, Method};
 use std::fmt::Write as _;
+
+mod curves;
+
+use curves::{discard_curves, learning_curve, learning_curves, threshold_curves};
 
 /// Every artefact of the paper's report; returns the README's body. `note` (the provenance
 /// note) goes on every table and figure.
@@ -29,8 +33,8 @@ pub(super) fn paper_report(
 ) -> Result<String, ReportError> {
     let lines = method_rows(&c.rows);
     let mut s = String::new();
-    // The findings lead the page; they write no file.
-    s.push_str(&findings(&lines, note));
+    // The findings lead the page.
+    let found = findings(&lines, note, out, &mut s)?;
     table_i(&lines, note, out, &mut s)?;
     learning_curves(&lines, note, out, &mut s)?;
     per_joint_figures(&lines, note, out, &mut s)?;
@@ -50,7 +54,7 @@ pub(super) fn paper_report(
     }
     pressure_maps(&lines, note, out, &mut s)?;
     threshold_curves(&lines, note, out, &mut s)?;
-    summary_json(&lines, &tests, note, out)?;
+    summary_json(&lines, &tests, &found, note, out)?;
     Ok(s)
 }
 
@@ -230,7 +234,12 @@ fn significance_tests(
     if !tests.is_empty() {
         let t = tables::significance_table(&tests, note);
         out.table("significance", &t)?;
-        table_section(s, "Significance tests (§7.4)", "significance", &t);
+        table_section(
+            s,
+            "The paper's significance tests (§7.4): unpaired, over pooled errors",
+            "significance",
+            &t,
+        );
     }
     Ok(tests)
 }
@@ -256,112 +265,6 @@ fn uncertainty_test_table(
             "## Uncertainty test (§7.5)\n\nNot computed: the {} results have no leg-in-the-air / leg-on-the-mat test frames.\n",
             m.label()
         );
-    }
-    Ok(())
-}
-
-/// The uncertainty-discard curve and its complement (§7.6) of the MC-dropout model `m`:
-/// `discard_curve.csv`, `discard_curve.png|svg`, `discard_complement.png|svg` and their section.
-fn discard_curves(
-    m: Method,
-    row: &Row,
-    note: &str,
-    out: &mut Out,
-    s: &mut String,
-) -> Result<(), ReportError> {
-    let (e, sd) = errors_and_stds(&tables_of(row), Selection::main(None));
-    let dc = discard_curve(&e, &sd, N_DISCARD_THRESHOLDS);
-    let mut csv = String::from(
-        "threshold_mm,kept_fraction,kept_mpjpe_mm,discarded_fraction,discarded_mpjpe_mm\n",
-    );
-    for i in 0..dc.threshold_mm.len() {
-        let _ = writeln!(
-            csv,
-            "{},{},{},{},{}",
-            dc.threshold_mm[i],
-            dc.kept_fraction[i],
-            dc.kept_mpjpe_mm[i],
-            dc.discarded_fraction[i],
-            dc.discarded_mpjpe_mm[i]
-        );
-    }
-    out.write("discard_curve.csv", &csv)?;
-    let max_tau = dc.threshold_mm.first().copied().unwrap_or(0.0);
-    let x_max = if max_tau <= 300.0 { 300.0 } else { max_tau };
-    let kept_max = dc.kept_mpjpe_mm.iter().copied().fold(0.0f64, f64::max);
-    let disc_max = dc.discarded_mpjpe_mm.iter().copied().fold(0.0f64, f64::max);
-    let _ = writeln!(
-        s,
-        "## Discarding joints with higher uncertainty (§7.6), model {}\n",
-        m.label()
-    );
-    for (stem, frac, mpjpe, what, y2max) in [
-        (
-            "discard_curve",
-            &dc.kept_fraction,
-            &dc.kept_mpjpe_mm,
-            "remaining",
-            if kept_max <= 100.0 {
-                100.0
-            } else {
-                1.1 * kept_max
-            },
-        ),
-        (
-            "discard_complement",
-            &dc.discarded_fraction,
-            &dc.discarded_mpjpe_mm,
-            "discarded",
-            if disc_max <= 500.0 {
-                500.0
-            } else {
-                1.1 * disc_max
-            },
-        ),
-    ] {
-        let axes = Axes {
-            title: format!(
-                "{}: joints {what} vs MC-dropout std threshold {note}",
-                m.label()
-            ),
-            x_desc: format!(
-                "Std. dev. threshold (mm) for discarding data, V = MC dropout passes ({} joints)",
-                dc.n
-            ),
-            x: (0.0, x_max),
-            y_desc: format!("Fraction of joints {what}"),
-            y: (0.0, 1.0),
-            y2: Some((format!("MPJPE of {what} joints (mm)"), (0.0, y2max))),
-            legend_upper: false,
-            x_integers: false,
-        };
-        let pts = |v: &Vec<f64>| {
-            dc.threshold_mm
-                .iter()
-                .copied()
-                .zip(v.iter().copied())
-                .collect::<Vec<_>>()
-        };
-        let l = vec![
-            Line {
-                label: format!("fraction {what}"),
-                color: RGBColor(0, 128, 0),
-                dashed: true,
-                width: 4,
-                points: pts(frac),
-                secondary: false,
-            },
-            Line {
-                label: format!("MPJPE {what}"),
-                color: RGBColor(0, 0, 255),
-                dashed: false,
-                width: 4,
-                points: pts(mpjpe),
-                secondary: true,
-            },
-        ];
-        out.figure(figures::lines(&out.stem(stem), (800, 450), &axes, &l)?);
-        figure_section(s, &format!("Joints {what}"), stem, &format!("Fraction and MPJPE of the joints {what} against the std threshold τ ({} thresholds; data: [discard_curve.csv](discard_curve.csv)). {note}", N_DISCARD_THRESHOLDS));
     }
     Ok(())
 }
@@ -417,189 +320,11 @@ fn pressure_maps(
     Ok(())
 }
 
-/// The error-threshold curves (§8.3), every method that was run: `error_threshold.csv`,
-/// `error_threshold.png|svg` (≤ threshold), `error_threshold_above.png|svg` (> threshold) and
-/// their section.
-fn threshold_curves(
-    lines: &[Table1Line],
-    note: &str,
-    out: &mut Out,
-    s: &mut String,
-) -> Result<(), ReportError> {
-    let mut csv = String::from("method,threshold_mm,within_fraction,above_fraction\n");
-    let mut within = Vec::new();
-    let mut above = Vec::new();
-    for l in lines {
-        let Some(r) = l.row.filter(|r| !r.folds.is_empty()) else {
-            continue;
-        };
-        let e = errors(&tables_of(r), Selection::main(None));
-        let tc = error_threshold_curve(&e, 300.0, 1.0);
-        for i in 0..tc.threshold_mm.len() {
-            let _ = writeln!(
-                csv,
-                "{},{},{},{}",
-                l.method.label(),
-                tc.threshold_mm[i],
-                tc.within_fraction[i],
-                tc.above_fraction[i]
-            );
-        }
-        let mk = |v: &Vec<f64>| Line {
-            label: l.method.label().to_string(),
-            color: method_color(l.method),
-            dashed: method_dashed(l.method),
-            width: 2,
-            points: tc
-                .threshold_mm
-                .iter()
-                .copied()
-                .zip(v.iter().copied())
-                .collect(),
-            secondary: false,
-        };
-        within.push(mk(&tc.within_fraction));
-        above.push(mk(&tc.above_fraction));
-    }
-    out.write("error_threshold.csv", &csv)?;
-    let _ = writeln!(s, "## Error-threshold curves (§8.3)\n");
-    for (stem, ls, what) in [
-        ("error_threshold", &within, "≤"),
-        ("error_threshold_above", &above, ">"),
-    ] {
-        let axes = Axes {
-            title: format!("Fraction of joints with error {what} threshold {note}"),
-            x_desc: "Error threshold (mm)".into(),
-            x: (0.0, 300.0),
-            y_desc: format!("Fraction of joints, error {what} threshold"),
-            y: (0.0, 1.0),
-            y2: None,
-            legend_upper: false,
-            x_integers: false,
-        };
-        out.figure(figures::lines(&out.stem(stem), (800, 450), &axes, ls)?);
-        figure_section(
-            s,
-            &format!("error {what} threshold"),
-            stem,
-            &format!("Main test set, both postures, every method that was run (data: [error_threshold.csv](error_threshold.csv)). {note}"),
-        );
-    }
-    Ok(())
-}
-
-/// A ConvNet row's learning curve: (epoch, mean over folds of the held-out MPJPE in mm, folds),
-/// for the epochs every fold recorded one.
-pub(super) fn learning_curve(r: &Row) -> Vec<(usize, f64, usize)> {
-    let n = r.folds.len();
-    let mut by_epoch: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
-    for f in &r.folds {
-        for p in &f.record.loss_curve {
-            if let Some(m) = p.test_mpjpe_mm {
-                by_epoch.entry(p.epoch).or_default().push(m);
-            }
-        }
-    }
-    by_epoch
-        .into_iter()
-        .filter(|(_, v)| v.len() == n)
-        .map(|(e, v)| (e, v.iter().sum::<f64>() / n as f64, n))
-        .collect()
-}
-
-/// The held-out MPJPE of each ConvNet after every epoch (dropout off; recorded for reporting,
-/// never used to pick a model), with each baseline's Table I MPJPE as a horizontal line.
-fn learning_curves(
-    lines: &[Table1Line],
-    note: &str,
-    out: &mut Out,
-    s: &mut String,
-) -> Result<(), ReportError> {
-    let mut csv = String::from("method,epoch,test_mpjpe_mm_fold_mean,folds\n");
-    let mut plot = Vec::new();
-    let mut max_epoch = 0usize;
-    for l in lines.iter().filter(|l| l.method.is_convnet()) {
-        let Some(r) = l.row.filter(|r| !r.folds.is_empty()) else {
-            continue;
-        };
-        let c = learning_curve(r);
-        for (e, m, n) in &c {
-            let _ = writeln!(csv, "{},{e},{m},{n}", l.method.label());
-            max_epoch = max_epoch.max(*e);
-        }
-        if !c.is_empty() {
-            plot.push(Line {
-                label: l.method.label().to_string(),
-                color: method_color(l.method),
-                dashed: false,
-                width: 2,
-                points: c.iter().map(|&(e, m, _)| (e as f64, m)).collect(),
-                secondary: false,
-            });
-        }
-    }
-    if plot.is_empty() {
-        return Ok(());
-    }
-    for l in lines.iter().filter(|l| l.method.is_baseline()) {
-        if let Some(m) = l
-            .scores
-            .as_ref()
-            .and_then(|s| s.overall.pooled)
-            .map(|p| p.mean)
-        {
-            plot.push(Line {
-                label: format!("{} (Table I)", l.method.label()),
-                color: method_color(l.method),
-                dashed: true,
-                width: 1,
-                points: vec![(1.0, m), (max_epoch as f64, m)],
-                secondary: false,
-            });
-        }
-    }
-    let ys: Vec<f64> = plot
-        .iter()
-        .flat_map(|l| l.points.iter().map(|p| p.1))
-        .collect();
-    let (lo, hi) = ys
-        .iter()
-        .fold((f64::INFINITY, 0f64), |(a, b), &y| (a.min(y), b.max(y)));
-    out.write("learning_curve.csv", &csv)?;
-    let _ = writeln!(
-        s,
-        "## Learning curves of the ConvNets
-"
-    );
-    let axes = Axes {
-        title: format!("Held-out MPJPE after each epoch {note}"),
-        x_desc: "Epoch".into(),
-        x: (1.0, (max_epoch as f64).max(2.0)),
-        y_desc: "MPJPE on the fold's test frames (mm), dropout off".into(),
-        y: ((lo * 0.9).max(0.0), hi * 1.05),
-        y2: None,
-        legend_upper: true,
-        x_integers: true,
-    };
-    out.figure(figures::lines(
-        &out.stem("learning_curve"),
-        (800, 450),
-        &axes,
-        &plot,
-    )?);
-    figure_section(
-        s,
-        "held-out MPJPE per epoch",
-        "learning_curve",
-        &format!("The mean over folds of each ConvNet's MPJPE on its fold's main test frames after every epoch, with dropout off (the MC-dropout estimate of Table I averages 25 passes instead); recorded for this figure only, never used to choose a model or an epoch. Dashed: the baselines' Table I MPJPE. Data: [learning_curve.csv](learning_curve.csv). {note}"),
-    );
-    Ok(())
-}
-
 /// All numbers as JSON, for scripts: `summary.json` (no README section).
 fn summary_json(
     lines: &[Table1Line],
     tests: &[TestLine],
+    found: &[tables::findings::FindingLine],
     note: &str,
     out: &mut Out,
 ) -> Result<(), ReportError> {
@@ -610,6 +335,15 @@ fn summary_json(
             "spec": l.row.map(|r| r.spec_name.clone()),
             "scores": l.scores,
         })).collect::<Vec<_>>(),
+        "findings": found.iter().map(|l| serde_json::json!({
+            "finding": l.finding,
+            "method_a": l.method_a,
+            "method_b": l.method_b,
+            "subset": l.subset,
+            "paired": l.paired,
+            "clustered": l.clustered,
+            "verdict": l.verdict.text(),
+        })).collect::<Vec<_>>(),
         "tests": tests.iter().map(|t| serde_json::json!({"a": t.a.label(), "b": t.b.label(), "posture": t.posture.map(|p| p.name()), "test": t.test})).collect::<Vec<_>>(),
     });
     out.write(
@@ -618,65 +352,81 @@ fn summary_json(
     )
 }
 
-/// The paper's qualitative findings, checked against these results (computed, never asserted):
-/// the ConvNets ahead of the baselines, regressed link lengths ahead of constant ones, and
-/// higher MC-dropout uncertainty for a leg in the air than on the mat (§7.5).
-fn findings(lines: &[Table1Line], note: &str) -> String {
-    let overall = |m: Method| -> Option<f64> {
-        lines
-            .iter()
-            .find(|l| l.method == m)
-            .and_then(|l| l.scores.as_ref())
-            .and_then(|s| s.overall.pooled)
-            .map(|p| p.mean)
-    };
-    let best = |ms: &[Method]| -> Option<(Method, f64)> {
-        ms.iter()
-            .filter_map(|&m| overall(m).map(|v| (m, v)))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-    };
-    let verdict = |ok: bool| {
-        if ok {
-            "**reproduced**"
-        } else {
-            "**not reproduced**"
-        }
-    };
-    let mut s = format!("## Findings of the paper, checked on these results\n\nComputed from the tables below. {note}\n\n");
-    let convnets = [Method::Direct, Method::KinConst, Method::KinRegr];
-    let baselines = [Method::Knn, Method::Lrr, Method::Krr];
-    match (best(&convnets), best(&baselines)) {
-        (Some((mc, vc)), Some((mb, vb))) => {
-            let _ = writeln!(s, "- The ConvNets are more accurate than the baselines: {} (best ConvNet, {}: {vc:.1} mm overall; best baseline, {}: {vb:.1} mm).", verdict(vc < vb), mc.label(), mb.label());
-        }
-        _ => s.push_str(
-            "- The ConvNets against the baselines: not checked (one side was not run).\n",
-        ),
+/// The paper's findings, tested at the participant level (`tables::findings`):
+/// `findings.md|tex|csv` and the README's leading section, which states every computed verdict
+/// and no other; then whether each ConvNet was still improving when its budget ended.
+fn findings(
+    lines: &[Table1Line],
+    note: &str,
+    out: &mut Out,
+    s: &mut String,
+) -> Result<Vec<tables::findings::FindingLine>, ReportError> {
+    let f = tables::findings::findings(lines, uncertainty_row(lines), tables::findings::BOOTSTRAP);
+    let _ = writeln!(s, "## Findings of the paper, tested per held-out participant
+
+The unit of inference is the held-out participant (fold): for each finding, the difference a − b of each fold (seeds averaged within a fold), its mean and 95 % t interval over folds, the paired t and the minimum detectable difference (MDD: α = 0.05, 80 % power). A finding is **reproduced** when the interval lies on the paper's side of zero (for the equivalence of the Direct and the regressed-length ConvNet: inside ±{:.0} mm), **contradicted** when it lies on the other side (wholly outside), and **inconclusive** otherwise. All numbers, with the participant-bootstrap intervals and the frame-paired differences clustered by participant: [findings.md](findings.md), [findings.csv](findings.csv). {note}
+", crate::eval::inference::EQUIVALENCE_MARGIN_MM);
+    if f.is_empty() {
+        s.push_str(
+            "No finding could be tested: no pair of the paper's methods was run on shared folds.
+
+",
+        );
+    } else {
+        let t = tables::findings::findings_table(&f, note);
+        out.table("findings", &t)?;
     }
-    match (overall(Method::KinRegr), overall(Method::KinConst)) {
-        (Some(r), Some(c)) => {
-            let _ = writeln!(s, "- Regressed link lengths beat constant ones: {} (regressed {r:.1} mm, constant {c:.1} mm overall).", verdict(r < c));
-        }
-        _ => s.push_str(
-            "- Regressed against constant link lengths: not checked (one was not run).\n",
-        ),
-    }
-    match uncertainty_row(lines) {
-        Some((m, row)) => {
-            let urows = uncertainty_test(&tables_of(row));
-            let pooled: Vec<&crate::eval::uncertainty::UncertaintyRow> = urows.iter().filter(|r| r.side == "both").collect();
-            let tested: Vec<String> = pooled
-                .iter()
-                .filter_map(|r| r.welch.as_ref().map(|w| format!("{} t = {:.2}, p = {}", r.joint, w.t, if w.p < 1e-3 { format!("{:.1e}", w.p) } else { format!("{:.3}", w.p) })))
-                .collect();
-            if tested.is_empty() {
-                s.push_str("- Higher uncertainty for a leg in the air: not checked (no leg-in-the-air / leg-on-the-mat test frames).\n");
+    // One bullet per (finding, a, b), its verdict in every subset tested.
+    let mut i = 0;
+    while i < f.len() {
+        let l = &f[i];
+        let mut j = i;
+        let mut parts = Vec::new();
+        while j < f.len()
+            && f[j].finding == l.finding
+            && f[j].method_a == l.method_a
+            && f[j].method_b == l.method_b
+        {
+            let x = &f[j];
+            let p = &x.paired;
+            let stat = if p.t.is_finite() {
+                format!(", t({:.0}) = {:.2}, p = {}", p.df, p.t, fmt_p(p.p))
             } else {
-                let ok = pooled.iter().filter_map(|r| r.welch.as_ref()).all(|w| w.t > 0.0 && w.p < 0.05);
-                let _ = writeln!(s, "- A leg in the air has a higher MC-dropout std than a leg on the mat (Welch, both sides pooled, p < 0.05 for knee and ankle): {} ({}; model: {}).", verdict(ok), tested.join("; "), m.label());
-            }
+                String::new()
+            };
+            parts.push(format!(
+                "{}: Δ = {:+.1} mm [{:.1}, {:.1}]{stat}, {} fold(s), **{}**",
+                x.subset,
+                p.mean_diff,
+                p.ci_t.lo,
+                p.ci_t.hi,
+                p.folds,
+                x.verdict.text()
+            ));
+            j += 1;
         }
-        None => s.push_str("- Higher uncertainty for a leg in the air: not checked (no ConvNet with MC dropout was run).\n"),
+        let _ = writeln!(
+            s,
+            "- ({}) {} ({} − {}): {}.",
+            l.number,
+            l.claim,
+            l.method_a,
+            l.method_b,
+            parts.join("; ")
+        );
+        i = j;
+    }
+    let tested: std::collections::BTreeSet<u8> = f.iter().map(|l| l.number).collect();
+    for (n, what) in [
+        (1, "the ConvNets against the baselines (a ConvNet or a baseline was not run)"),
+        (2, "regressed against constant link lengths (one was not run)"),
+        (3, "the Direct ConvNet against the regressed-length kinematic ConvNet (one was not run)"),
+        (4, "a leg in the air against a leg on the mat (no ConvNet with MC-dropout stds and leg-in-the-air / leg-on-the-mat test frames)"),
+        (5, "the gain of discarding uncertain joints (no ConvNet with MC-dropout stds)"),
+    ] {
+        if !tested.contains(&n) {
+            let _ = writeln!(s, "- ({n}) Not tested: {what}.");
+        }
     }
     for l in lines.iter().filter(|l| l.method.is_convnet()) {
         let c = l.row.map(learning_curve).unwrap_or_default();
@@ -688,6 +438,17 @@ fn findings(lines: &[Table1Line], note: &str) -> String {
             }
         }
     }
-    s.push_str("\nA finding that does not reproduce is reported as such; the simulator is not tuned to the paper's numbers.\n\n");
-    s
+    s.push_str("\nA finding that does not reproduce is reported as such; the simulator is not tuned to the paper's numbers. The paper's own tests (unpaired, over pooled errors) stay below under \"The paper's significance tests\".\n\n");
+    Ok(f)
+}
+
+/// A p-value as the tables print it.
+fn fmt_p(p: f64) -> String {
+    if !p.is_finite() {
+        "—".into()
+    } else if p < 1e-3 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
 }

@@ -53,7 +53,22 @@ pub const SKELETON_EDGES: [(usize, usize); 9] = [
 ];
 
 /// Pixels per taxel of the PNG / SVG.
-const CELL_PX: u32 = 9;
+const CELL_PX: f64 = 9.0;
+/// Upper bound on the map's longer side in pixels: a mat too large for [`CELL_PX`] pixels per
+/// taxel is drawn with smaller cells, so that the bitmap stays within some 50 MB whatever the
+/// geometry (a 1 × 190,000-taxel mat, within the geometry's bounds, would be 1.7 million pixels
+/// wide at 9 pixels per taxel).
+const MAX_MAP_SIDE_PX: f64 = 4096.0;
+
+/// Width and height in pixels of the map of `mat` (the padded grid and a 2-taxel margin).
+fn map_px(mat: &MatGeometry) -> (u32, u32) {
+    let (pc, pr) = (
+        mat.padded_cols() as f64 + 4.0,
+        mat.padded_rows() as f64 + 4.0,
+    );
+    let cell = CELL_PX.min(MAX_MAP_SIDE_PX / pc.max(pr));
+    ((pc * cell).ceil() as u32, (pr * cell).ceil() as u32)
+}
 const FONT: &str = "sans-serif";
 
 static FONT_ONCE: Once = Once::new();
@@ -116,15 +131,22 @@ pub fn draw_pressure_map(
         )));
     }
     register_font();
-    let pr = mat.padded_rows() as u32;
-    let pc = mat.padded_cols() as u32;
+    // The geometry's bounds keep the cell loop and every size below in range (the head rest is
+    // not drawn: a showcase's mat takes the paper's, which a smaller mat need not fit).
+    MatGeometry {
+        head_rest_rows: 0,
+        ..*mat
+    }
+    .validate()
+    .map_err(|e| plot_err(format!("mat geometry: {e}")))?;
     let legend_h = if overlays.iter().any(|o| o.label.is_some()) {
         22 * overlays.iter().filter(|o| o.label.is_some()).count() as u32
     } else {
         0
     };
-    let w = (pc + 4) * CELL_PX + 70;
-    let h = (pr + 4) * CELL_PX + 40 + legend_h;
+    let (map_w, map_h) = map_px(mat);
+    let w = map_w + 70;
+    let h = map_h + 40 + legend_h;
     let ext = out
         .extension()
         .and_then(|e| e.to_str())
@@ -278,6 +300,35 @@ fn draw<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_map_keeps_9_pixels_per_taxel_until_its_side_bound() {
+        let g = MatGeometry::paper();
+        // 47 × 84 padded taxels, 2 of margin on each side.
+        assert_eq!(map_px(&g), (51 * 9, 88 * 9));
+        let long = MatGeometry {
+            rows: 1,
+            cols: 190_000,
+            ..MatGeometry::paper()
+        };
+        let (w, h) = map_px(&long);
+        assert!(w <= MAX_MAP_SIDE_PX as u32 && h >= 1, "{w}×{h}");
+        // A geometry out of its bounds is refused before anything is allocated.
+        let huge = MatGeometry {
+            rows: 1,
+            cols: 500_000,
+            ..MatGeometry::paper()
+        };
+        let d = tempfile::tempdir().unwrap();
+        let img = ndarray::Array2::<f32>::zeros((1, 500_000));
+        let e = draw_pressure_map(&d.path().join("m.png"), img.view(), &huge, &[], "t")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("m.png") && e.contains("MAX_PADDED_TAXELS"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn bwr_endpoints() {

@@ -34,8 +34,20 @@ pub fn is_work_folder(name: &str) -> bool {
 }
 
 /// Every `fold-*.json` under `dir`, sorted by path, outside work folders ([`is_work_folder`]).
+/// A folder reached twice (through a link to a folder above it, or two links to one folder) is
+/// entered once, so that a link loop ends the walk instead of growing it without end.
 pub fn scan_fold_records(dir: &Path) -> Result<Vec<PathBuf>, StoreError> {
-    fn walk(d: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    use std::collections::BTreeSet;
+    use std::os::unix::fs::MetadataExt;
+    fn walk(
+        d: &Path,
+        seen: &mut BTreeSet<(u64, u64)>,
+        out: &mut Vec<PathBuf>,
+    ) -> std::io::Result<()> {
+        let m = std::fs::metadata(d)?;
+        if !seen.insert((m.dev(), m.ino())) {
+            return Ok(());
+        }
         let mut entries: Vec<PathBuf> = std::fs::read_dir(d)?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .collect();
@@ -44,7 +56,7 @@ pub fn scan_fold_records(dir: &Path) -> Result<Vec<PathBuf>, StoreError> {
             if p.is_dir() {
                 let name = p.file_name().and_then(|n| n.to_str()).unwrap_or(".");
                 if !is_work_folder(name) {
-                    walk(&p, out)?;
+                    walk(&p, seen, out)?;
                 }
             } else if p
                 .file_name()
@@ -57,7 +69,7 @@ pub fn scan_fold_records(dir: &Path) -> Result<Vec<PathBuf>, StoreError> {
         Ok(())
     }
     let mut out = Vec::new();
-    walk(dir, &mut out).map_err(|e| StoreError::Io {
+    walk(dir, &mut BTreeSet::new(), &mut out).map_err(|e| StoreError::Io {
         path: dir.to_path_buf(),
         msg: e.to_string(),
     })?;
@@ -83,5 +95,25 @@ mod tests {
         }
         let found = scan_fold_records(d.path()).unwrap();
         assert_eq!(found, vec![d.path().join("s/0123/fold-p9.json")]);
+    }
+
+    #[test]
+    fn link_loops_are_entered_once() {
+        let d = tempfile::tempdir().unwrap();
+        let unit = d.path().join("s/0123");
+        std::fs::create_dir_all(&unit).unwrap();
+        std::fs::write(unit.join("fold-p9.json"), b"{}").unwrap();
+        // Two links up from every level: without the visited set, 2^depth paths.
+        for (at, name) in [
+            (d.path(), "a"),
+            (d.path(), "b"),
+            (&unit, "up"),
+            (&unit, "up2"),
+        ] {
+            std::os::unix::fs::symlink(d.path(), at.join(name)).unwrap();
+        }
+        std::os::unix::fs::symlink("self", d.path().join("self")).unwrap();
+        let found = scan_fold_records(d.path()).unwrap();
+        assert_eq!(found.len(), 1, "{found:?}");
     }
 }

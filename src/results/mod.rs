@@ -24,6 +24,13 @@ use std::path::PathBuf;
 pub enum StoreError {
     #[error("{path}: {msg}")]
     Io { path: PathBuf, msg: String },
+    /// A record's value that cannot be used (the key is dotted from the record's top level).
+    #[error("{path}: key `{key}`: {msg}")]
+    Key {
+        path: PathBuf,
+        key: String,
+        msg: String,
+    },
     #[error("{path}: column `{column}`: {msg}")]
     Column {
         path: PathBuf,
@@ -83,11 +90,8 @@ mod tests {
         assert!(e.contains("nope.parquet"), "{e}");
     }
 
-    #[test]
-    fn record_round_trip() {
-        let d = tempfile::tempdir().unwrap();
-        let p = d.path().join("sub/fold-a.json");
-        let r = UnitRecord {
+    fn sample_record() -> UnitRecord {
+        UnitRecord {
             hash: "0123456789abcdef".into(),
             spec_name: "quick/knn".into(),
             point: "".into(),
@@ -119,10 +123,120 @@ mod tests {
             },
             info: Default::default(),
             showcase: vec![],
-        };
+        }
+    }
+
+    #[test]
+    fn record_round_trip() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("sub/fold-p9.json");
+        let r = sample_record();
         r.write(&p).unwrap();
         assert_eq!(UnitRecord::read(&p).unwrap(), r);
         write_atomic(&p, b"not json").unwrap();
         assert!(UnitRecord::read(&p).is_err());
+        // The record of another fold under this file's name.
+        let mut other = r.clone();
+        other.fold_id = "p10".into();
+        other.write(&p).unwrap();
+        let e = UnitRecord::read(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("fold-p9.json") && e.contains("key `fold_id`") && e.contains("p10"),
+            "{e}"
+        );
+        // Any other name holds any fold.
+        let q = d.path().join("record.json");
+        other.write(&q).unwrap();
+        assert_eq!(UnitRecord::read(&q).unwrap(), other);
+    }
+
+    fn showcase(rows: usize, cols: usize, n: usize) -> crate::results::Showcase {
+        crate::results::Showcase {
+            participant: 9,
+            frame: 0,
+            posture: "supine".into(),
+            motion: "m".into(),
+            pressure: vec![0.0; n],
+            rows,
+            cols,
+            gt_mm: vec![[0.0; 3]; 10],
+            pred_mm: vec![[0.0; 3]; 10],
+            extra_joint_names: vec![],
+            extra_pred_mm: vec![],
+            mc: None,
+        }
+    }
+
+    #[test]
+    fn showcase_images_beyond_the_mat_bounds_are_refused_naming_the_key() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("fold-p9.json");
+        let mut r = sample_record();
+        r.showcase = vec![showcase(64, 27, 64 * 27)];
+        r.write(&p).unwrap();
+        assert_eq!(UnitRecord::read(&p).unwrap(), r);
+        for (sc, key, why) in [
+            (
+                showcase(1, 500_000, 500_000),
+                "showcase[1].cols",
+                "MAX_PADDED_TAXELS",
+            ),
+            (
+                showcase(500_000, 1, 500_000),
+                "showcase[1].rows",
+                "MAX_PADDED_TAXELS",
+            ),
+            (
+                showcase(2000, 2000, 0),
+                "showcase[1].rows",
+                "MAX_MAT_TAXELS",
+            ),
+            (showcase(usize::MAX, 2, 0), "showcase[1].rows", "overflows"),
+            (showcase(0, 27, 0), "showcase[1].rows", "at least one row"),
+            (
+                showcase(64, 27, 5),
+                "showcase[1].pressure",
+                "5 values for a 64×27 image",
+            ),
+        ] {
+            let mut bad = r.clone();
+            bad.showcase.push(sc);
+            bad.write(&p).unwrap();
+            let e = UnitRecord::read(&p).unwrap_err();
+            assert!(e.is_input());
+            let e = e.to_string();
+            assert!(
+                e.contains("fold-p9.json")
+                    && e.contains(&format!("key `{key}`"))
+                    && e.contains(why),
+                "{key}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn oversized_records_and_tables_are_refused_by_their_size() {
+        let d = tempfile::tempdir().unwrap();
+        for (name, limit) in [
+            ("fold-p9.json", "MAX_RECORD_BYTES"),
+            ("fold-p9.parquet", "MAX_TABLE_BYTES"),
+        ] {
+            let p = d.path().join(name);
+            std::fs::write(&p, b"    ").unwrap();
+            // Sparse: nothing of it is read.
+            std::fs::OpenOptions::new()
+                .write(true)
+                .open(&p)
+                .unwrap()
+                .set_len(2 << 30)
+                .unwrap();
+            let e = if name.ends_with(".json") {
+                UnitRecord::read(&p).unwrap_err()
+            } else {
+                PredictionTable::read_parquet(&p).unwrap_err()
+            };
+            let e = e.to_string();
+            assert!(e.contains(name) && e.contains(limit), "{e}");
+        }
     }
 }

@@ -2,6 +2,8 @@
 //! (docs/data-format.md "Results format").
 
 use super::{LossPoint, McSamples, StoreError, Timings};
+use crate::core::ParamError;
+use crate::data::MatGeometry;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -87,18 +89,88 @@ impl UnitRecord {
         let text = serde_json::to_string_pretty(self).map_err(|e| io(e.to_string()))?;
         crate::core::write_atomic(path, text.as_bytes()).map_err(|e| io(e.to_string()))
     }
+    /// Read and check a record ([`Self::check`]); a file named `fold-<id>.json` must hold the
+    /// record of fold `<id>`. Every failure names the file, and the key where one is at fault.
     pub fn read(path: &Path) -> Result<Self, StoreError> {
         let io = |msg: String| StoreError::Io {
             path: path.to_path_buf(),
             msg,
         };
+        // A regular file's size is known before reading: one past the bound (a sparse file of
+        // gigabytes, say) is refused at once.
+        if let Ok(m) = std::fs::metadata(path) {
+            if m.is_file() && m.len() > MAX_RECORD_BYTES {
+                return Err(io(format!(
+                    "{} bytes: larger than the limit MAX_RECORD_BYTES = {MAX_RECORD_BYTES} bytes",
+                    m.len()
+                )));
+            }
+        }
         let text = crate::core::fs::read_text_limited(path, MAX_RECORD_BYTES, "MAX_RECORD_BYTES")
             .map_err(|e| io(e.to_string()))?;
         let mut r: UnitRecord = serde_json::from_str(&text).map_err(|e| io(e.to_string()))?;
         if r.timings == Timings::default() {
             r.timings = legacy_timings(&r.info);
         }
+        let key = |e: ParamError| StoreError::Key {
+            path: path.to_path_buf(),
+            key: e.key,
+            msg: e.reason,
+        };
+        r.check().map_err(key)?;
+        let named = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix("fold-"))
+            .and_then(|n| n.strip_suffix(".json"));
+        if let Some(id) = named.filter(|id| *id != r.fold_id) {
+            return Err(key(ParamError::new(
+                "fold_id",
+                format!(
+                    "`{}` is not the fold this file is named after (`{id}`)",
+                    r.fold_id
+                ),
+            )));
+        }
         Ok(r)
+    }
+
+    /// Check what the readers of a record size their work by, before any of it is used: every
+    /// showcase frame's image must fit the mat geometry's bounds (`data::MatGeometry::validate`
+    /// on its rows × cols with the paper's padding, as the figures draw it) and hold exactly
+    /// rows × cols values. The key is dotted from the record's top level.
+    pub fn check(&self) -> Result<(), ParamError> {
+        for (i, s) in self.showcase.iter().enumerate() {
+            // The figures draw it with the paper's padding; its head rest is not drawn.
+            let mat = MatGeometry {
+                rows: s.rows,
+                cols: s.cols,
+                head_rest_rows: 0,
+                ..MatGeometry::paper()
+            };
+            mat.validate().map_err(|e| {
+                // The padding is the figures', not the record's: blame the longer side.
+                let field = match e.key.as_str() {
+                    "rows" | "cols" => e.key.clone(),
+                    _ if s.rows > s.cols => "rows".to_string(),
+                    _ => "cols".to_string(),
+                };
+                ParamError::new(format!("showcase[{i}].{field}"), e.reason)
+            })?;
+            let n = s.rows * s.cols;
+            if s.pressure.len() != n {
+                return Err(ParamError::new(
+                    format!("showcase[{i}].pressure"),
+                    format!(
+                        "{} values for a {}×{} image (expected {n})",
+                        s.pressure.len(),
+                        s.rows,
+                        s.cols
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 }
 

@@ -7,6 +7,11 @@ use crate::data::{Frames, Manifest, Posture, Subset, MARKER_NAMES, N_MARKERS};
 use polars::prelude::*;
 use std::path::Path;
 
+/// Upper bound on a fold's Parquet file read from a results folder: ten rows per test frame
+/// take about 0.6 kB, so 256 MiB holds some 400,000 test frames, 200 times the paper's largest
+/// fold.
+pub const MAX_TABLE_BYTES: u64 = 256 << 20;
+
 /// The rows of one fold's Parquet file, column by column.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PredictionTable {
@@ -128,6 +133,12 @@ impl PredictionTable {
             msg,
         };
         let file = crate::core::fs::open_regular(path).map_err(|e| io(e.to_string()))?;
+        let bytes = file.metadata().map_err(|e| io(e.to_string()))?.len();
+        if bytes > MAX_TABLE_BYTES {
+            return Err(io(format!(
+                "{bytes} bytes: larger than the limit MAX_TABLE_BYTES = {MAX_TABLE_BYTES} bytes"
+            )));
+        }
         let df = ParquetReader::new(file)
             .finish()
             .map_err(|e| io(e.to_string()))?;

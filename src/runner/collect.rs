@@ -10,13 +10,34 @@
 //! Several units for the same (spec, point, fold) compete: if exactly one of them was written by
 //! this code version ([`super::code_version`]) it is chosen, and `missing` says so; otherwise the
 //! report refuses (bad input) naming the fold and the competing folders with their code versions.
+//!
+//! No stored fold is trusted as it lies: its record is checked on reading
+//! (`results::UnitRecord::read`: sizes, showcase images within the mat bounds, the fold id of
+//! its file name) and its stored spec against a spec's bounds ([`crate::spec::check_stored`]);
+//! a fold that fails is listed as unreadable, naming the file and the key, and left out.
 
 use super::RunnerError;
 use crate::eval::Method;
 use crate::report::input::{Collected, Row};
-use crate::results::{load_fold, scan_fold_records, verify_folder, FoldResult, MANIFEST_FILE};
+use crate::results::{scan_fold_records, verify_folder, FoldResult, StoreError, MANIFEST_FILE};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// Load one fold ([`crate::results::load_fold`]) and check its stored spec against a spec's
+/// bounds; the error names the record and the key.
+fn load_fold(json: &Path) -> Result<FoldResult, StoreError> {
+    let f = crate::results::load_fold(json)?;
+    crate::spec::check_stored(&f.record.spec).map_err(|e| StoreError::Key {
+        path: json.to_path_buf(),
+        key: if e.key.is_empty() {
+            "spec".into()
+        } else {
+            format!("spec.{}", e.key)
+        },
+        msg: e.reason,
+    })?;
+    Ok(f)
+}
 
 /// A fold found by scanning: where it was found (the input) and its unit folder.
 struct Found {
@@ -472,6 +493,60 @@ mod tests {
         assert_eq!(c.n_folds(), 0);
         assert_eq!(c.missing.len(), 1);
         assert!(c.missing[0].contains("Parquet"), "{:?}", c.missing);
+    }
+
+    #[test]
+    fn a_stored_spec_beyond_the_spec_bounds_is_unreadable_naming_the_key() {
+        let tmp = tempfile::tempdir().unwrap();
+        write(tmp.path(), "a", "", "p09", "knn");
+        let d = write_in(tmp.path(), "b", "hash", "", "p10", "knn", "");
+        let json = d.join("fold-p10.json");
+        let mut r = crate::results::UnitRecord::read(&json).unwrap();
+        r.spec = serde_json::json!({"model": {"kind": "knn", "k": 1_000_000_000_000u64}});
+        r.write(&json).unwrap();
+        let c = collect(&[tmp.path().to_path_buf()], tmp.path()).unwrap();
+        assert_eq!(c.n_folds(), 1);
+        assert!(
+            c.missing.len() == 1
+                && c.missing[0].contains("fold-p10.json")
+                && c.missing[0].contains("key `spec.model.k`")
+                && c.missing[0].contains("MAX_KNN_K"),
+            "{:?}",
+            c.missing
+        );
+        r.spec =
+            serde_json::json!({"model": {"kind": "knn"}, "train": {"batch": 1_000_000_000u64}});
+        r.write(&json).unwrap();
+        let c = collect(&[tmp.path().to_path_buf()], tmp.path()).unwrap();
+        assert!(
+            c.missing.len() == 1 && c.missing[0].contains("key `spec.train.batch`"),
+            "{:?}",
+            c.missing
+        );
+    }
+
+    #[test]
+    fn a_resolved_spec_as_stored_passes_the_bounds() {
+        let tmp = tempfile::tempdir().unwrap();
+        for model in [
+            "kind = \"kinematic\"\nlengths = \"constant\"",
+            "kind = \"direct\"",
+            "kind = \"knn\"",
+        ] {
+            let p = tmp.path().join("s.toml");
+            std::fs::write(
+                &p,
+                format!("[data]\nsimulate = {{ preset = \"tiny\" }}\ntrain_stride = 8\n[model]\n{model}\n[train]\nepochs = 2\n"),
+            )
+            .unwrap();
+            let spec = crate::spec::load(&p).unwrap();
+            let json = spec.points[0].spec.to_json();
+            assert_eq!(crate::spec::check_stored(&json), Ok(()), "{model}");
+            let mut bad = json.clone();
+            bad["data"]["train_stride"] = 0.into();
+            let e = crate::spec::check_stored(&bad).unwrap_err();
+            assert_eq!(e.key, "data.train_stride", "{e}");
+        }
     }
 
     #[test]

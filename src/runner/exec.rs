@@ -16,16 +16,26 @@
 //! stage gets every main-set frame of the design participants (`data.train_stride` applies to
 //! the folds only; the stage's own parameters, e.g. `pretrain.stride`, subsample).
 //! Simulated datasets are materialised once into `data/sim-<hash>/` (or `$BEDPOSE_DATA_DIR`).
+//!
+//! Here: the options, outcomes, progress and errors of a run, and the scheduling of its units;
+//! `prepare` makes the datasets and runs the stages, `unit` computes one unit, `publish` moves a
+//! finished work folder into place.
 
-use super::lock::{lock_timeout_from_env, lock_wait, Holder, LockGuard};
-use super::plan::{
-    check_stage, plan_specs, sibling, DataRef, DataSource, PlannedStage, PlannedUnit,
-};
+mod prepare;
+mod publish;
+mod unit;
+
+pub use prepare::ensure_dataset;
+pub use unit::pick_showcase;
+
+use unit::run_unit;
+
+use super::lock::{lock_timeout_from_env, Holder};
+use super::plan::{plan_specs, PlannedUnit};
 use super::RunnerError;
-use crate::core::test_hooks::{kill_point, pause_point_until};
-use crate::data::{Dataset, FrameFilter, Frames, Posture, Subset, N_MARKERS};
-use crate::models::{FoldInput, FoldOutput, ModelContext, Progress};
-use crate::results::{PredictionTable, Showcase, UnitManifest, UnitRecord, Unverified};
+use crate::data::Dataset;
+use crate::models::Progress;
+use crate::results::Unverified;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
@@ -229,266 +239,6 @@ fn holder_msg(what: &str, h: &Holder, lock_timeout: Duration) -> String {
     }
 }
 
-/// Make sure a unit's dataset is on disk (simulating it once, under a lock) and load it.
-pub fn ensure_dataset(
-    d: &DataRef,
-    rep: &Reporter,
-    lock_timeout: Duration,
-) -> Result<Dataset, UnitError> {
-    match &d.source {
-        DataSource::Simulated(params) => {
-            // One simulating process per dataset; the others wait and then load it.
-            let _lock = lock_wait(
-                &sibling(&d.dir, ".lock"),
-                &|h| rep.log(&holder_msg(&d.dir.display().to_string(), h, lock_timeout)),
-                &interrupted,
-                lock_timeout,
-            )
-            .map_err(|source| UnitError::Lock {
-                path: d.dir.clone(),
-                source,
-            })?
-            .ok_or(UnitError::Interrupted)?;
-            if !d.dir.join("manifest.toml").is_file() {
-                rep.log(&format!(
-                    "simulating preset {} ({}) into {}",
-                    params.preset,
-                    &d.hash[..16.min(d.hash.len())],
-                    d.dir.display()
-                ));
-            }
-            crate::sim::materialise(params, &d.dir).map_err(|source| UnitError::Sim {
-                path: d.dir.clone(),
-                source,
-            })
-        }
-        DataSource::Folder => {
-            let ds = Dataset::load(&d.dir)?;
-            if ds.manifest.content_hash() != d.hash {
-                return Err(UnitError::DatasetChanged {
-                    path: d.dir.clone(),
-                });
-            }
-            Ok(ds)
-        }
-    }
-}
-
-/// Deterministic showcase frames: 2 supine and 2 seated main-set frames, 1 leg-in-air frame.
-pub fn pick_showcase(test: &Frames) -> Vec<usize> {
-    let mut out = Vec::new();
-    let cats: [(&dyn Fn(usize) -> bool, usize); 3] = [
-        (
-            &|i| test.subset[i] == Subset::Main as u8 && test.posture[i] == Posture::Supine as u8,
-            2,
-        ),
-        (
-            &|i| test.subset[i] == Subset::Main as u8 && test.posture[i] == Posture::Seated as u8,
-            2,
-        ),
-        (&|i| test.subset[i] == Subset::LegAir as u8, 1),
-    ];
-    for (pred, n) in cats {
-        let idx: Vec<usize> = (0..test.len()).filter(|&i| pred(i)).collect();
-        for k in 0..n.min(idx.len()) {
-            let i = idx[idx.len() * (k + 1) / (n + 1)];
-            if !out.contains(&i) {
-                out.push(i);
-            }
-        }
-    }
-    out
-}
-
-fn showcases(test: &Frames, out: &FoldOutput, picks: &[usize], ds: &Dataset) -> Vec<Showcase> {
-    let (rows, cols) = (test.pressure.shape()[1], test.pressure.shape()[2]);
-    picks
-        .iter()
-        .map(|&i| {
-            let xyz = |a: &ndarray::Array3<f32>, j: usize, scale: f32| {
-                [
-                    a[[i, j, 0]] * scale,
-                    a[[i, j, 1]] * scale,
-                    a[[i, j, 2]] * scale,
-                ]
-            };
-            let (extra_joint_names, extra_pred_mm) = match &out.extra_joints {
-                Some((names, a)) => (
-                    names.clone(),
-                    (0..a.shape()[1]).map(|j| xyz(a, j, 1.0)).collect(),
-                ),
-                None => (Vec::new(), Vec::new()),
-            };
-            Showcase {
-                participant: test.participant[i],
-                frame: test.frame_index[i],
-                posture: Posture::from_code(test.posture[i])
-                    .map(|p| p.name())
-                    .unwrap_or("unknown")
-                    .to_string(),
-                motion: ds.manifest.motion_name(test.motion[i]).to_string(),
-                pressure: test
-                    .pressure
-                    .index_axis(ndarray::Axis(0), i)
-                    .iter()
-                    .copied()
-                    .collect(),
-                rows,
-                cols,
-                gt_mm: (0..N_MARKERS)
-                    .map(|j| xyz(&test.markers_m, j, 1000.0))
-                    .collect(),
-                pred_mm: (0..N_MARKERS).map(|j| xyz(&out.pred_mm, j, 1.0)).collect(),
-                extra_joint_names,
-                extra_pred_mm,
-                mc: out.mc_samples.iter().find(|m| m.test_index == i).cloned(),
-            }
-        })
-        .collect()
-}
-
-fn check_output(out: &FoldOutput, n: usize) -> Result<(), UnitError> {
-    if out.pred_mm.shape() != [n, N_MARKERS, 3] {
-        return Err(UnitError::BadOutput(format!(
-            "predictions of shape {:?}, expected [{n}, {N_MARKERS}, 3]",
-            out.pred_mm.shape()
-        )));
-    }
-    if let Some(s) = &out.std_mm {
-        if s.shape() != [n, N_MARKERS] {
-            return Err(UnitError::BadOutput(format!(
-                "std_mm of shape {:?}, expected [{n}, {N_MARKERS}]",
-                s.shape()
-            )));
-        }
-    }
-    if let Some((names, a)) = &out.extra_joints {
-        if a.shape() != [n, names.len(), 3] {
-            return Err(UnitError::BadOutput(format!(
-                "extra joints of shape {:?}, expected [{n}, {}, 3]",
-                a.shape(),
-                names.len()
-            )));
-        }
-    }
-    if out.pred_mm.iter().any(|v| !v.is_finite()) {
-        return Err(UnitError::BadOutput("non-finite predictions".into()));
-    }
-    Ok(())
-}
-
-fn panic_msg(p: Box<dyn std::any::Any + Send>) -> String {
-    p.downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| p.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "panic".into())
-}
-
-/// What [`publish`] did.
-#[derive(Clone, Debug, PartialEq)]
-enum Published {
-    /// The work folder is now the finished folder.
-    New,
-    /// A finished folder that verifies was already in place (another process finished first):
-    /// kept, and the work folder discarded.
-    KeptExisting,
-}
-
-/// The first `<dir><tag><n>` (n = 1, 2, …) that does not exist.
-fn free_sibling(dir: &Path, tag: &str) -> PathBuf {
-    (1u64..)
-        .map(|n| sibling(dir, &format!("{tag}{n}")))
-        .find(|p| std::fs::symlink_metadata(p).is_err())
-        .unwrap_or_else(|| sibling(dir, tag))
-}
-
-/// Move a finished work folder into place: `dir` appears whole. Never deletes a finished
-/// folder: one already at `dir` that verifies (`check`) is kept and `partial` discarded; one that
-/// does not verify is moved aside to `<dir>.bad-<n>` first.
-fn publish(
-    partial: &Path,
-    dir: &Path,
-    check: &dyn Fn(&Path) -> Result<(), Unverified>,
-    rep: &Reporter,
-    label: &str,
-) -> Result<Published, UnitError> {
-    for _ in 0..3 {
-        if std::fs::symlink_metadata(dir).is_ok() {
-            match check(dir) {
-                Ok(()) => {
-                    if let Err(e) = std::fs::remove_dir_all(partial) {
-                        rep.log(&format!(
-                            "{label}: could not remove {}: {e}",
-                            partial.display()
-                        ));
-                    }
-                    return Ok(Published::KeptExisting);
-                }
-                Err(why) => {
-                    let aside = free_sibling(dir, ".bad-");
-                    std::fs::rename(dir, &aside).map_err(io_err(dir))?;
-                    rep.log(&format!(
-                        "{label}: {} did not verify ({why}); moved it to {}",
-                        dir.display(),
-                        aside.display()
-                    ));
-                }
-            }
-        }
-        match std::fs::rename(partial, dir) {
-            Ok(()) => {
-                if let Some(parent) = dir.parent() {
-                    crate::core::fs::sync_dir(parent);
-                }
-                return Ok(Published::New);
-            }
-            // A folder appeared at `dir` meanwhile: look at it again.
-            Err(e)
-                if matches!(e.raw_os_error(), Some(libc::ENOTEMPTY) | Some(libc::EEXIST))
-                    && std::fs::symlink_metadata(dir).is_ok() => {}
-            Err(e) => {
-                return Err(UnitError::Io {
-                    path: dir.to_path_buf(),
-                    source: e,
-                })
-            }
-        }
-    }
-    Err(UnitError::Io {
-        path: dir.to_path_buf(),
-        source: std::io::Error::other("another folder keeps appearing in its place"),
-    })
-}
-
-/// Remove temporary files a killed atomic write left in a work folder (`.tmp*`, as
-/// `tempfile` names them), so that they are not published.
-fn remove_stray_temporaries(dir: &Path) {
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in rd.flatten() {
-        let p = e.path();
-        let is_tmp = e
-            .file_name()
-            .to_str()
-            .is_some_and(|n| n.starts_with(".tmp"));
-        match e.file_type() {
-            Ok(t) if t.is_dir() => remove_stray_temporaries(&p),
-            Ok(t) if t.is_file() && is_tmp => {
-                let _ = std::fs::remove_file(&p);
-            }
-            _ => {}
-        }
-    }
-}
-
-/// Write the file manifest of a finished work folder (last, just before publishing).
-fn seal(partial: &Path, kind: &str, hash: &str) -> Result<(), UnitError> {
-    remove_stray_temporaries(partial);
-    UnitManifest::of_folder(partial, kind, hash, &super::code_version())?.write(partial)?;
-    Ok(())
-}
-
 /// Why a unit or a stage did not finish.
 #[derive(Debug, thiserror::Error)]
 pub enum UnitError {
@@ -536,302 +286,11 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> UnitError + '_ {
     }
 }
 
-/// Run a stage once (locked, atomic); Ok when its folder is complete.
-fn run_stage(
-    st: &PlannedStage,
-    u: &PlannedUnit,
-    ds: &Dataset,
-    threads: usize,
-    rep: &Reporter,
-    lock_timeout: Duration,
-) -> Result<(), UnitError> {
-    let label = format!("stage {} ({})", st.spec.name, st.hash);
-    let Some(_lock) = lock_wait(
-        &sibling(&st.dir, ".lock"),
-        &|h| rep.log(&holder_msg(&label, h, lock_timeout)),
-        &interrupted,
-        lock_timeout,
-    )
-    .map_err(|source| UnitError::Lock {
-        path: st.dir.clone(),
-        source,
-    })?
-    else {
-        return Err(UnitError::Interrupted);
-    };
-    match st.cache_check() {
-        Ok(()) => return Ok(()),
-        Err(Unverified::Absent) => {}
-        Err(why) => rep.log(&format!("stage {}: {why}; recomputing", st.hash)),
-    }
-    let partial = sibling(&st.dir, ".partial");
-    std::fs::create_dir_all(&partial).map_err(io_err(&partial))?;
-    // Every main-set frame of the design participants: the model's own stage parameters (e.g.
-    // `pretrain.stride`) subsample them; `data.train_stride` applies to the folds only.
-    let frames = Frames::gather(
-        ds,
-        &st.participants,
-        FrameFilter {
-            stride: 1,
-            main: true,
-            uncertainty_sets: false,
-        },
-    )?;
-    let model = u.spec.model.build();
-    let progress = UnitProgress {
-        bar: rep.bar(&label),
-        label: label.clone(),
-        rep,
-    };
-    let ctx = ModelContext {
-        seed: u.spec.seed,
-        mat: &ds.manifest.mat,
-        augment: &u.spec.augment,
-        train: &u.spec.train,
-        work_dir: &partial,
-        threads,
-        progress: &progress,
-        stage_dir: None,
-        showcase: &[],
-        trained_dir: None,
-    };
-    rep.log(&format!(
-        "{label}: start on participants {:?} ({} frames)",
-        st.participants,
-        frames.len()
-    ));
-    let t0 = Instant::now();
-    let started = super::provenance::utc_now();
-    let res = crate::core::pool::install(threads, || {
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            model.run_stage(&frames, &ctx)
-        }))
-    })?
-    .map_err(|p| UnitError::Panic(panic_msg(p)))?;
-    if let Some(b) = &progress.bar {
-        b.finish_and_clear();
-    }
-    if interrupted() {
-        return Err(UnitError::Interrupted);
-    }
-    let info = res?;
-    let rec = serde_json::json!({
-        "name": st.spec.name,
-        "hash": st.hash,
-        "identity": st.spec.identity,
-        "participants": st.participants,
-        "n_frames": frames.len(),
-        "info": info,
-        "provenance": super::provenance::collect(threads, started, t0.elapsed().as_secs_f64()),
-    });
-    let text = serde_json::to_string_pretty(&rec)?;
-    let stage_json = partial.join("stage.json");
-    crate::core::write_atomic(&stage_json, text.as_bytes()).map_err(io_err(&stage_json))?;
-    seal(&partial, "stage", &st.hash)?;
-    let check = |d: &Path| check_stage(d, &st.hash);
-    if publish(&partial, &st.dir, &check, rep, &label)? == Published::KeptExisting {
-        rep.log(&format!(
-            "{label}: finished by another run meanwhile; kept its folder"
-        ));
-    }
-    rep.log(&format!(
-        "{label}: done in {:.1} s",
-        t0.elapsed().as_secs_f64()
-    ));
-    Ok(())
-}
-
-/// Run one unit (locked, atomic).
-fn run_unit(
-    u: &PlannedUnit,
-    ds: &Dataset,
-    stage_dir: Option<&Path>,
-    threads: usize,
-    rep: &Reporter,
-    lock_timeout: Duration,
-) -> UnitStatus {
-    let label = unit_label(u);
-    if interrupted() {
-        return UnitStatus::Interrupted;
-    }
-    let lock_unit = |path: &Path| -> Result<LockGuard, UnitStatus> {
-        match lock_wait(
-            path,
-            &|h| rep.log(&holder_msg(&label, h, lock_timeout)),
-            &interrupted,
-            lock_timeout,
-        ) {
-            Ok(Some(g)) => Ok(g),
-            Ok(None) => Err(UnitStatus::Interrupted),
-            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
-                Err(UnitStatus::Failed(e.to_string()))
-            }
-            Err(e) => Err(UnitStatus::Failed(format!("{}: {e}", path.display()))),
-        }
-    };
-    let lock = match lock_unit(&u.lock_path()) {
-        Ok(g) => g,
-        Err(status) => return status,
-    };
-    if u.is_cached() {
-        return UnitStatus::Cached;
-    }
-    // Units that share a training (they differ only in evaluation-only keys) run one at a
-    // time: the first trains, the others find its weights.
-    let _trained_lock = match &u.trained_dir {
-        None => None,
-        Some(d) => {
-            let lock_path = sibling(d, ".lock");
-            if let Some(parent) = lock_path.parent() {
-                if let Err(e) = std::fs::create_dir_all(parent) {
-                    return UnitStatus::Failed(format!("{}: {e}", parent.display()));
-                }
-            }
-            match lock_unit(&lock_path) {
-                Ok(g) => Some(g),
-                Err(status) => return status,
-            }
-        }
-    };
-    let status = match compute_unit(u, ds, stage_dir, threads, rep, &label) {
-        Ok(Published::New) => UnitStatus::Done,
-        Ok(Published::KeptExisting) => UnitStatus::Cached,
-        Err(_) if interrupted() => UnitStatus::Interrupted,
-        Err(e) => UnitStatus::Failed(e.to_string()),
-    };
-    drop(lock);
-    status
-}
-
-fn compute_unit(
-    u: &PlannedUnit,
-    ds: &Dataset,
-    stage_dir: Option<&Path>,
-    threads: usize,
-    rep: &Reporter,
-    label: &str,
-) -> Result<Published, UnitError> {
-    let partial = u.partial_dir();
-    std::fs::create_dir_all(&partial).map_err(io_err(&partial))?;
-    let train = Frames::gather(
-        ds,
-        &u.train,
-        FrameFilter {
-            stride: u.spec.data.train_stride,
-            main: true,
-            uncertainty_sets: false,
-        },
-    )?;
-    let test = Frames::gather(
-        ds,
-        &u.test,
-        FrameFilter {
-            stride: u.spec.data.test_stride,
-            main: true,
-            uncertainty_sets: true,
-        },
-    )?;
-    if train.is_empty() || test.is_empty() {
-        return Err(UnitError::EmptyFold {
-            train: train.len(),
-            test: test.len(),
-        });
-    }
-    let picks = pick_showcase(&test);
-    let model = u.spec.model.build();
-    let progress = UnitProgress {
-        bar: rep.bar(label),
-        label: label.to_string(),
-        rep,
-    };
-    let ctx = ModelContext {
-        seed: u.spec.seed,
-        mat: &ds.manifest.mat,
-        augment: &u.spec.augment,
-        train: &u.spec.train,
-        work_dir: &partial,
-        threads,
-        progress: &progress,
-        stage_dir,
-        showcase: &picks,
-        trained_dir: u.trained_dir.as_deref(),
-    };
-    if progress.bar.is_none() {
-        rep.log(&format!(
-            "{label}: start ({} train, {} test frames, {threads} threads)",
-            train.len(),
-            test.len()
-        ));
-    }
-    let started = super::provenance::utc_now();
-    let t0 = Instant::now();
-    let res = crate::core::pool::install(threads, || {
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            model.run_fold(
-                &FoldInput {
-                    train: &train,
-                    test: &test,
-                },
-                &ctx,
-            )
-        }))
-    })?;
-    if let Some(b) = &progress.bar {
-        b.finish_and_clear();
-    }
-    let out = res.map_err(|p| UnitError::Panic(panic_msg(p)))??;
-    pause_point_until("unit-computed", interrupted);
-    if interrupted() {
-        return Err(UnitError::Interrupted);
-    }
-    check_output(&out, test.len())?;
-    let wall = t0.elapsed().as_secs_f64();
-    let table = PredictionTable::from_output(&test, &out, &ds.manifest)?;
-    let record = UnitRecord {
-        hash: u.hash.clone(),
-        spec_name: u.spec_name.clone(),
-        point: u.point_label.clone(),
-        fold_id: u.fold_id.clone(),
-        model_kind: u.spec.model.kind().to_string(),
-        profile: u.spec.profile.clone(),
-        description: u.spec.description.clone(),
-        train_participants: u.train.clone(),
-        test_participants: u.test.clone(),
-        n_train_frames: train.len(),
-        n_test_frames: test.len(),
-        epochs: (!out.loss_curve.is_empty()).then_some(out.loss_curve.len()),
-        seed: u.spec.seed,
-        dataset_hash: u.data.hash.clone(),
-        dataset_kind: u.data.kind().to_string(),
-        dataset_source: ds.manifest.source.clone(),
-        code_version: super::code_version(),
-        spec: u.spec.to_json(),
-        provenance: super::provenance::collect(threads, started, wall),
-        loss_curve: out.loss_curve.clone(),
-        timings: out.timings,
-        info: out.info.clone(),
-        showcase: showcases(&test, &out, &picks, ds),
-    };
-    table.write_parquet(&partial.join(format!("fold-{}.parquet", u.fold_id)))?;
-    kill_point("unit-parquet");
-    record.write(&partial.join(format!("fold-{}.json", u.fold_id)))?;
-    kill_point("unit-record");
-    seal(&partial, "unit", &u.hash)?;
-    kill_point("unit-manifest");
-    let check = |d: &Path| super::plan::check_unit(d, &u.hash, &u.fold_id);
-    let published = publish(&partial, &u.dir, &check, rep, label)?;
-    if published == Published::KeptExisting {
-        return Ok(published);
-    }
-    let mpjpe = if table.is_empty() {
-        f64::NAN
-    } else {
-        table.error_mm.iter().sum::<f64>() / table.len() as f64
-    };
-    rep.log(&format!(
-        "{label}: done in {wall:.1} s, MPJPE {mpjpe:.1} mm"
-    ));
-    Ok(published)
+fn panic_msg(p: Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "panic".into())
 }
 
 fn outcome(u: &PlannedUnit, status: UnitStatus, seconds: f64) -> UnitOutcome {
@@ -858,6 +317,12 @@ pub fn run_specs(spec_paths: &[PathBuf], opts: &RunOptions) -> Result<RunSummary
     let rep = Reporter::new(opts.quiet);
     run_units(&selected, opts, &rep)
 }
+
+/// The datasets of the pending units, by folder, each made or loaded once (a `BTreeMap`:
+/// deterministic order).
+type Datasets = BTreeMap<PathBuf, Result<Arc<Dataset>, Arc<UnitError>>>;
+/// The pre-training stages of the pending units, by folder, each run once.
+type Stages = BTreeMap<PathBuf, Result<(), Arc<UnitError>>>;
 
 /// Run planned units (see [`run_specs`]).
 pub fn run_units(
@@ -895,40 +360,9 @@ pub fn run_units(
     let threads = (cores / running).max(1);
 
     // Datasets, once each (BTreeMap: deterministic order).
-    let mut datasets: BTreeMap<PathBuf, Result<Arc<Dataset>, Arc<UnitError>>> = BTreeMap::new();
-    for &i in &pending {
-        let d = &units[i].data;
-        if !datasets.contains_key(&d.dir) {
-            let r = ensure_dataset(d, rep, lock_timeout)
-                .map(Arc::new)
-                .map_err(Arc::new);
-            if let Err(e) = &r {
-                rep.log(&format!("dataset {}: {e}", d.dir.display()));
-            }
-            datasets.insert(d.dir.clone(), r);
-        }
-    }
+    let datasets = prepare::datasets(units, &pending, rep, lock_timeout);
     // Stages, once each, before the folds that need them.
-    let mut stages: BTreeMap<PathBuf, Result<(), Arc<UnitError>>> = BTreeMap::new();
-    for &i in &pending {
-        let u = &units[i];
-        let Some(st) = &u.stage else { continue };
-        if stages.contains_key(&st.dir) {
-            continue;
-        }
-        let r = match datasets.get(&u.data.dir) {
-            Some(Ok(ds)) => run_stage(st, u, ds, cores, rep, lock_timeout).map_err(Arc::new),
-            Some(Err(e)) => Err(e.clone()),
-            None => continue,
-        };
-        if let Err(e) = &r {
-            rep.log(&format!(
-                "stage {} ({}): failed: {e}",
-                st.spec.name, st.hash
-            ));
-        }
-        stages.insert(st.dir.clone(), r);
-    }
+    let stages = prepare::stages(units, &pending, &datasets, cores, rep, lock_timeout);
 
     if opts.prepare_only {
         for &i in &pending {
@@ -961,39 +395,7 @@ pub fn run_units(
                 let Some(&i) = pending.get(k) else { break };
                 let u = &units[i];
                 let t0 = Instant::now();
-                let status = match (
-                    datasets.get(&u.data.dir),
-                    u.stage.as_ref().map(|st| (st, stages.get(&st.dir))),
-                ) {
-                    (Some(Err(e)), _) => UnitStatus::Failed(format!("dataset: {e}")),
-                    (_, Some((_, Some(Err(e))))) if matches!(**e, UnitError::Interrupted) => {
-                        UnitStatus::Interrupted
-                    }
-                    (_, Some((_, Some(Err(e))))) => UnitStatus::Failed(format!("stage: {e}")),
-                    (Some(Ok(ds)), st) => run_unit(
-                        u,
-                        ds,
-                        st.map(|(st, _)| st.dir.as_path()),
-                        threads,
-                        rep,
-                        lock_timeout,
-                    ),
-                    (None, _) => UnitStatus::Failed(format!(
-                        "dataset {}: not prepared",
-                        u.data.dir.display()
-                    )),
-                };
-                match &status {
-                    UnitStatus::Failed(e) => rep.log(&format!("{}: FAILED: {e}", unit_label(u))),
-                    UnitStatus::Interrupted => {
-                        rep.log(&format!("{}: interrupted (nothing written)", unit_label(u)))
-                    }
-                    UnitStatus::Cached => rep.log(&format!(
-                        "{}: cached (finished by another run)",
-                        unit_label(u)
-                    )),
-                    UnitStatus::Done | UnitStatus::Prepared => {}
-                }
+                let status = run_pending(u, &datasets, &stages, threads, rep, lock_timeout);
                 if let Ok(mut r) = results.lock() {
                     r.push((i, status, t0.elapsed().as_secs_f64()));
                 }
@@ -1014,57 +416,45 @@ pub fn run_units(
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use ndarray::{Array1, Array3};
-
-    #[test]
-    fn showcase_picks_are_deterministic_and_per_posture() {
-        let n = 20;
-        let mut f = Frames {
-            pressure: Array3::zeros((n, 2, 2)),
-            markers_m: Array3::zeros((n, N_MARKERS, 3)),
-            ..Default::default()
-        };
-        f.posture = Array1::from_shape_fn(n, |i| if i < 10 { 0 } else { 1 });
-        f.subset = Array1::from_shape_fn(n, |i| if i >= 18 { 1 } else { 0 });
-        let p = pick_showcase(&f);
-        assert_eq!(p, pick_showcase(&f));
-        assert_eq!(p.len(), 5);
-        assert_eq!(
-            p.iter()
-                .filter(|&&i| f.posture[i] == 0 && f.subset[i] == 0)
-                .count(),
-            2
-        );
-        assert_eq!(
-            p.iter()
-                .filter(|&&i| f.posture[i] == 1 && f.subset[i] == 0)
-                .count(),
-            2
-        );
-        assert_eq!(p.iter().filter(|&&i| f.subset[i] == 1).count(), 1);
-        f.subset.fill(0);
-        f.posture.fill(0);
-        assert_eq!(pick_showcase(&f).len(), 2);
+/// Run one pending unit on its prepared dataset and stage, or fail it with the reason they are
+/// missing; a status other than done is logged.
+fn run_pending(
+    u: &PlannedUnit,
+    datasets: &Datasets,
+    stages: &Stages,
+    threads: usize,
+    rep: &Reporter,
+    lock_timeout: Duration,
+) -> UnitStatus {
+    let status = match (
+        datasets.get(&u.data.dir),
+        u.stage.as_ref().map(|st| (st, stages.get(&st.dir))),
+    ) {
+        (Some(Err(e)), _) => UnitStatus::Failed(format!("dataset: {e}")),
+        (_, Some((_, Some(Err(e))))) if matches!(**e, UnitError::Interrupted) => {
+            UnitStatus::Interrupted
+        }
+        (_, Some((_, Some(Err(e))))) => UnitStatus::Failed(format!("stage: {e}")),
+        (Some(Ok(ds)), st) => run_unit(
+            u,
+            ds,
+            st.map(|(st, _)| st.dir.as_path()),
+            threads,
+            rep,
+            lock_timeout,
+        ),
+        (None, _) => UnitStatus::Failed(format!("dataset {}: not prepared", u.data.dir.display())),
+    };
+    match &status {
+        UnitStatus::Failed(e) => rep.log(&format!("{}: FAILED: {e}", unit_label(u))),
+        UnitStatus::Interrupted => {
+            rep.log(&format!("{}: interrupted (nothing written)", unit_label(u)))
+        }
+        UnitStatus::Cached => rep.log(&format!(
+            "{}: cached (finished by another run)",
+            unit_label(u)
+        )),
+        UnitStatus::Done | UnitStatus::Prepared => {}
     }
-
-    #[test]
-    fn output_shapes_are_checked() {
-        let mut out = FoldOutput {
-            pred_mm: Array3::zeros((3, N_MARKERS, 3)),
-            ..Default::default()
-        };
-        assert!(check_output(&out, 3).is_ok());
-        assert!(check_output(&out, 4)
-            .unwrap_err()
-            .to_string()
-            .contains("[4, 10, 3]"));
-        out.pred_mm[[0, 0, 0]] = f32::NAN;
-        assert!(check_output(&out, 3)
-            .unwrap_err()
-            .to_string()
-            .contains("non-finite"));
-    }
+    status
 }

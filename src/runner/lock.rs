@@ -27,6 +27,7 @@
 //! moved by mistake is linked back); then the lock is created with `O_EXCL` again. Release checks
 //! ownership: the guard removes the file only if it still holds its own content.
 
+use crate::core::process::{self, Gone, Identity};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -143,24 +144,7 @@ pub fn hostname() -> String {
     String::from_utf8_lossy(&buf[..end]).into_owned()
 }
 
-/// This boot's id (`/proc/sys/kernel/random/boot_id`), empty where there is none.
-pub fn boot_id() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/random/boot_id")
-        .map(|s| s.trim().to_string())
-        .unwrap_or_default()
-}
-
-/// The start time of process `pid` (field 22 of `/proc/<pid>/stat`, clock ticks since boot).
-pub fn process_start_time(pid: i32) -> Option<u64> {
-    if pid <= 0 {
-        return None;
-    }
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // Field 2 (the command) is in parentheses and may hold spaces and parentheses itself.
-    let rest = &stat[stat.rfind(')')? + 1..];
-    // `rest` starts at field 3; field 22 is the 20th from there.
-    rest.split_whitespace().nth(19)?.parse().ok()
-}
+pub use crate::core::process::{boot_id, process_start_time};
 
 /// The time this machine booted (`btime` of `/proc/stat`).
 fn boot_time() -> Option<SystemTime> {
@@ -174,17 +158,20 @@ fn boot_time() -> Option<SystemTime> {
     Some(SystemTime::UNIX_EPOCH + Duration::from_secs(secs))
 }
 
-/// Is process `pid` alive on this host?
+/// Whether a lock's holder on this host may still be running, by the crate's one liveness check
+/// (`core::process::check`: another boot and a reused pid count as ended; an unknown boot id or
+/// start time falls back to whether the pid exists).
+fn holder_alive(h: &Holder) -> Result<(), Gone> {
+    process::check(&Identity {
+        pid: h.pid,
+        boot_id: h.boot_id.clone(),
+        start_time: h.start_time,
+    })
+}
+
+/// Whether some process has pid `pid` on this host (the liveness check without an identity).
 pub fn pid_alive(pid: i32) -> bool {
-    if pid <= 0 {
-        return false;
-    }
-    // SAFETY: kill with signal 0 only checks for existence and permission.
-    let rc = unsafe { libc::kill(pid, 0) };
-    if rc == 0 {
-        return true;
-    }
-    std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+    process::pid_exists(pid)
 }
 
 /// This process as a lock holder.
@@ -220,10 +207,13 @@ fn encode(h: &Holder) -> String {
     s
 }
 
+/// The first character of a lock's JSON line: the opening brace of an object.
+const JSON_OBJECT_START: char = '\u{7b}';
+
 /// Parse a lock file's content: the JSON line, or an older `pid host` line.
 fn parse_holder(text: &str) -> Option<Holder> {
     let t = text.trim();
-    if t.starts_with('{') {
+    if t.starts_with(JSON_OBJECT_START) {
         let v: serde_json::Value = serde_json::from_str(t).ok()?;
         let s = |k: &str| v.get(k).and_then(|x| x.as_str()).unwrap_or("").to_string();
         return Some(Holder {
@@ -259,17 +249,14 @@ fn judge(h: &Holder, me: &Holder, lock_mtime: Option<SystemTime>) -> Verdict {
     if h.host != me.host {
         return Verdict::Foreign;
     }
-    if !h.boot_id.is_empty() && !me.boot_id.is_empty() && h.boot_id != me.boot_id {
-        return Verdict::Stale("this host rebooted since it was taken");
-    }
-    if !pid_alive(h.pid) {
-        return Verdict::Stale("its process is gone");
+    match holder_alive(h) {
+        Err(Gone::Rebooted) => return Verdict::Stale("this host rebooted since it was taken"),
+        Err(Gone::Exited) => return Verdict::Stale("its process is gone"),
+        Err(Gone::PidReused) => return Verdict::Stale("its pid now belongs to another process"),
+        Ok(()) => {}
     }
     match h.start_time {
-        Some(st) => match process_start_time(h.pid) {
-            Some(now) if now != st => Verdict::Stale("its pid now belongs to another process"),
-            _ => Verdict::Live,
-        },
+        Some(_) => Verdict::Live,
         None => {
             // An older lock: no start time, no boot id. Older than this boot → stale.
             let before_boot = h.boot_id.is_empty()

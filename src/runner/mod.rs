@@ -19,6 +19,7 @@
 //! design participants except `design_test` and tests on it ("leave_out 4").
 
 pub mod collect;
+pub mod emit;
 pub mod exec;
 pub mod lock;
 pub mod plan;

@@ -536,204 +536,10 @@ pub fn find_unit<'a>(units: &'a [PlannedUnit], hash: &str) -> Result<&'a Planned
     }
 }
 
-/// Single-quote `s` for a POSIX shell.
-pub fn shell_quote(s: &str) -> String {
-    if !s.is_empty()
-        && s.chars()
-            .all(|c| c.is_ascii_alphanumeric() || "-_./=:+,@".contains(c))
-    {
-        return s.to_string();
-    }
-    format!("'{}'", s.replace('\'', "'\\''"))
-}
-
-fn abs(p: &Path) -> PathBuf {
-    if p.is_absolute() {
-        p.to_path_buf()
-    } else {
-        std::env::current_dir()
-            .map(|d| d.join(p))
-            .unwrap_or_else(|_| p.to_path_buf())
-    }
-}
-
-/// How `plan --emit shell|slurm` calls the binary: the running executable, the working directory
-/// and the results folder, all absolute, so that each line runs anywhere on this machine.
-#[derive(Clone, Debug)]
-pub struct EmitContext {
-    pub exe: PathBuf,
-    pub cwd: PathBuf,
-    pub results_root: PathBuf,
-    /// Where simulated studies live (`BEDPOSE_DATA_DIR` of the emitted commands).
-    pub data_root: PathBuf,
-}
-
-impl EmitContext {
-    pub fn current(results_root: &Path) -> Self {
-        Self {
-            exe: std::env::current_exe().unwrap_or_else(|_| PathBuf::from("bedpose")),
-            cwd: std::env::current_dir().unwrap_or_else(|_| PathBuf::from(".")),
-            results_root: abs(results_root),
-            data_root: abs(&data_root()),
-        }
-    }
-    fn command(&self, u: &PlannedUnit) -> String {
-        format!(
-            "cd {} && BEDPOSE_DATA_DIR={} {} run --results {} --unit {} {}",
-            shell_quote(&self.cwd.to_string_lossy()),
-            shell_quote(&self.data_root.to_string_lossy()),
-            shell_quote(&self.exe.to_string_lossy()),
-            shell_quote(&self.results_root.to_string_lossy()),
-            u.hash,
-            shell_quote(&abs(&u.spec_path).to_string_lossy())
-        )
-    }
-}
-
-/// One self-contained `bedpose run --unit <hash> <spec>` line per pending unit (for GNU parallel).
-pub fn emit_shell(units: &[PlannedUnit], ctx: &EmitContext) -> String {
-    units
-        .iter()
-        .filter(|u| !u.cached)
-        .map(|u| ctx.command(u) + "\n")
-        .collect()
-}
-
-/// The resources of the emitted Slurm jobs (`plan --emit slurm`'s flags).
-#[derive(Clone, Debug, PartialEq)]
-pub struct SlurmOptions {
-    /// `--partition`; `None`: the cluster's default partition.
-    pub partition: Option<String>,
-    /// CPUs of each job (`--cpus-per-task`); a unit runs on all of them (`SLURM_CPUS_PER_TASK`).
-    pub cpus_per_task: usize,
-    /// `--mem` (e.g. `8G`); `None`: the cluster's default.
-    pub mem: Option<String>,
-    /// `--time` of each job (e.g. `4:00:00`); `None`: the partition's limit.
-    pub time: Option<String>,
-    /// `--gpus` of each unit task (the prepare job gets none).
-    pub gpus: Option<u32>,
-    /// Further `#SBATCH` lines, verbatim without the prefix (e.g. `--account=lab`).
-    pub extra: Vec<String>,
-}
-
-impl Default for SlurmOptions {
-    fn default() -> Self {
-        Self {
-            partition: None,
-            cpus_per_task: 1,
-            mem: None,
-            time: None,
-            gpus: None,
-            extra: Vec::new(),
-        }
-    }
-}
-
-impl SlurmOptions {
-    /// The `#SBATCH` lines of a job (`gpus` only for the unit array).
-    fn header(&self, name: &str, output: &Path, gpus: bool) -> String {
-        let mut h = String::from("#!/bin/bash\n");
-        let mut line = |l: String| h.push_str(&format!("#SBATCH {l}\n"));
-        line(format!("--job-name={name}"));
-        line(format!("--cpus-per-task={}", self.cpus_per_task.max(1)));
-        line(format!("--output={}", output.display()));
-        if let Some(p) = &self.partition {
-            line(format!("--partition={p}"));
-        }
-        if let Some(m) = &self.mem {
-            line(format!("--mem={m}"));
-        }
-        if let Some(t) = &self.time {
-            line(format!("--time={t}"));
-        }
-        if let (true, Some(g)) = (gpus, self.gpus) {
-            line(format!("--gpus={g}"));
-        }
-        for e in &self.extra {
-            line(e.trim().trim_start_matches("#SBATCH").trim().to_string());
-        }
-        h
-    }
-}
-
-/// A submit script for Slurm (run it with `bash` on a login node): a first job prepares the
-/// pending units' datasets and pre-training stages (`run --prepare-only`), then a job array
-/// with one task per pending unit starts once that job has succeeded
-/// (`--dependency=afterok`). Logs go to `<results>/slurm-logs/`. A task that fails or is
-/// cancelled leaves its unit pending: emitting the script again submits exactly the units
-/// still missing. Each task runs its unit on the task's CPUs (`SLURM_CPUS_PER_TASK`).
-pub fn emit_slurm(units: &[PlannedUnit], ctx: &EmitContext, opts: &SlurmOptions) -> String {
-    let pending: Vec<&PlannedUnit> = units.iter().filter(|u| !u.cached).collect();
-    let q = |p: &Path| shell_quote(&p.to_string_lossy());
-    let mut s = String::from("#!/bin/bash\n");
-    s.push_str(
-        "# Generated by `bedpose plan --emit slurm`. Submit with `bash <this file>` on the cluster:\n\
-         # job 1 prepares the datasets and pre-training stages, then an array of one task per\n\
-         # pending unit runs after it (--dependency=afterok). Re-emit after a failure to resubmit\n\
-         # only the units that are still missing.\n",
-    );
-    if pending.is_empty() {
-        s.push_str("echo 'bedpose: nothing to submit, every unit is cached'\nexit 0\n");
-        return s;
-    }
-    let logs = ctx.results_root.join("slurm-logs");
-    let mut specs: Vec<PathBuf> = pending.iter().map(|u| abs(&u.spec_path)).collect();
-    specs.sort();
-    specs.dedup();
-    let env = format!(
-        "cd {}\nexport BEDPOSE_DATA_DIR={}\n",
-        q(&ctx.cwd),
-        q(&ctx.data_root)
-    );
-    s.push_str(&format!("set -euo pipefail\nmkdir -p {}\n", q(&logs)));
-
-    s.push_str("prep=$(sbatch --parsable <<'BEDPOSE_PREPARE'\n");
-    s.push_str(&opts.header("bedpose-prepare", &logs.join("prepare-%j.log"), false));
-    s.push_str("set -euo pipefail\n");
-    s.push_str(&env);
-    s.push_str(&format!(
-        "exec {} run --prepare-only --results {}",
-        q(&ctx.exe),
-        q(&ctx.results_root)
-    ));
-    for sp in &specs {
-        s.push_str(&format!(" {}", q(sp)));
-    }
-    s.push_str("\nBEDPOSE_PREPARE\n)\n");
-
-    s.push_str(
-        "units=$(sbatch --parsable --dependency=afterok:\"${prep%%;*}\" <<'BEDPOSE_UNITS'\n",
-    );
-    s.push_str(&opts.header("bedpose-units", &logs.join("%A_%a.log"), true));
-    s.push_str(&format!("#SBATCH --array=0-{}\n", pending.len() - 1));
-    s.push_str("set -euo pipefail\n");
-    s.push_str(&env);
-    s.push_str("UNITS=(\n");
-    for u in &pending {
-        s.push_str(&format!("  {}\n", u.hash));
-    }
-    s.push_str(")\nSPECS=(\n");
-    for u in &pending {
-        s.push_str(&format!("  {}\n", q(&abs(&u.spec_path))));
-    }
-    s.push_str(")\n");
-    s.push_str(&format!(
-        "exec {} run --jobs 1 --results {} --unit \"${{UNITS[$SLURM_ARRAY_TASK_ID]}}\" \"${{SPECS[$SLURM_ARRAY_TASK_ID]}}\"\n",
-        q(&ctx.exe),
-        q(&ctx.results_root)
-    ));
-    s.push_str("BEDPOSE_UNITS\n)\n");
-    s.push_str(&format!(
-        "echo \"bedpose: submitted prepare job ${{prep%%;*}} and unit array ${{units%%;*}} ({} tasks); logs in {}\"\n",
-        pending.len(),
-        logs.display()
-    ));
-    s
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::runner::emit::{emit_shell, emit_slurm, shell_quote, EmitContext, SlurmOptions};
 
     fn spec_file(dir: &Path, name: &str, extra: &str) -> PathBuf {
         let p = dir.join(name);
@@ -943,7 +749,7 @@ mod tests {
             results_root: "/r".into(),
             data_root: "/d".into(),
         };
-        let sh = emit_shell(&units, &ctx);
+        let sh = emit_shell(&units, &ctx).unwrap();
         assert_eq!(sh.lines().count(), 3);
         assert!(
             sh.starts_with(&format!(
@@ -959,7 +765,7 @@ mod tests {
             extra: vec!["#SBATCH --account=lab".into()],
             ..SlurmOptions::default()
         };
-        let sl = emit_slurm(&units, &ctx, &opts);
+        let sl = emit_slurm(&units, &ctx, &opts).unwrap();
         for want in [
             "#SBATCH --array=0-2",
             "SLURM_ARRAY_TASK_ID",
@@ -976,6 +782,6 @@ mod tests {
         assert_eq!(sl.matches("#SBATCH --gpus=1").count(), 1, "{sl}");
         let prep = &sl[..sl.find("BEDPOSE_UNITS").unwrap()];
         assert!(!prep.contains("--gpus"), "{prep}");
-        assert_eq!(shell_quote("it's"), "'it'\\''s'");
+        assert_eq!(shell_quote("x", "it's").unwrap(), "'it'\\''s'");
     }
 }

@@ -8,10 +8,9 @@ use std::path::{Path, PathBuf};
 
 const CARGO_LOCK: &str = include_str!("../../Cargo.lock");
 /// Crates whose versions are recorded.
-pub const TRACKED_CRATES: [&str; 9] = [
-    "burn",
+pub const TRACKED_CRATES: [&str; 8] = [
+    "burn-tensor",
     "faer",
-    "linfa",
     "linfa-nn",
     "ndarray",
     "polars",
@@ -169,7 +168,7 @@ mod tests {
     fn versions_and_memory_are_known() {
         let v = crate_versions();
         assert!(
-            v.get("burn").is_some_and(|s| s.starts_with("0.22")),
+            v.get("burn-tensor").is_some_and(|s| s.starts_with("0.22")),
             "{v:?}"
         );
         assert!(peak_rss_mb() > 1.0);

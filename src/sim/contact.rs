@@ -89,36 +89,99 @@ impl ContactSolver {
             self.pressure_pa[i as usize] = 0.0;
         }
         self.touched.clear();
-        let mut planes = [Plane::Flat; N_SEG];
-        let mut candidate = [false; N_SEG];
-        let mut local: Vec<Vec<Capsule>> = vec![Vec::new(); N_SEG];
-        // Plane of each segment: where its centroid lies.
-        for s in 0..N_SEG {
-            let caps: Vec<&Capsule> = posed
-                .capsules
-                .iter()
-                .filter(|(k, _)| *k == s)
-                .map(|(_, c)| c)
-                .collect();
-            if caps.is_empty() {
-                continue;
+        let (planes, local) = local_capsules(bed, posed);
+        let candidate = self.find_footprints(bed, body, posed, p, &planes, &local);
+
+        let ka = k_pa_per_m * bed.sub_area_m2();
+        let g = p.gravity_m_s2;
+        let mut sink = [0.0; N_SEG];
+        let mut force = [0.0; N_SEG];
+        let mut unsupported = 0.0;
+        let rounds = p.overlap_iterations + 1;
+        for round in 0..rounds {
+            // Ownership of overlapping footprints (all points owned in the first round).
+            let exclusive = round > 0;
+            if exclusive {
+                self.assign_owners(&sink, &force);
             }
-            let mut c = [0.0; 3];
-            for cap in &caps {
-                for k in 0..3 {
-                    c[k] += 0.5 * (cap.a[k] + cap.b[k]) / caps.len() as f64;
+            // Loads from the leaves to the root.
+            let mut passed = [0.0; N_SEG];
+            let mut pelvis_extra = 0.0;
+            unsupported = 0.0;
+            for s in (0..N_SEG).rev() {
+                let mut load = body.seg_mass_kg[s] * g + passed[s];
+                if s == PELVIS {
+                    load += pelvis_extra;
+                }
+                force[s] = 0.0;
+                sink[s] = 0.0;
+                let mut carried_frac = 0.0;
+                if candidate[s] && load > 0.0 {
+                    self.scratch.clear();
+                    for &(idx, t, w) in &self.footprints[s] {
+                        if !exclusive || self.owner[idx as usize] == s as u8 {
+                            self.scratch.push((t, w));
+                        }
+                    }
+                    if !self.scratch.is_empty() {
+                        let beta = if planes[s] == Plane::HeadRest {
+                            bed.beta_rad
+                        } else {
+                            0.0
+                        };
+                        let normal = load * beta.cos();
+                        let (d, f) = solve_sink(&self.scratch, ka, normal, p.max_sink_m);
+                        sink[s] = d;
+                        force[s] = f;
+                        carried_frac = if normal > 0.0 { f / normal } else { 0.0 };
+                        if s != PELVIS {
+                            pelvis_extra += carried_frac * load * beta.sin() * beta.sin();
+                        }
+                    }
+                }
+                let rest = (1.0 - carried_frac) * load;
+                if PARENT[s] == usize::MAX {
+                    unsupported += rest;
+                } else {
+                    passed[PARENT[s]] += rest;
                 }
             }
-            planes[s] = bed.plane_of(c);
-            local[s] = caps
-                .iter()
-                .map(|cap| Capsule {
-                    a: bed.local(cap.a, planes[s]),
-                    b: bed.local(cap.b, planes[s]),
-                    r: cap.r,
-                })
-                .collect();
         }
+        // Final ownership from the final sink depths, then each segment's δ re-solved on exactly
+        // those points for the normal force it carries: the pressure field below integrates to
+        // the carried forces to rounding.
+        let exclusive = rounds > 1;
+        if exclusive {
+            self.assign_owners(&sink, &force);
+            self.resolve_owned(ka, p.max_sink_m, &mut sink, &mut force);
+        }
+        self.press(k_pa_per_m, exclusive, &sink, &force);
+        let mut contact = [false; N_SEG];
+        for s in 0..N_SEG {
+            contact[s] = force[s] > 0.0;
+        }
+        ContactSummary {
+            force_n: force,
+            contact,
+            plane: planes,
+            sink_m: sink,
+            unsupported_n: unsupported,
+        }
+    }
+
+    /// The footprint of every segment that reaches the bed (the bed points under it within
+    /// `max_sink_m` of its lowest point, with their floor heights and stiffness weights), left
+    /// in `footprints`; whether each segment has one.
+    fn find_footprints(
+        &mut self,
+        bed: &Bed,
+        body: &Body,
+        posed: &Posed,
+        p: &ContactParams,
+        planes: &[Plane; N_SEG],
+        local: &[Vec<Capsule>],
+    ) -> [bool; N_SEG] {
+        let mut candidate = [false; N_SEG];
         // Footprints of the segments that reach the bed.
         for s in 0..N_SEG {
             self.footprints[s].clear();
@@ -197,125 +260,69 @@ impl ContactSolver {
             }
             candidate[s] = !fp.is_empty();
         }
+        candidate
+    }
 
-        let ka = k_pa_per_m * bed.sub_area_m2();
-        let g = p.gravity_m_s2;
-        let mut sink = [0.0; N_SEG];
-        let mut force = [0.0; N_SEG];
-        let mut unsupported = 0.0;
-        let rounds = p.overlap_iterations + 1;
-        for round in 0..rounds {
-            // Ownership of overlapping footprints (all points owned in the first round).
-            let exclusive = round > 0;
-            if exclusive {
-                for s in 0..N_SEG {
-                    for &(idx, _, _) in &self.footprints[s] {
-                        self.best[idx as usize] = f64::INFINITY;
-                        self.owner[idx as usize] = u8::MAX;
-                    }
-                }
-                for s in 0..N_SEG {
-                    if force[s] <= 0.0 {
-                        continue;
-                    }
-                    for &(idx, t, _) in &self.footprints[s] {
-                        let v = t - sink[s];
-                        let i = idx as usize;
-                        if v < self.best[i] {
-                            self.best[i] = v;
-                            self.owner[i] = s as u8;
-                        }
-                    }
-                }
+    /// Each footprint point owned by the segment whose sunk surface is lowest there (among the
+    /// segments that carry a force).
+    fn assign_owners(&mut self, sink: &[f64; N_SEG], force: &[f64; N_SEG]) {
+        for s in 0..N_SEG {
+            for &(idx, _, _) in &self.footprints[s] {
+                self.best[idx as usize] = f64::INFINITY;
+                self.owner[idx as usize] = u8::MAX;
             }
-            // Loads from the leaves to the root.
-            let mut passed = [0.0; N_SEG];
-            let mut pelvis_extra = 0.0;
-            unsupported = 0.0;
-            for s in (0..N_SEG).rev() {
-                let mut load = body.seg_mass_kg[s] * g + passed[s];
-                if s == PELVIS {
-                    load += pelvis_extra;
-                }
-                force[s] = 0.0;
-                sink[s] = 0.0;
-                let mut carried_frac = 0.0;
-                if candidate[s] && load > 0.0 {
-                    self.scratch.clear();
-                    for &(idx, t, w) in &self.footprints[s] {
-                        if !exclusive || self.owner[idx as usize] == s as u8 {
-                            self.scratch.push((t, w));
-                        }
-                    }
-                    if !self.scratch.is_empty() {
-                        let beta = if planes[s] == Plane::HeadRest {
-                            bed.beta_rad
-                        } else {
-                            0.0
-                        };
-                        let normal = load * beta.cos();
-                        let (d, f) = solve_sink(&self.scratch, ka, normal, p.max_sink_m);
-                        sink[s] = d;
-                        force[s] = f;
-                        carried_frac = if normal > 0.0 { f / normal } else { 0.0 };
-                        if s != PELVIS {
-                            pelvis_extra += carried_frac * load * beta.sin() * beta.sin();
-                        }
-                    }
-                }
-                let rest = (1.0 - carried_frac) * load;
-                if PARENT[s] == usize::MAX {
-                    unsupported += rest;
-                } else {
-                    passed[PARENT[s]] += rest;
+        }
+        for s in 0..N_SEG {
+            if force[s] <= 0.0 {
+                continue;
+            }
+            for &(idx, t, _) in &self.footprints[s] {
+                let v = t - sink[s];
+                let i = idx as usize;
+                if v < self.best[i] {
+                    self.best[i] = v;
+                    self.owner[i] = s as u8;
                 }
             }
         }
-        // Final ownership from the final sink depths, then each segment's δ re-solved on exactly
-        // those points for the normal force it carries: the pressure field below integrates to
-        // the carried forces to rounding.
-        let exclusive = rounds > 1;
-        if exclusive {
-            for s in 0..N_SEG {
-                for &(idx, _, _) in &self.footprints[s] {
-                    self.best[idx as usize] = f64::INFINITY;
-                    self.owner[idx as usize] = u8::MAX;
+    }
+
+    /// Re-solve each segment's δ on exactly the points it owns with its final normal load.
+    fn resolve_owned(
+        &mut self,
+        ka: f64,
+        max_sink: f64,
+        sink: &mut [f64; N_SEG],
+        force: &mut [f64; N_SEG],
+    ) {
+        for s in 0..N_SEG {
+            if force[s] <= 0.0 {
+                continue;
+            }
+            self.scratch.clear();
+            for &(idx, t, w) in &self.footprints[s] {
+                if self.owner[idx as usize] == s as u8 {
+                    self.scratch.push((t, w));
                 }
             }
+            if self.scratch.is_empty() {
+                continue;
+            }
+            let (d, f) = solve_sink(&self.scratch, ka, force[s], max_sink);
+            sink[s] = d;
+            force[s] = f;
         }
-        if exclusive {
-            for s in 0..N_SEG {
-                if force[s] <= 0.0 {
-                    continue;
-                }
-                for &(idx, t, _) in &self.footprints[s] {
-                    let v = t - sink[s];
-                    let i = idx as usize;
-                    if v < self.best[i] {
-                        self.best[i] = v;
-                        self.owner[i] = s as u8;
-                    }
-                }
-            }
-            // Re-solve each segment's δ on exactly these points with its final normal load.
-            for s in 0..N_SEG {
-                if force[s] <= 0.0 {
-                    continue;
-                }
-                self.scratch.clear();
-                for &(idx, t, w) in &self.footprints[s] {
-                    if self.owner[idx as usize] == s as u8 {
-                        self.scratch.push((t, w));
-                    }
-                }
-                if self.scratch.is_empty() {
-                    continue;
-                }
-                let (d, f) = solve_sink(&self.scratch, ka, force[s], p.max_sink_m);
-                sink[s] = d;
-                force[s] = f;
-            }
-        }
+    }
+
+    /// Add the pressure of every segment that carries a force over its footprint (only the
+    /// points it owns when `exclusive`) to `pressure_pa`.
+    fn press(
+        &mut self,
+        k_pa_per_m: f64,
+        exclusive: bool,
+        sink: &[f64; N_SEG],
+        force: &[f64; N_SEG],
+    ) {
         for s in 0..N_SEG {
             if force[s] <= 0.0 {
                 continue;
@@ -332,18 +339,42 @@ impl ContactSolver {
                 }
             }
         }
-        let mut contact = [false; N_SEG];
-        for s in 0..N_SEG {
-            contact[s] = force[s] > 0.0;
-        }
-        ContactSummary {
-            force_n: force,
-            contact,
-            plane: planes,
-            sink_m: sink,
-            unsupported_n: unsupported,
-        }
     }
+}
+
+/// The plane of each segment (where its centroid lies) and its capsules in that plane's
+/// local frame.
+fn local_capsules(bed: &Bed, posed: &Posed) -> ([Plane; N_SEG], Vec<Vec<Capsule>>) {
+    let mut planes = [Plane::Flat; N_SEG];
+    let mut local: Vec<Vec<Capsule>> = vec![Vec::new(); N_SEG];
+    // Plane of each segment: where its centroid lies.
+    for s in 0..N_SEG {
+        let caps: Vec<&Capsule> = posed
+            .capsules
+            .iter()
+            .filter(|(k, _)| *k == s)
+            .map(|(_, c)| c)
+            .collect();
+        if caps.is_empty() {
+            continue;
+        }
+        let mut c = [0.0; 3];
+        for cap in &caps {
+            for k in 0..3 {
+                c[k] += 0.5 * (cap.a[k] + cap.b[k]) / caps.len() as f64;
+            }
+        }
+        planes[s] = bed.plane_of(c);
+        local[s] = caps
+            .iter()
+            .map(|cap| Capsule {
+                a: bed.local(cap.a, planes[s]),
+                b: bed.local(cap.b, planes[s]),
+                r: cap.r,
+            })
+            .collect();
+    }
+    (planes, local)
 }
 
 /// Sink depth δ ≤ `max_sink` with ka·Σ wᵢ·max(0, δ − tᵢ) = `load` over the points (tᵢ, wᵢ),

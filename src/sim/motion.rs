@@ -224,7 +224,6 @@ pub fn run_poses(
         Posture::Supine => p.bed.supine_angle_deg,
         Posture::Seated => p.bed.seated_angle_deg,
     };
-    let side = run.side;
     let mut out = Vec::with_capacity(run.frames);
     for i in 0..run.frames {
         let t = i as f64 / m.rate_hz;
@@ -259,135 +258,152 @@ pub fn run_poses(
         pose.head_nod = 0.5 * sway_a * sway.at(9, t);
         pose.dx_m += p.motion.sway_m * sway.at(0, 1.3 * t);
         pose.dy_m += p.motion.sway_m * sway.at(1, 1.3 * t);
-        match run.pattern {
-            Pattern::ArmSweep => {
-                let u = prog(0, 1.0);
-                let az = habits.arm_rest_az + u * (habits.sweep_max_az - habits.arm_rest_az);
-                let bend = 0.05 + 0.2 * prog(1, 0.7);
-                pose.arms[side] = ArmPose {
-                    upper: Dir { az, el: Elev::Rest },
-                    fore: Dir {
-                        az: az - bend,
-                        el: Elev::Rest,
-                    },
-                    wrist_flex: pose.arms[side].wrist_flex,
-                };
-            }
-            Pattern::ElbowFlex => {
-                let u = prog(0, 1.3);
-                let az = habits.arm_rest_az + 0.05 * sway.at(0, t);
-                pose.arms[side] = ArmPose {
-                    upper: Dir { az, el: Elev::Rest },
-                    fore: Dir {
-                        az: az + 0.1 * sway.at(1, t),
-                        el: Elev::Rad(0.08 + u * habits.elbow_max),
-                    },
-                    wrist_flex: pose.arms[side].wrist_flex,
-                };
-            }
-            Pattern::ArmRaised => {
-                let u = prog(0, 1.3);
-                let up_el = 1.32 + 0.18 * sway.at(2, t) + 0.08;
-                let flex = 0.15 + u * (habits.elbow_max - 0.3);
-                pose.arms[side] = ArmPose {
-                    upper: Dir {
-                        az: 0.25 + 0.15 * sway.at(3, t),
-                        el: Elev::Rad(up_el),
-                    },
-                    fore: Dir {
-                        az: PI - 0.2 * sway.at(4, t),
-                        el: Elev::Rad(up_el - flex),
-                    },
-                    wrist_flex: pose.arms[side].wrist_flex,
-                };
-            }
-            Pattern::LegAir => {
-                let el = 0.2 + prog(0, 1.0) * (habits.leg_air_max_el - 0.2);
-                let az = habits.leg_rest_az + prog(1, 0.8) * habits.leg_abd_max * 0.7;
-                let knee = 0.05 + 0.3 * prog(2, 1.4);
-                pose.legs[side] = LegPose {
-                    thigh: Dir {
-                        az,
-                        el: Elev::Rad(el),
-                    },
-                    shank: Dir {
-                        az,
-                        el: Elev::Rad(el - knee),
-                    },
-                    ankle_flex: pose.legs[side].ankle_flex,
-                };
-            }
-            Pattern::LegMat => {
-                let az = habits.leg_rest_az + prog(0, 1.0) * habits.leg_abd_max;
-                pose.legs[side] = LegPose {
-                    thigh: Dir { az, el: Elev::Rest },
-                    shank: Dir {
-                        az: az - 0.03,
-                        el: Elev::Rest,
-                    },
-                    ankle_flex: pose.legs[side].ankle_flex,
-                };
-            }
-            Pattern::SeatedReach => {
-                let az = 0.2 + 1.1 * prog(1, 0.9);
-                let el = 0.35 + 1.0 * prog(0, 1.0);
-                let bend = 0.1 + 0.5 * prog(2, 1.3);
-                pose.arms[side] = ArmPose {
-                    upper: Dir {
-                        az,
-                        el: Elev::Rad(el),
-                    },
-                    fore: Dir {
-                        az: az - 0.2 * bend,
-                        el: Elev::Rad(el - bend),
-                    },
-                    wrist_flex: pose.arms[side].wrist_flex,
-                };
-            }
-            Pattern::SeatedKnee => {
-                let el = 0.03 + prog(0, 1.0) * habits.knee_max_el;
-                let az = habits.leg_rest_az + 0.05 * sway.at(3, t);
-                pose.legs[side] = LegPose {
-                    thigh: Dir {
-                        az,
-                        el: Elev::Rad(el),
-                    },
-                    shank: Dir { az, el: Elev::Rest },
-                    ankle_flex: pose.legs[side].ankle_flex,
-                };
-            }
-            Pattern::UncertaintyLegAir => {
-                // Hand-picked frames: clearly in the air, drawn independently.
-                let el = rng.gen_range(0.3..habits.leg_air_max_el.max(0.35));
-                let az = habits.leg_rest_az + rng.gen_range(0.0..0.45);
-                let knee = rng.gen_range(0.0..0.3);
-                pose.legs[side] = LegPose {
-                    thigh: Dir {
-                        az,
-                        el: Elev::Rad(el),
-                    },
-                    shank: Dir {
-                        az,
-                        el: Elev::Rad(el - knee),
-                    },
-                    ankle_flex: pose.legs[side].ankle_flex,
-                };
-            }
-            Pattern::UncertaintyLegMat => {
-                let az = habits.leg_rest_az + rng.gen_range(0.05..habits.leg_abd_max);
-                pose.legs[side] = LegPose {
-                    thigh: Dir { az, el: Elev::Rest },
-                    shank: Dir {
-                        az: az - 0.03,
-                        el: Elev::Rest,
-                    },
-                    ankle_flex: pose.legs[side].ankle_flex,
-                };
-            }
-        }
+        move_limb(run, habits, &sway, t, prog, rng, &mut pose);
         out.push(pose);
     }
     out
+}
+
+/// The moving limb of `run` (its pattern, its side) at time `t` s: `prog(k, speed)` is the
+/// progress through the motion's range of its `k`th component, at `speed` times the cycle's
+/// rate.
+/// The uncertainty sets' frames are drawn from `rng`, one pose at a time.
+fn move_limb(
+    run: &Run,
+    habits: &Habits,
+    sway: &Sway,
+    t: f64,
+    prog: impl Fn(usize, f64) -> f64,
+    rng: &mut impl Rng,
+    pose: &mut Pose,
+) {
+    let side = run.side;
+    match run.pattern {
+        Pattern::ArmSweep => {
+            let u = prog(0, 1.0);
+            let az = habits.arm_rest_az + u * (habits.sweep_max_az - habits.arm_rest_az);
+            let bend = 0.05 + 0.2 * prog(1, 0.7);
+            pose.arms[side] = ArmPose {
+                upper: Dir { az, el: Elev::Rest },
+                fore: Dir {
+                    az: az - bend,
+                    el: Elev::Rest,
+                },
+                wrist_flex: pose.arms[side].wrist_flex,
+            };
+        }
+        Pattern::ElbowFlex => {
+            let u = prog(0, 1.3);
+            let az = habits.arm_rest_az + 0.05 * sway.at(0, t);
+            pose.arms[side] = ArmPose {
+                upper: Dir { az, el: Elev::Rest },
+                fore: Dir {
+                    az: az + 0.1 * sway.at(1, t),
+                    el: Elev::Rad(0.08 + u * habits.elbow_max),
+                },
+                wrist_flex: pose.arms[side].wrist_flex,
+            };
+        }
+        Pattern::ArmRaised => {
+            let u = prog(0, 1.3);
+            let up_el = 1.32 + 0.18 * sway.at(2, t) + 0.08;
+            let flex = 0.15 + u * (habits.elbow_max - 0.3);
+            pose.arms[side] = ArmPose {
+                upper: Dir {
+                    az: 0.25 + 0.15 * sway.at(3, t),
+                    el: Elev::Rad(up_el),
+                },
+                fore: Dir {
+                    az: PI - 0.2 * sway.at(4, t),
+                    el: Elev::Rad(up_el - flex),
+                },
+                wrist_flex: pose.arms[side].wrist_flex,
+            };
+        }
+        Pattern::LegAir => {
+            let el = 0.2 + prog(0, 1.0) * (habits.leg_air_max_el - 0.2);
+            let az = habits.leg_rest_az + prog(1, 0.8) * habits.leg_abd_max * 0.7;
+            let knee = 0.05 + 0.3 * prog(2, 1.4);
+            pose.legs[side] = LegPose {
+                thigh: Dir {
+                    az,
+                    el: Elev::Rad(el),
+                },
+                shank: Dir {
+                    az,
+                    el: Elev::Rad(el - knee),
+                },
+                ankle_flex: pose.legs[side].ankle_flex,
+            };
+        }
+        Pattern::LegMat => {
+            let az = habits.leg_rest_az + prog(0, 1.0) * habits.leg_abd_max;
+            pose.legs[side] = LegPose {
+                thigh: Dir { az, el: Elev::Rest },
+                shank: Dir {
+                    az: az - 0.03,
+                    el: Elev::Rest,
+                },
+                ankle_flex: pose.legs[side].ankle_flex,
+            };
+        }
+        Pattern::SeatedReach => {
+            let az = 0.2 + 1.1 * prog(1, 0.9);
+            let el = 0.35 + 1.0 * prog(0, 1.0);
+            let bend = 0.1 + 0.5 * prog(2, 1.3);
+            pose.arms[side] = ArmPose {
+                upper: Dir {
+                    az,
+                    el: Elev::Rad(el),
+                },
+                fore: Dir {
+                    az: az - 0.2 * bend,
+                    el: Elev::Rad(el - bend),
+                },
+                wrist_flex: pose.arms[side].wrist_flex,
+            };
+        }
+        Pattern::SeatedKnee => {
+            let el = 0.03 + prog(0, 1.0) * habits.knee_max_el;
+            let az = habits.leg_rest_az + 0.05 * sway.at(3, t);
+            pose.legs[side] = LegPose {
+                thigh: Dir {
+                    az,
+                    el: Elev::Rad(el),
+                },
+                shank: Dir { az, el: Elev::Rest },
+                ankle_flex: pose.legs[side].ankle_flex,
+            };
+        }
+        Pattern::UncertaintyLegAir => {
+            // Hand-picked frames: clearly in the air, drawn independently.
+            let el = rng.gen_range(0.3..habits.leg_air_max_el.max(0.35));
+            let az = habits.leg_rest_az + rng.gen_range(0.0..0.45);
+            let knee = rng.gen_range(0.0..0.3);
+            pose.legs[side] = LegPose {
+                thigh: Dir {
+                    az,
+                    el: Elev::Rad(el),
+                },
+                shank: Dir {
+                    az,
+                    el: Elev::Rad(el - knee),
+                },
+                ankle_flex: pose.legs[side].ankle_flex,
+            };
+        }
+        Pattern::UncertaintyLegMat => {
+            let az = habits.leg_rest_az + rng.gen_range(0.05..habits.leg_abd_max);
+            pose.legs[side] = LegPose {
+                thigh: Dir { az, el: Elev::Rest },
+                shank: Dir {
+                    az: az - 0.03,
+                    el: Elev::Rest,
+                },
+                ankle_flex: pose.legs[side].ankle_flex,
+            };
+        }
+    }
 }
 
 /// The rest pose of a participant with these habits.

@@ -4,6 +4,7 @@
 //! [`ExperimentSpec`] and checked before any work starts.
 
 use super::diagnostics::{join_key, locate, param_err, reword, section};
+use super::protocol::Protocol;
 use super::schema::{
     check_train_bounds, valid_name, DataSpec, ExperimentSpec, FoldsSpec, SpecFile, SpecPoint,
     MAX_HOG_FEATURES, TOP_KEYS,
@@ -328,6 +329,54 @@ fn resolve_point(
     file_of: &dyn Fn(&str) -> PathBuf,
     sims: &mut SimCache,
 ) -> Result<ExperimentSpec, SpecError> {
+    check_top_keys(table, file_of)?;
+    let (name, description, profile, seed) = resolve_header(table, default_name, file_of)?;
+    let data: DataSpec = section(table, "data", file_of)?;
+    if !table.contains_key("data") {
+        return Err(SpecError::key(
+            file,
+            "data",
+            "missing: give `[data] simulate = { preset = \"…\" }` or `[data] dataset = \"folder\"`",
+        ));
+    }
+    let sim = data
+        .validate_fields()
+        .and_then(|()| simulate_params(&data, sims))
+        .map_err(|e| param_err(e, "data", file_of))?;
+    let model = resolve_model(table, file, file_of)?;
+    model
+        .validate()
+        .map_err(|e| param_err(e, "model", file_of))?;
+    let augment: AugmentSpec = section(table, "augment", file_of)?;
+    augment
+        .validate()
+        .map_err(|e| param_err(e, "augment", file_of))?;
+    let protocol = resolve_protocol(table, file_of)?;
+    let folds = resolve_folds(table, protocol.as_ref(), file_of)?;
+    let train: TrainSpec = section(table, "train", file_of)?;
+    train
+        .validate()
+        .and_then(|()| check_train_bounds(&train))
+        .map_err(|e| param_err(e, "train", file_of))?;
+    if let Some(sim) = &sim {
+        check_hog_size(sim, &model).map_err(|e| param_err(e, "", file_of))?;
+    }
+    Ok(ExperimentSpec {
+        name,
+        description,
+        profile,
+        seed,
+        data,
+        model,
+        augment,
+        folds,
+        train,
+        protocol,
+    })
+}
+
+/// Every top-level key must be one the spec knows.
+fn check_top_keys(table: &toml::Table, file_of: &dyn Fn(&str) -> PathBuf) -> Result<(), SpecError> {
     for k in table.keys() {
         if !TOP_KEYS.contains(&k.as_str()) {
             let reason = match did_you_mean(k, &TOP_KEYS) {
@@ -340,6 +389,15 @@ fn resolve_point(
             return Err(SpecError::key(&file_of(k), k.clone(), reason));
         }
     }
+    Ok(())
+}
+
+/// The point's `name` (checked), `description`, `profile` and `seed`.
+fn resolve_header(
+    table: &toml::Table,
+    default_name: &str,
+    file_of: &dyn Fn(&str) -> PathBuf,
+) -> Result<(String, String, String, u64), SpecError> {
     let string = |key: &str, default: &str| -> Result<String, SpecError> {
         match table.get(key) {
             None => Ok(default.to_string()),
@@ -375,18 +433,16 @@ fn resolve_point(
             ))
         }
     };
-    let data: DataSpec = section(table, "data", file_of)?;
-    if !table.contains_key("data") {
-        return Err(SpecError::key(
-            file,
-            "data",
-            "missing: give `[data] simulate = { preset = \"…\" }` or `[data] dataset = \"folder\"`",
-        ));
-    }
-    let sim = data
-        .validate_fields()
-        .and_then(|()| simulate_params(&data, sims))
-        .map_err(|e| param_err(e, "data", file_of))?;
+    Ok((name, description, profile, seed))
+}
+
+/// The `[model]` table: its `kind` checked first, then its parameters deserialised with the
+/// key of a bad one located.
+fn resolve_model(
+    table: &toml::Table,
+    file: &Path,
+    file_of: &dyn Fn(&str) -> PathBuf,
+) -> Result<ModelSpec, SpecError> {
     let kinds = ModelSpec::KINDS.map(|k| format!("`{k}`")).join(", ");
     let model_v = table.get("model").ok_or_else(|| {
         SpecError::key(
@@ -459,13 +515,14 @@ fn resolve_point(
             }
         }
     };
-    model
-        .validate()
-        .map_err(|e| param_err(e, "model", file_of))?;
-    let augment: AugmentSpec = section(table, "augment", file_of)?;
-    augment
-        .validate()
-        .map_err(|e| param_err(e, "augment", file_of))?;
+    Ok(model)
+}
+
+/// The named `protocol` preset, if any.
+fn resolve_protocol(
+    table: &toml::Table,
+    file_of: &dyn Fn(&str) -> PathBuf,
+) -> Result<Option<Protocol>, SpecError> {
     let protocol = match table.get("protocol") {
         None => None,
         Some(toml::Value::String(n)) => match super::protocol::preset(n) {
@@ -495,7 +552,16 @@ fn resolve_point(
             ))
         }
     };
-    if let (Some(p), true) = (&protocol, table.contains_key("folds")) {
+    Ok(protocol)
+}
+
+/// The `[folds]`: fixed by the protocol if one is named (then `[folds]` may not be set).
+fn resolve_folds(
+    table: &toml::Table,
+    protocol: Option<&Protocol>,
+    file_of: &dyn Fn(&str) -> PathBuf,
+) -> Result<FoldsSpec, SpecError> {
+    if let (Some(p), true) = (protocol, table.contains_key("folds")) {
         return Err(SpecError::key(
             &file_of("folds"),
             "folds",
@@ -505,33 +571,14 @@ fn resolve_point(
             ),
         ));
     }
-    let folds: FoldsSpec = match &protocol {
+    let folds: FoldsSpec = match protocol {
         Some(p) => p.folds(),
         None => section(table, "folds", file_of)?,
     };
     folds
         .validate()
         .map_err(|e| param_err(e, "folds", file_of))?;
-    let train: TrainSpec = section(table, "train", file_of)?;
-    train
-        .validate()
-        .and_then(|()| check_train_bounds(&train))
-        .map_err(|e| param_err(e, "train", file_of))?;
-    if let Some(sim) = &sim {
-        check_hog_size(sim, &model).map_err(|e| param_err(e, "", file_of))?;
-    }
-    Ok(ExperimentSpec {
-        name,
-        description,
-        profile,
-        seed,
-        data,
-        model,
-        augment,
-        folds,
-        train,
-        protocol,
-    })
+    Ok(folds)
 }
 
 /// The HOG baselines' feature vector on a simulated study's mat (known at load time): at most

@@ -41,9 +41,9 @@ mod sweep;
 pub use diagnostics::SpecError;
 pub use load::{default_name, load, MAX_INCLUDED_FILES, MAX_INCLUDE_DEPTH, MAX_SPEC_BYTES};
 pub use schema::{
-    check_train_bounds, identity_of, valid_fold_id, valid_name, DataSpec, ExperimentSpec, FoldDef,
-    FoldScheme, FoldsSpec, SpecFile, SpecPoint, SplitDef, MAX_FRAME_STRIDE, MAX_HOG_FEATURES,
-    MAX_TRAIN_BATCH, MAX_TRAIN_EPOCHS, TOP_KEYS,
+    check_stored, check_train_bounds, identity_of, valid_fold_id, valid_name, DataSpec,
+    ExperimentSpec, FoldDef, FoldScheme, FoldsSpec, SpecFile, SpecPoint, SplitDef,
+    MAX_FRAME_STRIDE, MAX_HOG_FEATURES, MAX_TRAIN_BATCH, MAX_TRAIN_EPOCHS, TOP_KEYS,
 };
 pub use sweep::{MAX_SWEEP_AXES, MAX_SWEEP_POINTS};
 

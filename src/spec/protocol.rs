@@ -75,7 +75,7 @@ pub fn presets() -> Vec<Protocol> {
         ),
         p(
             "slp-80-22",
-            "train on participants 1–80, test on 81–102 (BodyPressure's and BodyMAP's split)",
+            "train on participants 1–80, test on 81–102 (the participant ranges of BodyPressure's and BodyMAP's split; they also leave subject 7 out, which this importer keeps, patched)",
             MAP_2D,
             2,
         ),

@@ -142,6 +142,72 @@ pub fn check_train_bounds(t: &TrainSpec) -> Result<(), ParamError> {
     Ok(())
 }
 
+/// Check the resolved spec stored in a unit record (`results::UnitRecord::spec`, JSON) against
+/// the same bounds as a spec file's: each of `[data]`, `[model]`, `[augment]`, `[folds]` and
+/// `[train]` that is there is read with the spec's schema and checked by its own `validate()`
+/// (with [`check_train_bounds`]), so that a record cannot carry a value no spec may set. A
+/// section left out is not checked (records written by hand for a report often hold only
+/// `model.kind`). The key is dotted from the spec's top level.
+pub fn check_stored(spec: &serde_json::Value) -> Result<(), ParamError> {
+    fn section<T: serde::de::DeserializeOwned>(
+        o: &serde_json::Map<String, serde_json::Value>,
+        key: &str,
+    ) -> Result<Option<T>, ParamError> {
+        match o.get(key) {
+            None | Some(serde_json::Value::Null) => Ok(None),
+            Some(v) => T::deserialize(without_nulls(v.clone()))
+                .map(Some)
+                .map_err(|e| ParamError::new(key, reword(&e.to_string()))),
+        }
+    }
+    // A `None` is stored as `null`; TOML has none, so a spec leaves the key out instead.
+    fn without_nulls(v: serde_json::Value) -> serde_json::Value {
+        match v {
+            serde_json::Value::Object(o) => o
+                .into_iter()
+                .filter(|(_, x)| !x.is_null())
+                .map(|(k, x)| (k, without_nulls(x)))
+                .collect(),
+            serde_json::Value::Array(a) => a.into_iter().map(without_nulls).collect(),
+            other => other,
+        }
+    }
+    let under = |sec: &'static str| {
+        move |e: ParamError| {
+            let key = if e.key.is_empty() {
+                sec.to_string()
+            } else {
+                format!("{sec}.{}", e.key)
+            };
+            ParamError::new(key, e.reason)
+        }
+    };
+    let Some(o) = spec.as_object() else {
+        return Err(ParamError::new(
+            "",
+            "expected a table of the spec's sections",
+        ));
+    };
+    if let Some(d) = section::<DataSpec>(o, "data")? {
+        d.validate_fields().map_err(under("data"))?;
+    }
+    if let Some(m) = section::<ModelSpec>(o, "model")? {
+        m.validate().map_err(under("model"))?;
+    }
+    if let Some(a) = section::<AugmentSpec>(o, "augment")? {
+        a.validate().map_err(under("augment"))?;
+    }
+    if let Some(f) = section::<FoldsSpec>(o, "folds")? {
+        f.validate().map_err(under("folds"))?;
+    }
+    if let Some(t) = section::<TrainSpec>(o, "train")? {
+        t.validate()
+            .and_then(|()| check_train_bounds(&t))
+            .map_err(under("train"))?;
+    }
+    Ok(())
+}
+
 /// Upper bound on the length of one image's HOG feature vector, checked at load time for a
 /// simulated study (whose mat is known then; a dataset folder's mat is not read at load time).
 /// The paper's setting gives 3328; the baselines hold frames × features in f64, so 2·10⁵

@@ -10,19 +10,35 @@
 //! dependencies, and it would have to be audited and wrapped for hostile files (declared element
 //! sizes, unbounded inflation of compressed variables) before use; the subset SLP needs is
 //! small, so this reader is written to the same rules as the dataset format's own readers:
-//! every declared size is checked against the bytes actually present (or, for a compressed
-//! variable, against [`MAX_MAT_INFLATED_BYTES`] before inflating into a buffer of exactly that
-//! size with the bounded inflater of the dataset format), every product of dimensions is checked
-//! arithmetic, and nothing recurses, so time and memory are linear in the file.
+//! every declared size is checked against the bytes actually present, every product of
+//! dimensions is checked arithmetic, and nothing recurses, so time and memory are linear in the
+//! file.
+//!
+//! Compressed variables are inflated by `flate2`'s zlib decoder, in two steps: first a short
+//! prefix ([`NAME_PREFIX_BYTES`]), enough for the variable's tag, flags, dimensions and name;
+//! a variable with another name is skipped there, without inflating the rest. The variable
+//! asked for is inflated to the end of its zlib stream, so that the stream's Adler-32 checksum
+//! is checked, and no further than its tag declares. Every byte inflated from one file counts
+//! against one budget, [`MAX_MAT_INFLATED_BYTES`], so that a file of many compressed decoys
+//! costs at most that much work, and a file holds at most [`MAX_MAT_VARIABLES`] variables.
 
-use crate::data::npz::inflate_prefix;
+use flate2::read::ZlibDecoder;
+use std::io::Read;
 
 /// Largest `.mat` file read, in bytes. SLP's `joints_gt_RGB.mat` is 3 × 14 × 45 doubles
 /// (15 kB, less compressed): 16 MiB is a thousand times that.
 pub const MAX_MAT_FILE_BYTES: u64 = 16 << 20;
-/// Largest size a compressed variable may inflate to, in bytes (checked from its declared inner
-/// size before anything is inflated).
+/// Most bytes inflated from one file's compressed variables, all of them together (the
+/// variable read and the name prefixes of those skipped); a variable whose tag declares more
+/// than what is left is refused before it is inflated.
 pub const MAX_MAT_INFLATED_BYTES: usize = 64 << 20;
+/// Most top-level variables in one file (SLP's joint files hold one).
+pub const MAX_MAT_VARIABLES: usize = 1024;
+/// Bytes inflated from a compressed variable to read its name: the 8-byte tag, 16 bytes of
+/// flags, at most 8 + 4 × [`MAX_MAT_DIMS`] of dimensions and 8 + [`MAX_MAT_NAME_BYTES`] of name.
+pub const NAME_PREFIX_BYTES: usize = 8 + 16 + 8 + 4 * MAX_MAT_DIMS + 8 + MAX_MAT_NAME_BYTES;
+/// Longest variable name (MATLAB's own limit is 63 characters).
+pub const MAX_MAT_NAME_BYTES: usize = 256;
 /// Most dimensions of a matrix.
 pub const MAX_MAT_DIMS: usize = 16;
 
@@ -95,6 +111,18 @@ impl<'a> Reader<'a> {
             format!("offset {}", self.base + off)
         }
     }
+    /// The size a data element's tag at `off` declares, when its 8 bytes lie within `end`.
+    fn declared_len(&self, off: usize, end: usize) -> Option<usize> {
+        if end.saturating_sub(off) < 8 {
+            return None;
+        }
+        let first = self.u32_at(off);
+        Some(if first >> 16 != 0 {
+            (first >> 16) as usize
+        } else {
+            self.u32_at(off + 4) as usize
+        })
+    }
     /// The data element whose tag starts at `off` (within `end`).
     fn element(&self, off: usize, end: usize) -> Result<Element, String> {
         if end.saturating_sub(off) < 8 {
@@ -131,10 +159,14 @@ impl<'a> Reader<'a> {
                 end - start
             ));
         }
-        let mut next = start + len;
-        if ty != MI_COMPRESSED {
-            next = (next + 7) & !7;
-        }
+        // A data element's payload is padded to a multiple of 8 bytes, counted from the
+        // element (which need not lie at a multiple of 8 after a compressed one); a compressed
+        // element is not padded.
+        let next = if ty == MI_COMPRESSED {
+            start + len
+        } else {
+            start + len.div_ceil(8) * 8
+        };
         Ok(Element {
             ty,
             start,
@@ -180,12 +212,6 @@ fn decode(ty: u32, b: &[u8], be: bool) -> f64 {
     }
 }
 
-/// What a `miMATRIX` element holds, decoded when its name is the one asked for.
-enum Var {
-    Other(String),
-    Found(MatMatrix),
-}
-
 fn class_name(c: u32) -> &'static str {
     match c {
         1 => "cell",
@@ -198,8 +224,19 @@ fn class_name(c: u32) -> &'static str {
     }
 }
 
-/// Parse the `miMATRIX` payload `[start, end)` of `r`.
-fn matrix(r: &Reader, start: usize, end: usize, want: &str) -> Result<Var, String> {
+/// The sub-elements of a `miMATRIX` payload up to its name.
+struct Header {
+    class: u32,
+    complex: bool,
+    dims: Vec<usize>,
+    name: String,
+    /// Where the real part's data element starts.
+    data_at: usize,
+}
+
+/// Parse the flags, dimensions and name of the `miMATRIX` payload `[start, end)` of `r` (for a
+/// compressed variable, `end` may be that of a prefix).
+fn header(r: &Reader, start: usize, end: usize) -> Result<Header, String> {
     let flags = r.element(start, end)?;
     if flags.ty != MI_UINT32 || flags.len != 8 {
         return Err(format!(
@@ -208,8 +245,6 @@ fn matrix(r: &Reader, start: usize, end: usize, want: &str) -> Result<Var, Strin
         ));
     }
     let word = r.u32_at(flags.start);
-    let class = word & 0xFF;
-    let complex = word & 0x0800 != 0;
     let dims_el = r.element(flags.next, end)?;
     if dims_el.ty != MI_INT32 || dims_el.len % 4 != 0 || dims_el.len / 4 > MAX_MAT_DIMS {
         return Err(format!(
@@ -219,11 +254,18 @@ fn matrix(r: &Reader, start: usize, end: usize, want: &str) -> Result<Var, Strin
     }
     let dims: Vec<usize> = (0..dims_el.len / 4)
         .map(|i| r.u32_at(dims_el.start + 4 * i) as i32)
-        .map(|d| d.max(-1) as isize)
-        .map(|d| if d < 0 { usize::MAX } else { d as usize })
+        .map(|d| usize::try_from(d).unwrap_or(usize::MAX))
         .collect();
     if dims.contains(&usize::MAX) {
         return Err(format!("{}: a negative dimension", r.at(flags.next)));
+    }
+    if let Some(len) = r.declared_len(dims_el.next, end) {
+        if len > MAX_MAT_NAME_BYTES {
+            return Err(format!(
+                "{}: the array name declares {len} bytes, more than MAX_MAT_NAME_BYTES = {MAX_MAT_NAME_BYTES}",
+                r.at(dims_el.next)
+            ));
+        }
     }
     let name_el = r.element(dims_el.next, end)?;
     if name_el.ty != MI_INT8 {
@@ -234,9 +276,24 @@ fn matrix(r: &Reader, start: usize, end: usize, want: &str) -> Result<Var, Strin
     }
     let name =
         String::from_utf8_lossy(&r.b[name_el.start..name_el.start + name_el.len]).into_owned();
-    if name != want {
-        return Ok(Var::Other(name));
-    }
+    Ok(Header {
+        class: word & 0xFF,
+        complex: word & 0x0800 != 0,
+        dims,
+        name,
+        data_at: name_el.next,
+    })
+}
+
+/// Decode the numeric matrix whose header is `h`, from its data element (within `end`).
+fn body(r: &Reader, h: Header, start: usize, end: usize) -> Result<MatMatrix, String> {
+    let Header {
+        class,
+        complex,
+        dims,
+        name,
+        data_at,
+    } = h;
     if !(6..=15).contains(&class) {
         return Err(format!(
             "{}: variable `{name}` is a {} array (class {class}), not a numeric matrix",
@@ -259,18 +316,18 @@ fn matrix(r: &Reader, start: usize, end: usize, want: &str) -> Result<Var, Strin
             )
         })?;
     }
-    let re = r.element(name_el.next, end)?;
+    let re = r.element(data_at, end)?;
     let Some(size) = elem_size(re.ty) else {
         return Err(format!(
             "{}: variable `{name}`: data type {} is not a numeric type",
-            r.at(name_el.next),
+            r.at(data_at),
             re.ty
         ));
     };
     if count.checked_mul(size) != Some(re.len) {
         return Err(format!(
             "{}: variable `{name}`: dimensions {dims:?} need {count} values, the data holds {} bytes of {size}-byte values",
-            r.at(name_el.next),
+            r.at(data_at),
             re.len
         ));
     }
@@ -278,39 +335,87 @@ fn matrix(r: &Reader, start: usize, end: usize, want: &str) -> Result<Var, Strin
         .chunks_exact(size)
         .map(|c| decode(re.ty, c, r.be))
         .collect();
-    Ok(Var::Found(MatMatrix { dims, data }))
+    Ok(MatMatrix { dims, data })
 }
 
-/// Inflate a zlib stream (RFC 1950) whose content is one data element: its tag is inflated
-/// first, its declared size checked against [`MAX_MAT_INFLATED_BYTES`], then exactly that
-/// many bytes are inflated.
-fn inflate_element(z: &[u8], be: bool, at: &str) -> Result<Vec<u8>, String> {
-    if z.len() < 2 {
-        return Err(format!("{at}: the compressed variable is truncated"));
+/// Adler-32 (RFC 1950) of `b`, to say when a zlib stream's checksum is what is wrong.
+fn adler32(b: &[u8]) -> u32 {
+    let (mut a, mut s) = (1u32, 0u32);
+    for chunk in b.chunks(5552) {
+        for &x in chunk {
+            a += u32::from(x);
+            s += a;
+        }
+        a %= 65_521;
+        s %= 65_521;
     }
-    let (cmf, flg) = (z[0], z[1]);
-    if cmf & 0x0F != 8 || (u16::from(cmf) << 8 | u16::from(flg)) % 31 != 0 || flg & 0x20 != 0 {
-        return Err(format!(
-            "{at}: the compressed variable is not a zlib stream"
-        ));
+    (s << 16) | a
+}
+
+/// Why the zlib stream `z` failed with `e`: a checksum that does not match the inflated bytes
+/// is named as such (found by inflating the raw deflate data again, at most `limit` bytes).
+fn stream_error(z: &[u8], limit: usize, at: &str, e: std::io::Error) -> String {
+    let checksum = (|| {
+        let mut d = flate2::read::DeflateDecoder::new(z.get(2..)?);
+        let mut out = Vec::new();
+        (&mut d).take(limit as u64 + 1).read_to_end(&mut out).ok()?;
+        let end = 2 + usize::try_from(d.total_in()).ok()?;
+        let stored = u32::from_be_bytes(z.get(end..end + 4)?.try_into().ok()?);
+        let got = adler32(&out);
+        (out.len() <= limit && stored != got).then_some((stored, got))
+    })();
+    match checksum {
+        Some((stored, got)) => format!(
+            "{at}: the compressed variable's zlib stream is corrupt: its Adler-32 checksum is \
+             {stored:#010x}, the inflated bytes' is {got:#010x}"
+        ),
+        None => {
+            format!("{at}: the compressed variable's zlib stream is corrupt or truncated ({e})")
+        }
     }
-    let raw = &z[2..];
-    let mut tag = [0u8; 8];
-    let n = inflate_prefix(raw, &mut tag).map_err(|e| format!("{at}: {e}"))?;
-    if n < 8 {
-        return Err(format!(
-            "{at}: the compressed variable inflates to {n} bytes, less than a tag"
-        ));
+}
+
+/// What the start of a compressed variable says: its inflated prefix and declared size.
+struct Prefix {
+    bytes: Vec<u8>,
+    /// Bytes the whole inflated element takes (tag included), as its tag declares.
+    total: usize,
+}
+
+/// Inflate the first [`NAME_PREFIX_BYTES`] of the compressed variable `z` (at most what is
+/// left of `budget`, which it reduces) and check its tag: a `miMATRIX` of at most
+/// [`MAX_MAT_INFLATED_BYTES`].
+fn inflate_prefix(z: &[u8], be: bool, budget: &mut usize, at: &str) -> Result<Prefix, String> {
+    let want = NAME_PREFIX_BYTES.min(*budget);
+    let mut bytes = Vec::with_capacity(want);
+    let read = ZlibDecoder::new(z)
+        .take(want as u64)
+        .read_to_end(&mut bytes);
+    *budget -= bytes.len();
+    if bytes.len() < 8 {
+        return Err(match read {
+            Err(e) => stream_error(z, NAME_PREFIX_BYTES, at, e),
+            Ok(_) if want < 8 => budget_error(at),
+            Ok(n) => {
+                format!("{at}: the compressed variable inflates to {n} bytes, less than a tag")
+            }
+        });
     }
     let w = |i: usize| {
-        let a = [tag[i], tag[i + 1], tag[i + 2], tag[i + 3]];
+        let a = [bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]];
         if be {
             u32::from_be_bytes(a)
         } else {
             u32::from_le_bytes(a)
         }
     };
-    let len = if w(0) >> 16 != 0 { 0 } else { w(4) as usize };
+    if w(0) != MI_MATRIX {
+        return Err(format!(
+            "{at}: the compressed variable holds data type {}, not a matrix (14)",
+            w(0)
+        ));
+    }
+    let len = w(4) as usize;
     let total = len
         .checked_add(8)
         .filter(|&t| t <= MAX_MAT_INFLATED_BYTES)
@@ -320,13 +425,45 @@ fn inflate_element(z: &[u8], be: bool, at: &str) -> Result<Vec<u8>, String> {
                  MAX_MAT_INFLATED_BYTES = {MAX_MAT_INFLATED_BYTES}"
             )
         })?;
-    let mut out = vec![0u8; total];
-    let got = inflate_prefix(raw, &mut out).map_err(|e| format!("{at}: {e}"))?;
-    if got < total {
+    if let Err(e) = read {
+        return Err(stream_error(z, NAME_PREFIX_BYTES, at, e));
+    }
+    Ok(Prefix { bytes, total })
+}
+
+fn budget_error(at: &str) -> String {
+    format!(
+        "{at}: the file's compressed variables inflate to more than the limit \
+         MAX_MAT_INFLATED_BYTES = {MAX_MAT_INFLATED_BYTES} bytes in all"
+    )
+}
+
+/// Inflate the whole compressed variable `z`, which its tag says is `total` bytes, to the end
+/// of its zlib stream (where the decoder checks the Adler-32 checksum); bytes after the element
+/// are read and dropped. Everything inflated counts against `budget`.
+fn inflate_all(z: &[u8], total: usize, budget: &mut usize, at: &str) -> Result<Vec<u8>, String> {
+    if total > *budget {
+        return Err(budget_error(at));
+    }
+    let mut d = ZlibDecoder::new(z);
+    let mut out = Vec::with_capacity(total.min(1 << 20));
+    let limit = *budget;
+    if let Err(e) = (&mut d).take(total as u64).read_to_end(&mut out) {
+        return Err(stream_error(z, limit, at, e));
+    }
+    *budget -= out.len();
+    if out.len() < total {
         return Err(format!(
-            "{at}: the compressed variable inflates to {got} of the {total} bytes its tag declares (truncated)"
+            "{at}: the compressed variable inflates to {} of the {total} bytes its tag declares (truncated)",
+            out.len()
         ));
     }
+    let rest = std::io::copy(&mut (&mut d).take(*budget as u64 + 1), &mut std::io::sink())
+        .map_err(|e| stream_error(z, limit, at, e))?;
+    if rest > *budget as u64 {
+        return Err(budget_error(at));
+    }
+    *budget -= rest as usize;
     Ok(out)
 }
 
@@ -360,28 +497,45 @@ pub fn read_matrix(bytes: &[u8], name: &str) -> Result<MatMatrix, String> {
         inflated: false,
     };
     let mut off = 128;
-    let mut seen = Vec::new();
+    let mut seen: Vec<String> = Vec::new();
+    let mut budget = MAX_MAT_INFLATED_BYTES;
     while off < bytes.len() {
+        if seen.len() == MAX_MAT_VARIABLES {
+            return Err(format!(
+                "{}: more than MAX_MAT_VARIABLES = {MAX_MAT_VARIABLES} variables, none named `{name}`",
+                r.at(off)
+            ));
+        }
         let el = r.element(off, bytes.len())?;
         let var = match el.ty {
-            MI_MATRIX => matrix(&r, el.start, el.start + el.len, name)?,
+            MI_MATRIX => {
+                let end = el.start + el.len;
+                let h = header(&r, el.start, end)?;
+                if h.name == name {
+                    return body(&r, h, el.start, end);
+                }
+                h.name
+            }
             MI_COMPRESSED => {
-                let inner = inflate_element(&bytes[el.start..el.start + el.len], be, &r.at(off))?;
+                let z = &bytes[el.start..el.start + el.len];
+                let at = r.at(off);
+                let p = inflate_prefix(z, be, &mut budget, &at)?;
                 let ri = Reader {
-                    b: &inner,
+                    b: &p.bytes,
                     be,
                     base: off,
                     inflated: true,
                 };
-                let ie = ri.element(0, inner.len())?;
-                if ie.ty != MI_MATRIX {
-                    return Err(format!(
-                        "{}: the compressed variable holds data type {}, not a matrix",
-                        r.at(off),
-                        ie.ty
-                    ));
+                let h = header(&ri, 8, p.total.min(p.bytes.len()))?;
+                if h.name == name {
+                    // The prefix is inflated again, as the start of the whole.
+                    budget += p.bytes.len();
+                    let inner = inflate_all(z, p.total, &mut budget, &at)?;
+                    let ri = Reader { b: &inner, ..ri };
+                    let h = header(&ri, 8, p.total)?;
+                    return body(&ri, h, 8, p.total);
                 }
-                matrix(&ri, ie.start, ie.start + ie.len, name)?
+                h.name
             }
             t => {
                 return Err(format!(
@@ -390,10 +544,7 @@ pub fn read_matrix(bytes: &[u8], name: &str) -> Result<MatMatrix, String> {
                 ))
             }
         };
-        match var {
-            Var::Found(m) => return Ok(m),
-            Var::Other(n) => seen.push(n),
-        }
+        seen.push(var);
         if el.next <= off {
             break;
         }
@@ -401,15 +552,26 @@ pub fn read_matrix(bytes: &[u8], name: &str) -> Result<MatMatrix, String> {
     }
     Err(format!(
         "no variable `{name}` (the file holds {})",
-        if seen.is_empty() {
-            "none".to_string()
-        } else {
-            seen.iter()
-                .map(|s| format!("`{s}`"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        }
+        listed(&seen)
     ))
+}
+
+/// The names of `seen`, the first few of them.
+fn listed(seen: &[String]) -> String {
+    const SHOWN: usize = 8;
+    if seen.is_empty() {
+        return "none".to_string();
+    }
+    let mut s = seen
+        .iter()
+        .take(SHOWN)
+        .map(|n| format!("`{}`", n.chars().take(64).collect::<String>()))
+        .collect::<Vec<_>>()
+        .join(", ");
+    if seen.len() > SHOWN {
+        s.push_str(&format!(" and {} more", seen.len() - SHOWN));
+    }
+    s
 }
 
 #[cfg(test)]
@@ -507,5 +669,114 @@ pub(crate) mod tests {
             e.contains("MAX_MAT_INFLATED_BYTES") && e.contains("offset 128"),
             "{e}"
         );
+    }
+
+    /// `el` (a whole data element) as a `miCOMPRESSED` element.
+    fn compress(el: &[u8]) -> Vec<u8> {
+        use std::io::Write;
+        let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+        e.write_all(el).unwrap();
+        let z = e.finish().unwrap();
+        let mut v = tag(MI_COMPRESSED, z.len());
+        v.extend(z);
+        v
+    }
+
+    /// The variables of `mat_file(name, …)` after its header, as one element.
+    fn element(name: &str, dims: &[usize], data: &[f64]) -> Vec<u8> {
+        mat_file(name, dims, data)[128..].to_vec()
+    }
+
+    fn with_header(body: &[u8]) -> Vec<u8> {
+        let mut f = mat_file("x", &[1], &[0.0])[..128].to_vec();
+        f.extend(body);
+        f
+    }
+
+    #[test]
+    fn reads_compressed_variables_after_skipping_others_by_their_name() {
+        let data: Vec<f64> = (0..24).map(|v| v as f64 * 0.5).collect();
+        let mut body = compress(&element("decoy", &[2, 2], &[9.0; 4]));
+        body.extend(element("plain", &[1], &[1.0]));
+        body.extend(compress(&element("joints_gt", &[2, 3, 4], &data)));
+        let m = read_matrix(&with_header(&body), "joints_gt").unwrap();
+        assert_eq!(m.dims, vec![2, 3, 4]);
+        assert_eq!(m.data, data);
+        let e = read_matrix(&with_header(&body), "other").unwrap_err();
+        assert!(e.contains("`decoy`, `plain`, `joints_gt`"), "{e}");
+    }
+
+    #[test]
+    fn a_wrong_checksum_is_named() {
+        let mut body = compress(&element("joints_gt", &[3], &[1.0, 2.0, 3.0]));
+        let n = body.len();
+        body[n - 1] ^= 0x5A;
+        let e = read_matrix(&with_header(&body), "joints_gt").unwrap_err();
+        assert!(
+            e.contains("offset 128") && e.contains("Adler-32 checksum"),
+            "{e}"
+        );
+        // The same stream cut short.
+        let mut cut = compress(&element("joints_gt", &[3], &[1.0, 2.0, 3.0]));
+        cut.truncate(cut.len() - 6);
+        let len = (cut.len() - 8) as u32;
+        cut[4..8].copy_from_slice(&len.to_le_bytes());
+        let e = read_matrix(&with_header(&cut), "joints_gt").unwrap_err();
+        assert!(e.contains("corrupt or truncated"), "{e}");
+    }
+
+    #[test]
+    fn decoys_cost_only_their_names_and_the_file_has_one_budget() {
+        // A decoy of 32 MiB: skipped after its prefix, however large it inflates.
+        let n = (32 << 20) / 8;
+        let decoy = compress(&element("decoy", &[1, n], &vec![0.0; n]));
+        let real = compress(&element("joints_gt", &[1], &[5.0]));
+        let mut body = Vec::new();
+        for _ in 0..8 {
+            body.extend(&decoy);
+        }
+        body.extend(&real);
+        let t = std::time::Instant::now();
+        assert_eq!(
+            read_matrix(&with_header(&body), "joints_gt").unwrap().data,
+            [5.0]
+        );
+        assert!(
+            t.elapsed() < std::time::Duration::from_secs(2),
+            "{:?}",
+            t.elapsed()
+        );
+        // The variable asked for may take most of the file's budget.
+        let m = (40 << 20) / 8;
+        let big = compress(&element("joints_gt", &[1, m], &vec![0.0; m]));
+        assert_eq!(
+            read_matrix(&with_header(&big), "joints_gt")
+                .unwrap()
+                .data
+                .len(),
+            m
+        );
+        // Too many variables.
+        let mut many = Vec::new();
+        for _ in 0..=MAX_MAT_VARIABLES {
+            many.extend(element("x", &[1], &[0.0]));
+        }
+        let e = read_matrix(&with_header(&many), "joints_gt").unwrap_err();
+        assert!(e.contains("MAX_MAT_VARIABLES"), "{e}");
+        // A name longer than a name may be.
+        let long = "n".repeat(MAX_MAT_NAME_BYTES + 1);
+        let e =
+            read_matrix(&with_header(&compress(&element(&long, &[1], &[0.0]))), "x").unwrap_err();
+        assert!(e.contains("MAX_MAT_NAME_BYTES"), "{e}");
+        // And a listing of many names stays short.
+        let e = read_matrix(&with_header(&many[..72 * 20]), "joints_gt").unwrap_err();
+        assert!(e.contains("and ") && e.len() < 400, "{e}");
+    }
+
+    #[test]
+    fn adler32_is_rfc_1950s() {
+        // RFC 1950's example value for "Wikipedia".
+        assert_eq!(adler32(b"Wikipedia"), 0x11E6_0398);
+        assert_eq!(adler32(b""), 1);
     }
 }

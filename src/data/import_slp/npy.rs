@@ -5,6 +5,7 @@
 //! file's actual size *before* any data is allocated, and the values are returned as `f64` in C
 //! (row-major) order whatever the file's order.
 
+use crate::core::fs::open_regular;
 use crate::data::npz::parse_npy_header;
 use crate::data::MAX_NPY_HEADER_BYTES;
 use std::io::Read;
@@ -82,13 +83,13 @@ fn dtype(descr: &str) -> Option<(usize, bool, fn(&[u8], bool) -> f64)> {
     }
 }
 
-/// Read the whole of `path` (at most [`MAX_NPY_FILE_BYTES`], checked before and while reading).
+/// Read the whole of `path` (at most `limit` bytes, checked before and while reading). The
+/// file is opened by [`open_regular`], so that a FIFO, a device or a folder in its place is
+/// refused at once instead of blocking the open or never ending the read; the reason names
+/// which it is.
 pub fn read_bounded(path: &Path, limit: u64, limit_name: &str) -> Result<Vec<u8>, String> {
-    let f = std::fs::File::open(path).map_err(|e| format!("cannot open: {e}"))?;
+    let f = open_regular(path).map_err(|e| format!("cannot open: {e}"))?;
     let meta = f.metadata().map_err(|e| format!("cannot stat: {e}"))?;
-    if !meta.is_file() {
-        return Err("is not a regular file".into());
-    }
     if meta.len() > limit {
         return Err(format!(
             "the file is {} bytes, more than the limit {limit_name} = {limit}",

@@ -1,6 +1,6 @@
-//! The optional resampling of SLP's 192×84 mat at 1 cm onto the paper's 64×27 mat at 2.86 cm
+//! The optional resampling of SLP's 192×84 mat at 1.02 cm onto the paper's 64×27 mat at 2.86 cm
 //! (docs/slp.md "Resampling"). The target grid is centred on the source mat (it is 1.830 m ×
-//! 0.772 m, the source 1.92 m × 0.84 m, so 4.48 cm at each end and 3.39 cm at each side fall
+//! 0.772 m, the source 1.958 m × 0.857 m, so 6.40 cm at each end and 4.23 cm at each side fall
 //! outside it). Each target taxel takes the area-weighted mean of the source taxels it overlaps,
 //! so that pressure × area, the force, is conserved exactly over the covered part of the mat;
 //! the force on the uncovered border is lost, and the importer records the fraction kept.

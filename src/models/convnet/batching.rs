@@ -14,7 +14,7 @@ use crate::data::Frames;
 use crate::features::augment::augment_frame;
 use crate::features::preprocess::padded_stack;
 use crate::models::ModelContext;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn_tensor::{Device, Tensor, TensorData};
 use ndarray::{Array2, Array3, Array4, Axis};
 use rayon::prelude::*;
 

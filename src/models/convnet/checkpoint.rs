@@ -204,29 +204,23 @@ pub(super) fn load_ckpt(
     };
     let npz = ck.join(ARRAYS_FILE);
     let shapes = w0.shapes();
-    let mut names = Vec::new();
-    for (n, _) in &shapes {
-        names.push(n.to_string());
-        names.push(format!("adam_m.{n}"));
-        names.push(format!("adam_v.{n}"));
+    let mut expected = Vec::new();
+    for (n, s) in &shapes {
+        expected.push((n.to_string(), s.clone()));
+        expected.push((format!("adam_m.{n}"), s.clone()));
+        expected.push((format!("adam_v.{n}"), s.clone()));
     }
-    let arrs = net::load_arrays_npz(&npz, &names).map_err(|msg| ModelError::Io {
+    // Each array of exactly its expected shape (checked by the reader before allocating).
+    let arrs = net::load_arrays_npz(&npz, &expected).map_err(|msg| ModelError::Io {
         path: npz.clone(),
         msg,
     })?;
     let mut w = w0.clone();
-    for (i, (_, s)) in shapes.iter().enumerate() {
-        for k in 0..3 {
-            if &arrs[3 * i + k].0 != s {
-                return Err(ModelError::Io {
-                    path: npz.clone(),
-                    msg: format!("array {} has the wrong shape", names[3 * i + k]),
-                });
-            }
+    let mut arrs = arrs.into_iter();
+    for i in 0..shapes.len() {
+        if let (Some(t), Some(m), Some(v)) = (arrs.next(), arrs.next(), arrs.next()) {
+            (w.tensors[i], adam.m[i], adam.v[i]) = (t, m, v);
         }
-        w.tensors[i] = arrs[3 * i].1.clone();
-        adam.m[i] = arrs[3 * i + 1].1.clone();
-        adam.v[i] = arrs[3 * i + 2].1.clone();
     }
     adam.t = st.adam_t;
     Ok(Some((w, st)))

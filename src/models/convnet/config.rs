@@ -7,7 +7,7 @@ use super::kinematics::{RightWrist, N_KIN_OUT};
 use super::loss::KinWeights;
 use super::{Channels, DirectParams, KinematicParams, Lengths, LossKind};
 use crate::models::ModelError;
-use burn::tensor::Device;
+use burn_tensor::Device;
 use ndarray::{Array4, Axis};
 use serde::Serialize;
 
@@ -150,7 +150,7 @@ pub fn device_for(b: crate::models::Backend) -> Result<Device, ModelError> {
         #[cfg(feature = "cuda")]
         crate::models::Backend::Cuda => Ok(Device::cuda(0)),
         #[cfg(feature = "wgpu")]
-        crate::models::Backend::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+        crate::models::Backend::Wgpu => Ok(Device::wgpu(burn_tensor::DeviceKind::DefaultDevice)),
         #[allow(unreachable_patterns)]
         other => Err(ModelError::Backend {
             backend: format!("{other:?}").to_lowercase(),

@@ -6,7 +6,7 @@ use super::config::{Head, NetConfig};
 use super::kinematics::{self, N_LINKS, ROOT_OFFSET_M};
 use super::loss::{self, KinWeights};
 use super::Lengths;
-use burn::tensor::{Tensor, TensorData};
+use burn_tensor::{Tensor, TensorData};
 
 /// The head's output: joints [B, 10, 3] m, the network's lengths [B, 17] m (kinematic), and the
 /// unlabelled joints [B, 8, 3] m (kinematic).

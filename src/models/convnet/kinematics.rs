@@ -6,7 +6,7 @@
 //! Units: metres for positions and lengths; angles 0–17 are network units of 100° (θ = D·α,
 //! D = 100·π/180), angles 18–19 (the torso pitches φu, φl) are radians.
 
-use burn::tensor::Tensor;
+use burn_tensor::Tensor;
 use ndarray::{Array2, Array3};
 
 /// Number of angular DOFs, links, and kinematic outputs (20 + 17 + 3).
@@ -170,10 +170,10 @@ pub fn decode(out: Tensor<2>) -> Decoded {
     }
     let angles_rad = Tensor::cat(cols, 1);
     let loff: Vec<f32> = LINK_OFFSET_M.iter().map(|&v| v as f32).collect();
-    let loff = Tensor::<2>::from_data(burn::tensor::TensorData::new(loff, [1, N_LINKS]), &dev);
+    let loff = Tensor::<2>::from_data(burn_tensor::TensorData::new(loff, [1, N_LINKS]), &dev);
     let lengths_m = out.clone().narrow(1, N_ANGLES, N_LINKS) + loff;
     let roff: Vec<f32> = ROOT_OFFSET_M.iter().map(|&v| v as f32).collect();
-    let roff = Tensor::<2>::from_data(burn::tensor::TensorData::new(roff, [1, 3]), &dev);
+    let roff = Tensor::<2>::from_data(burn_tensor::TensorData::new(roff, [1, 3]), &dev);
     let root_m = out.narrow(1, N_ANGLES + N_LINKS, 3) + roff;
     Decoded {
         angles_rad,
@@ -190,6 +190,51 @@ pub struct FkOut {
     pub extra_m: Tensor<3>,
 }
 
+/// The cosine and sine of each entry of a [B, 1] column of angles.
+fn cos_sin(a: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    (a.clone().cos(), a.sin())
+}
+
+/// A limb's rotations in forward kinematics: the chain R_outer · R_yaw · R_pitch applied to the
+/// upper segment, and with the extra roll+yaw rotation about x to the lower segment.
+struct Limb {
+    c_pitch: Tensor<2>,
+    s_pitch: Tensor<2>,
+    c_yaw: Tensor<2>,
+    s_yaw: Tensor<2>,
+    c_roll: Tensor<2>,
+    s_roll: Tensor<2>,
+}
+
+impl Limb {
+    /// The cosines and sines of the pitch, yaw and roll+yaw angles, in that order.
+    fn new(pitch: Tensor<2>, yaw: Tensor<2>, roll_plus_yaw: Tensor<2>) -> Limb {
+        let (c_pitch, s_pitch) = cos_sin(pitch);
+        let (c_yaw, s_yaw) = cos_sin(yaw);
+        let (c_roll, s_roll) = cos_sin(roll_plus_yaw);
+        Limb {
+            c_pitch,
+            s_pitch,
+            c_yaw,
+            s_yaw,
+            c_roll,
+            s_roll,
+        }
+    }
+
+    /// `vec` rotated through the limb's chain (first by the roll when `with_roll`, for the lower
+    /// segment), then by the girdle's rotation about x with cosine `co` and sine `so`.
+    fn chain(&self, vec: V3, with_roll: bool, co: &Tensor<2>, so: &Tensor<2>) -> V3 {
+        let mut w = vec;
+        if with_roll {
+            w = w.rx(&self.c_roll, &self.s_roll);
+        }
+        w.rz(&self.c_pitch, &self.s_pitch)
+            .ry(&self.c_yaw, &self.s_yaw)
+            .rx(co, so)
+    }
+}
+
 /// Forward kinematics of §5.4 (the STVL equations). `angles_rad` [B, 20] (already decoded),
 /// `lengths_m` [B, 17], `root_m` [B, 3].
 pub fn forward_kinematics(
@@ -204,7 +249,7 @@ pub fn forward_kinematics(
     let l = |k: usize| lengths_m.clone().narrow(1, k, 1);
     let zero = Tensor::<2>::zeros([b, 1], &dev);
     let v = |x: Tensor<2>, y: Tensor<2>, z: Tensor<2>| V3 { x, y, z };
-    let cs = |a: Tensor<2>| (a.clone().cos(), a.sin());
+    let cs = cos_sin;
     let t = v(
         root_m.clone().narrow(1, 0, 1),
         root_m.clone().narrow(1, 1, 1),
@@ -235,38 +280,8 @@ pub fn forward_kinematics(
     let hd = v(s8 * s9.clone(), c8 * s9, c9).rx(&cu, &su);
     let l8 = l(8);
     let head = neck.add(&v(hd.x * l8.clone(), hd.y * l8.clone(), hd.z * l8));
-    // A limb: the chain R_outer · R_yaw · R_pitch applied to the upper segment, and with the extra
-    // roll+yaw rotation about x to the lower segment.
-    struct Limb {
-        c_pitch: Tensor<2>,
-        s_pitch: Tensor<2>,
-        c_yaw: Tensor<2>,
-        s_yaw: Tensor<2>,
-        c_roll: Tensor<2>,
-        s_roll: Tensor<2>,
-    }
-    let limb = |pitch: Tensor<2>, yaw: Tensor<2>, roll_plus_yaw: Tensor<2>| {
-        let (c_pitch, s_pitch) = cs(pitch);
-        let (c_yaw, s_yaw) = cs(yaw);
-        let (c_roll, s_roll) = cs(roll_plus_yaw);
-        Limb {
-            c_pitch,
-            s_pitch,
-            c_yaw,
-            s_yaw,
-            c_roll,
-            s_roll,
-        }
-    };
-    let chain = |lb: &Limb, vec: V3, with_roll: bool, co: &Tensor<2>, so: &Tensor<2>| -> V3 {
-        let mut w = vec;
-        if with_roll {
-            w = w.rx(&lb.c_roll, &lb.s_roll);
-        }
-        w.rz(&lb.c_pitch, &lb.s_pitch)
-            .ry(&lb.c_yaw, &lb.s_yaw)
-            .rx(co, so)
-    };
+    let limb = Limb::new;
+    let chain = Limb::chain;
     let neg = |a: Tensor<2>| a.neg();
     // Right arm: Q_r = Rx(φu)·Ry(θ4)·Rz(−θ2); lower segment rotated by Rx(−(θ0 + θ4)).
     let ra = limb(neg(th(2)), th(4), neg(th(0) + th(4)));
@@ -433,7 +448,7 @@ pub fn link_lengths_gt(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::{Device, TensorData};
+    use burn_tensor::{Device, TensorData};
 
     fn t2(v: Vec<f32>, b: usize, c: usize, dev: &Device) -> Tensor<2> {
         Tensor::from_data(TensorData::new(v, [b, c]), dev)

@@ -10,7 +10,7 @@
 //! net's loss over only the first 10 rows of a batch from epoch 4 (a slicing bug).
 
 use super::LossKind;
-use burn::tensor::Tensor;
+use burn_tensor::Tensor;
 
 /// Chest (root) index in marker order.
 pub const CHEST: usize = 1;
@@ -72,7 +72,7 @@ pub fn kinematic_loss(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::{Device, TensorData};
+    use burn_tensor::{Device, TensorData};
 
     /// Two images; every joint off by (3, 4, 0) cm = 0.05 m except image 1's chest, off by 0.1 m.
     fn pair() -> (Tensor<3>, Tensor<3>) {

@@ -15,7 +15,7 @@ use super::net::{self, Dropout, Weights};
 use super::trunk;
 use crate::data::MARKER_NAMES;
 use crate::models::{McSamples, ModelError, Progress};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn_tensor::{Device, Tensor, TensorData};
 use ndarray::{s, Array2, Array3, Array4};
 use rand::Rng;
 use rayon::prelude::*;

@@ -12,10 +12,10 @@
 //! Units: the input in sensor units / cm (§3.1), the outputs in metres.
 
 pub use super::kernels::Dropout;
-use burn::tensor::activation::relu;
-use burn::tensor::module::{conv2d, linear, max_pool2d};
-use burn::tensor::ops::{ConvOptions, MaxPoolOptions};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn_tensor::activation::relu;
+use burn_tensor::module::{conv2d, linear, max_pool2d};
+use burn_tensor::ops::{ConvOptions, MaxPoolOptions};
+use burn_tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
@@ -137,19 +137,11 @@ impl Weights {
     }
     /// Read what `save_npz` wrote, checking names and shapes against (in_ch, out, flat).
     pub fn load_npz(path: &Path, in_ch: usize, out: usize, flat: usize) -> Result<Self, String> {
-        let shapes = param_shapes(in_ch, out, flat);
-        let names: Vec<String> = shapes.iter().map(|(n, _)| n.to_string()).collect();
-        let arrs = load_arrays_npz(path, &names)?;
-        let mut tensors = Vec::new();
-        for ((name, sh), (got_sh, v)) in shapes.iter().zip(arrs) {
-            if &got_sh != sh {
-                return Err(format!(
-                    "{}: array `{name}` has shape {got_sh:?}, expected {sh:?}",
-                    path.display()
-                ));
-            }
-            tensors.push(v);
-        }
+        let expected: Vec<(String, Vec<usize>)> = param_shapes(in_ch, out, flat)
+            .into_iter()
+            .map(|(n, s)| (n.to_string(), s))
+            .collect();
+        let tensors = load_arrays_npz(path, &expected)?;
         Ok(Self {
             in_ch,
             out,
@@ -176,23 +168,18 @@ pub fn save_arrays_npz(path: &Path, arrays: &[(String, Vec<usize>, &[f32])]) -> 
     crate::core::write_atomic(path, buf.get_ref()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-/// Read the named f32 arrays of an `.npz`: (shape, data) each.
+/// Read the named f32 arrays of an `.npz`, each of exactly its expected shape (name, shape), in
+/// that order: the data of each, in C order. The bounded reader of `data::npz`
+/// ([`crate::data::npz::read_f32_arrays`]): a file that is not a regular file, a shape other than
+/// the expected one or another dtype than float32 little-endian (both refused from the array's
+/// header, before anything its size is allocated), a member that inflates to other than its
+/// declared size, and a value that is not finite are refused. The error names the file and the
+/// array.
 pub fn load_arrays_npz(
     path: &Path,
-    names: &[String],
-) -> Result<Vec<(Vec<usize>, Vec<f32>)>, String> {
-    use ndarray_npy::NpzReader;
-    let f = crate::core::fs::open_regular(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut r = NpzReader::new(f).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut out = Vec::new();
-    for n in names {
-        let a: ndarray::ArrayD<f32> = r
-            .by_name(n)
-            .map_err(|e| format!("{}: array `{n}`: {e}", path.display()))?;
-        let sh = a.shape().to_vec();
-        out.push((sh, a.iter().copied().collect()));
-    }
-    Ok(out)
+    expected: &[(String, Vec<usize>)],
+) -> Result<Vec<Vec<f32>>, String> {
+    crate::data::npz::read_f32_arrays(path, expected).map_err(|e| e.to_string())
 }
 
 /// The parameters as tensors on one device.

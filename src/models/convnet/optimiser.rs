@@ -61,14 +61,14 @@ impl Adam {
 }
 
 /// Gradients of the parameters as host arrays (zeros where none).
-pub(super) fn grads_of(p: &Params, grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
+pub(super) fn grads_of(p: &Params, grads: &burn_tensor::Gradients) -> Vec<Vec<f32>> {
     grads_from(p, grads, 0)
 }
 
 /// [`grads_of`] for the parameters from number `first` on (in `Params::list` order).
 pub(super) fn grads_from(
     p: &Params,
-    grads: &burn::tensor::Gradients,
+    grads: &burn_tensor::Gradients,
     first: usize,
 ) -> Vec<Vec<f32>> {
     p.list()

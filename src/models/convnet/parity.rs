@@ -96,8 +96,8 @@ fn compare_net(
     name: &'static str,
     cfg: &NetConfig,
     run: &ParityRun,
-    reference: &burn::tensor::Device,
-    other: &burn::tensor::Device,
+    reference: &burn_tensor::Device,
+    other: &burn_tensor::Device,
 ) -> Result<NetParity, ModelError> {
     let (n, h, wd) = (run.batch, run.height, run.width);
     let mut rng = crate::core::seed::rng(run.seed, &format!("parity/{name}/data"));
@@ -123,7 +123,7 @@ fn compare_net(
         loss_rows: n,
     };
     let key = crate::core::seed::rng(run.seed, &format!("parity/{name}/dropout")).gen::<u64>();
-    let grads = |dev: &burn::tensor::Device| {
+    let grads = |dev: &burn_tensor::Device| {
         loss_and_grads(
             &step,
             &w,
@@ -145,7 +145,7 @@ fn compare_net(
             grad_worst = pname;
         }
     }
-    let mc = |dev: &burn::tensor::Device| {
+    let mc = |dev: &burn_tensor::Device| {
         mc_estimate(
             cfg,
             &w,

@@ -23,7 +23,7 @@ use super::{Lengths, PretrainParams, CONST_LENGTHS_FILE, PRETRAINED_FILE, WEIGHT
 use crate::data::Frames;
 use crate::features::preprocess::network_input;
 use crate::models::{FoldInput, FoldOutput, LossPoint, ModelContext, ModelError};
-use burn::tensor::{Tensor, TensorData};
+use burn_tensor::{Tensor, TensorData};
 use rand::seq::SliceRandom;
 use rand::Rng;
 use std::path::Path;
@@ -67,7 +67,7 @@ pub fn held_out_mpjpe(
     h: &HeldOut,
     const_lengths: Option<&[f32; N_LINKS]>,
     engine: TrunkEngine,
-    dev: &burn::tensor::Device,
+    dev: &burn_tensor::Device,
 ) -> Result<f64, ModelError> {
     let n = h.x.shape()[0];
     if n == 0 {
@@ -289,7 +289,7 @@ pub fn train_step(
     w: &mut Weights,
     adam: &mut Adam,
     dropout_rng: &mut rand_chacha::ChaCha8Rng,
-    dev: &burn::tensor::Device,
+    dev: &burn_tensor::Device,
 ) -> Result<f64, f64> {
     let dropout = Dropout::new(step.cfg.dropout, dropout_rng.gen::<u64>());
     let (lv, g) = loss_and_grads(step, w, dropout, dev)?;
@@ -304,7 +304,7 @@ pub fn loss_and_grads(
     step: &Step,
     w: &Weights,
     dropout: Dropout,
-    dev: &burn::tensor::Device,
+    dev: &burn_tensor::Device,
 ) -> Result<(f64, Vec<Vec<f32>>), f64> {
     let cfg = step.cfg;
     let p = w.to_params(dev, true);
@@ -465,16 +465,17 @@ pub fn run_fold(
     run_fold_inner(cfg, fold, ctx)
 }
 
-fn run_fold_inner(
+/// The weights a fold's training starts from: the kinematic pre-training's (from the stage
+/// folder) when `from_pretrain`, else a fresh initialisation for an `h`×`w` input from the
+/// unit's seed. `flat` is the trunk's flattened feature count.
+fn initial_weights(
     cfg: &NetConfig,
-    fold: &FoldInput,
     ctx: &ModelContext,
-) -> Result<FoldOutput, ModelError> {
-    let t0 = Instant::now();
-    let set = TrainSet::new(fold.train, ctx.mat);
-    let (h, w) = (2 * ctx.mat.rows, 2 * ctx.mat.cols);
-    let flat = net::flat_features(h, w);
-    let w0 = if cfg.from_pretrain {
+    h: usize,
+    w: usize,
+    flat: usize,
+) -> Result<Weights, ModelError> {
+    Ok(if cfg.from_pretrain {
         let dir = ctx.stage_dir.ok_or(ModelError::NoStage("the kinematic pretrain stage has not run (no stage folder); set `[model.pretrain] enabled = false` to train from scratch"))?;
         let f = dir.join(PRETRAINED_FILE);
         Weights::load_npz(&f, cfg.in_ch(), cfg.n_out(), flat).map_err(|msg| ModelError::Io {
@@ -489,7 +490,32 @@ fn run_fold_inner(
             w,
             &mut crate::core::seed::rng(ctx.seed, "init"),
         )
-    };
+    })
+}
+
+/// Write the constant link lengths `c` (metres, JSON) into the unit folder `dir`.
+fn save_const_lengths(dir: &Path, c: &[f32; kinematics::N_LINKS]) -> Result<(), ModelError> {
+    let lf = dir.join(CONST_LENGTHS_FILE);
+    let bytes = serde_json::to_vec(&c.to_vec()).map_err(|source| ModelError::Encode {
+        what: "constant link lengths",
+        source,
+    })?;
+    crate::core::write_atomic(&lf, &bytes).map_err(|e| ModelError::Io {
+        path: lf,
+        msg: e.to_string(),
+    })
+}
+
+fn run_fold_inner(
+    cfg: &NetConfig,
+    fold: &FoldInput,
+    ctx: &ModelContext,
+) -> Result<FoldOutput, ModelError> {
+    let t0 = Instant::now();
+    let set = TrainSet::new(fold.train, ctx.mat);
+    let (h, w) = (2 * ctx.mat.rows, 2 * ctx.mat.cols);
+    let flat = net::flat_features(h, w);
+    let w0 = initial_weights(cfg, ctx, h, w, flat)?;
     let const_lengths = match cfg.head {
         Head::Kinematic {
             lengths: Lengths::Constant,
@@ -561,15 +587,7 @@ fn run_fold_inner(
     }
     let train_s = t0.elapsed().as_secs_f64();
     if let Some(c) = &const_lengths {
-        let lf = ctx.work_dir.join(CONST_LENGTHS_FILE);
-        let bytes = serde_json::to_vec(&c.to_vec()).map_err(|source| ModelError::Encode {
-            what: "constant link lengths",
-            source,
-        })?;
-        crate::core::write_atomic(&lf, &bytes).map_err(|e| ModelError::Io {
-            path: lf,
-            msg: e.to_string(),
-        })?;
+        save_const_lengths(ctx.work_dir, c)?;
     }
     let t1 = Instant::now();
     ctx.progress.phase("predict", fold.test.len() as u64);

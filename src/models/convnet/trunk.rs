@@ -443,7 +443,7 @@ fn backward_group(
 mod tests {
     use super::*;
     use crate::models::convnet::net;
-    use burn::tensor::{Device, Tensor, TensorData};
+    use burn_tensor::{Device, Tensor, TensorData};
     use rand::{Rng, SeedableRng};
 
     fn setup(n: usize, h: usize, wd: usize) -> (Weights, Vec<f32>, Vec<f32>) {

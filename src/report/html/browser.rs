@@ -190,7 +190,7 @@ fn frames_of(fold: usize, f: &FoldResult) -> Vec<Frame> {
 
 fn showcase_data(s: &Showcase, pressure: &mut BTreeMap<String, Vec<f64>>) -> ShowcaseData {
     let key = format!("p{}/f{}", s.participant, s.frame);
-    let ok = s.rows > 0 && s.cols > 0 && s.pressure.len() == s.rows * s.cols;
+    let ok = s.rows > 0 && s.cols > 0 && s.rows.checked_mul(s.cols) == Some(s.pressure.len());
     if ok {
         pressure
             .entry(key.clone())
