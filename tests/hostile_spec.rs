@@ -3,65 +3,23 @@
 //! binary under a 1 GiB address-space limit (`ulimit -v`) and a 20 s kill timeout, so that a
 //! bound that is missing shows up as an abort, a crash or a hang, not as a slow test.
 
-use crate::util::exe;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The kill timeout of one command.
 const TIMEOUT: Duration = Duration::from_secs(20);
 
-/// What a limited run of `bedpose` did.
-struct Outcome {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-    took: Duration,
-}
+use crate::util::Limited as Outcome;
 
 /// Run `bedpose <args>` in `dir` under `ulimit -v 1048576` (1 GiB) and the kill timeout.
 fn bedpose_limited(dir: &Path, args: &[&str]) -> Outcome {
-    let out_path = dir.join(".stdout");
-    let err_path = dir.join(".stderr");
-    let t0 = Instant::now();
-    let mut child = Command::new("sh")
-        .arg("-c")
-        .arg("ulimit -v 1048576 && exec \"$0\" \"$@\"")
-        .arg(exe())
-        .args(args)
-        .current_dir(dir)
-        // Bounded malloc arenas: the address-space limit counts their reservations.
-        .env("MALLOC_ARENA_MAX", "2")
-        .env("BEDPOSE_DATA_DIR", dir.join("data"))
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(&out_path).unwrap())
-        .stderr(std::fs::File::create(&err_path).unwrap())
-        .spawn()
-        .expect("sh");
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break Some(s);
-        }
-        if t0.elapsed() > TIMEOUT {
-            let _ = child.kill();
-            let _ = child.wait();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let took = t0.elapsed();
-    let stdout = std::fs::read_to_string(&out_path).unwrap_or_default();
-    let stderr = std::fs::read_to_string(&err_path).unwrap_or_default();
+    let o = crate::util::bedpose_limited(dir, args, 1_048_576, TIMEOUT, &[]);
     assert!(
-        status.is_some(),
-        "bedpose {args:?} hung (killed after {TIMEOUT:?}); stderr: {stderr}"
+        !o.hung,
+        "bedpose {args:?} hung (killed after {TIMEOUT:?}); stderr: {}",
+        o.stderr
     );
-    Outcome {
-        code: status.and_then(|s| s.code()),
-        stdout,
-        stderr,
-        took,
-    }
+    o
 }
 
 /// Write `text` to `dir/name` (making folders); the path.

@@ -13,70 +13,20 @@
 
 use crate::util::{exe, find, simulate_tiny};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The kill timeout of one command; a refusal must come well within it.
 const TIMEOUT: Duration = Duration::from_secs(60);
 /// How long a refusal may take (the valid unit's estimate takes a few seconds).
 const QUICK: Duration = Duration::from_secs(20);
 
-/// What a limited run of `bedpose` did.
-struct Outcome {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-    took: Duration,
-}
-
-impl std::fmt::Display for Outcome {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "exit {:?} after {:?}\nstdout: {}\nstderr: {}",
-            self.code, self.took, self.stdout, self.stderr
-        )
-    }
-}
+use crate::util::Limited as Outcome;
 
 /// Run `bedpose <args>` in `dir` under `ulimit -v 2097152` (2 GiB) and [`TIMEOUT`].
 fn limited(dir: &Path, args: &[&str]) -> Outcome {
-    let out_path = dir.join(".stdout");
-    let err_path = dir.join(".stderr");
-    let t0 = Instant::now();
-    let mut child = Command::new("sh")
-        .arg("-c")
-        .arg("ulimit -v 2097152 && exec \"$0\" \"$@\"")
-        .arg(exe())
-        .args(args)
-        .current_dir(dir)
-        // Bounded malloc arenas: the address-space limit counts their reservations.
-        .env("MALLOC_ARENA_MAX", "2")
-        .env("RAYON_NUM_THREADS", "2")
-        .env("BEDPOSE_DATA_DIR", dir.join("data"))
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(&out_path).unwrap())
-        .stderr(std::fs::File::create(&err_path).unwrap())
-        .spawn()
-        .expect("sh");
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break Some(s);
-        }
-        if t0.elapsed() > TIMEOUT {
-            let _ = child.kill();
-            let _ = child.wait();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    Outcome {
-        code: status.and_then(|s| s.code()),
-        stdout: std::fs::read_to_string(&out_path).unwrap_or_default(),
-        stderr: std::fs::read_to_string(&err_path).unwrap_or_default(),
-        took: t0.elapsed(),
-    }
+    crate::util::bedpose_limited(dir, args, 2_097_152, TIMEOUT, &[("RAYON_NUM_THREADS", "2")])
 }
 
 /// Exit 2, quickly, with every needle in the message.

@@ -232,3 +232,72 @@ pub fn plan_units(cwd: &Path, spec: &str) -> Vec<(String, bool, String)> {
         })
         .collect()
 }
+
+/// What a run of `bedpose` under a memory cap and a deadline did ([`bedpose_limited`]).
+pub struct Limited {
+    pub code: Option<i32>,
+    pub stdout: String,
+    pub stderr: String,
+    pub took: std::time::Duration,
+    /// Killed at the deadline.
+    pub hung: bool,
+}
+
+impl std::fmt::Display for Limited {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "exit {:?} after {:?}\nstdout: {}\nstderr: {}",
+            self.code, self.took, self.stdout, self.stderr
+        )
+    }
+}
+
+/// Run `bedpose <args>` in `dir` under `ulimit -v <memory_kib>` with its data folder in `dir`,
+/// killed at `timeout`; its output goes through files in `dir` (a pipe could fill and block it).
+pub fn bedpose_limited(
+    dir: &Path,
+    args: &[&str],
+    memory_kib: u64,
+    timeout: std::time::Duration,
+    env: &[(&str, &str)],
+) -> Limited {
+    use std::process::Stdio;
+    let out_path = dir.join(".stdout");
+    let err_path = dir.join(".stderr");
+    let t0 = std::time::Instant::now();
+    let mut c = std::process::Command::new("sh");
+    c.arg("-c")
+        .arg(format!("ulimit -v {memory_kib} && exec \"$0\" \"$@\""))
+        .arg(exe())
+        .args(args)
+        .current_dir(dir)
+        // Bounded malloc arenas: the address-space limit counts their reservations.
+        .env("MALLOC_ARENA_MAX", "2")
+        .env("BEDPOSE_DATA_DIR", dir.join("data"))
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out_path).unwrap())
+        .stderr(std::fs::File::create(&err_path).unwrap());
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    let mut child = c.spawn().expect("sh");
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break Some(s);
+        }
+        if t0.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    Limited {
+        code: status.and_then(|s| s.code()),
+        stdout: std::fs::read_to_string(&out_path).unwrap_or_default(),
+        stderr: std::fs::read_to_string(&err_path).unwrap_or_default(),
+        took: t0.elapsed(),
+        hung: status.is_none(),
+    }
+}
