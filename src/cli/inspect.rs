@@ -2,7 +2,8 @@
 //! subset and motion, pressure statistics, force balance), or with `--frame P:N --png out.png`
 //! one frame drawn as a heat map with its 10 markers (docs/original-code.md §8.7), or with
 //! `--diagnostics` how hard and how real the data is (`eval::realism`; docs/simulator.md
-//! "Realism diagnostics"), the same measures for a simulated or a recorded dataset.
+//! "Realism diagnostics"), the same measures for a simulated or a recorded dataset (plus, for a
+//! simulated study with measured labels, the label noise against its exact landmarks).
 //!
 //! Force balance: the force an image represents is Σ value / units_per_mmhg · 133.322 Pa ·
 //! pitch² (N); on a supine frame of an unsaturated mat it should equal body weight (docs/simulator.md
@@ -26,7 +27,8 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     pub png: Option<PathBuf>,
     /// Print the realism diagnostics: pressure per body region, saturation, placement spread,
-    /// contact area against weight, oracle nearest-neighbour and mean-pose errors.
+    /// contact area against weight, oracle nearest-neighbour and mean-pose errors, and where
+    /// the dataset stores the exact markers the label noise (per marker, still and moving).
     #[arg(long)]
     pub diagnostics: bool,
     /// With `--diagnostics`: query every N-th frame for the pose measures (0 skips them).

@@ -1,6 +1,7 @@
 //! `bedpose simulate`: generate the simulated study of docs/simulator.md into a dataset folder
-//! (docs/data-format.md "Dataset format"). Parameters: a preset (`paper`, `tiny`), then a TOML file's
-//! `[simulate]` table (or the whole file), then `--seed` and `--set key=value` overrides.
+//! (docs/data-format.md "Dataset format"). Parameters: a preset (`paper` = `paper-v2`,
+//! `paper-v1`, `paper-v3`, `tiny`, `tiny-v3`), then a TOML file's `[simulate]` table (or the
+//! whole file), then `--seed` and `--set key=value` overrides.
 
 use super::CliError;
 use bedpose::sim::SimParams;
@@ -9,7 +10,8 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Preset to start from: `paper` (the original study, 17 participants) or `tiny` (tests).
+    /// Preset to start from: `paper` (the original study, 17 participants; its second version,
+    /// also `paper-v2`), `paper-v1`, `paper-v3` (measured labels), `tiny` or `tiny-v3` (tests).
     /// [default: paper, or the config file's `preset`]
     #[arg(long)]
     pub preset: Option<String>,

@@ -16,8 +16,14 @@
 //!   participant nearest in the 30 coordinates; its mean per-marker distance (mm). A study whose
 //!   nearest other-person pose is close rewards memorising over generalising.
 //! - mean pose: each participant's frames against the mean pose (per posture) of the others (mm).
+//!
+//! Label noise, where the dataset stores the exact markers beside the measured ones (the
+//! simulator's third version): per marker, the mean distance of the label from the exact
+//! landmark over the main set (the floor no estimator can beat), on frames where the marker
+//! is still and where it moves, and their difference (what the pairing lag and the mat's scan
+//! add while a limb moves); and the share of faulty labels.
 
-use crate::data::{Dataset, Posture, Role, Subset, N_MARKERS};
+use crate::data::{Dataset, Posture, Role, Subset, MARKER_NAMES, N_MARKERS};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -84,6 +90,93 @@ pub struct Realism {
     pub oracle_nn_mm: Option<f64>,
     pub mean_pose_mm: Option<f64>,
     pub query_stride: usize,
+    /// Only for datasets that store the exact markers (left out of the JSON otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub label_noise: Option<LabelNoise>,
+}
+
+/// How far the labels lie from the exact landmarks (main set; per marker, paper order; mm).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct LabelNoise {
+    pub frames: usize,
+    /// Mean distance of the label from the exact landmark, all frames.
+    pub floor_mm: Vec<f64>,
+    /// The same over frames where the exact marker is still, and where it moves (more than
+    /// [`MOVING_M_PER_FRAME`] since the previous frame of the same motion).
+    pub still_mm: Vec<Option<f64>>,
+    pub moving_mm: Vec<Option<f64>>,
+    /// Moving minus still: the timing's share (pairing lag and scan) of the noise.
+    pub timing_mm: Vec<Option<f64>>,
+    /// Share of the labels with a fault (swapped or held).
+    pub fault_share: f64,
+}
+
+/// A marker moving more than this between frames (m) is "moving": 5 mm a frame is 35 mm/s at
+/// 7 Hz, well above the trunk's sway.
+pub const MOVING_M_PER_FRAME: f64 = 0.005;
+
+/// The label noise of a dataset with `markers_exact`; `None` without.
+pub fn label_noise(ds: &Dataset) -> Option<LabelNoise> {
+    let dist = |a: ndarray::ArrayView1<f32>, b: ndarray::ArrayView1<f32>| {
+        a.iter()
+            .zip(b.iter())
+            .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    // Sums and counts: all, still, moving.
+    let mut acc = [[(0.0f64, 0usize); 3]; N_MARKERS];
+    let (mut frames, mut faulty) = (0usize, 0usize);
+    for p in &ds.participants {
+        let Some(ex) = &p.markers_exact else {
+            continue;
+        };
+        for f in 0..p.n_frames() {
+            if p.subset[f] != Subset::Main as u8 {
+                continue;
+            }
+            frames += 1;
+            let same_run =
+                f > 0 && p.motion[f - 1] == p.motion[f] && p.subset[f - 1] == p.subset[f];
+            for (k, a) in acc.iter_mut().enumerate() {
+                let d = 1000.0
+                    * dist(
+                        p.markers.slice(ndarray::s![f, k, ..]),
+                        ex.slice(ndarray::s![f, k, ..]),
+                    );
+                let moved = same_run
+                    && dist(
+                        ex.slice(ndarray::s![f, k, ..]),
+                        ex.slice(ndarray::s![f - 1, k, ..]),
+                    ) > MOVING_M_PER_FRAME;
+                for i in [0, if moved { 2 } else { 1 }] {
+                    a[i].0 += d;
+                    a[i].1 += 1;
+                }
+            }
+            if let Some(codes) = &p.label_fault {
+                faulty += codes.row(f).iter().filter(|c| **c != 0).count();
+            }
+        }
+    }
+    if frames == 0 {
+        return None;
+    }
+    let mean = |(s, n): (f64, usize)| (n > 0).then(|| s / n as f64);
+    let still: Vec<Option<f64>> = acc.iter().map(|a| mean(a[1])).collect();
+    let moving: Vec<Option<f64>> = acc.iter().map(|a| mean(a[2])).collect();
+    Some(LabelNoise {
+        frames,
+        floor_mm: acc.iter().map(|a| mean(a[0]).unwrap_or(0.0)).collect(),
+        timing_mm: still
+            .iter()
+            .zip(&moving)
+            .map(|(s, m)| s.zip(*m).map(|(s, m)| m - s))
+            .collect(),
+        still_mm: still,
+        moving_mm: moving,
+        fault_share: faulty as f64 / (frames * N_MARKERS) as f64,
+    })
 }
 
 const HEAD: usize = 0;
@@ -276,6 +369,7 @@ pub fn diagnose(ds: &Dataset, query_stride: usize) -> Realism {
         oracle_nn_mm: None,
         mean_pose_mm: None,
         query_stride,
+        label_noise: label_noise(ds),
     };
     if query_stride > 0 {
         pose_measures(ds, query_stride, &mut out);
@@ -468,6 +562,19 @@ impl Realism {
                 );
             }
         }
+        if let Some(l) = &self.label_noise {
+            let _ = writeln!(s, "\nLabel noise: measured labels against the exact landmarks the dataset stores ({} main-set frames; {:.2} % of the labels faulty). Moving: the exact marker moved more than {} mm since the previous frame; moving − still is what the timing adds.\n\n| Marker | Label − landmark (mm) | Still | Moving | Moving − still |\n|---|---|---|---|---|", l.frames, 100.0 * l.fault_share, 1000.0 * MOVING_M_PER_FRAME);
+            for (k, name) in MARKER_NAMES.iter().enumerate() {
+                let _ = writeln!(
+                    s,
+                    "| {name} | {:.1} | {} | {} | {} |",
+                    l.floor_mm[k],
+                    f(l.still_mm[k], 1),
+                    f(l.moving_mm[k], 1),
+                    f(l.timing_mm[k], 1)
+                );
+            }
+        }
         let _ = writeln!(s, "\n| Participant | Weight (kg) | Chest x, y (m) | Contact area (m²) | Oracle NN (mm) | Mean pose (mm) |\n|---|---|---|---|---|---|");
         for w in &self.participants {
             let _ = writeln!(
@@ -502,13 +609,43 @@ mod tests {
     use crate::sim::SimParams;
 
     fn tiny() -> Dataset {
-        let p = SimParams::preset("tiny").unwrap();
+        simulated("tiny")
+    }
+
+    fn simulated(preset: &str) -> Dataset {
+        let p = SimParams::preset(preset).unwrap();
         let (manifest, participants) = crate::sim::simulate(&p).unwrap();
         Dataset {
-            root: std::path::PathBuf::from("tiny"),
+            root: std::path::PathBuf::from(preset),
             manifest,
             participants,
         }
+    }
+
+    #[test]
+    fn label_noise_is_measured_where_the_exact_markers_are_stored() {
+        let r = diagnose(&tiny(), 0);
+        assert!(r.label_noise.is_none());
+        assert!(!r.to_markdown().contains("Label noise"));
+        assert!(!serde_json::to_string(&r).unwrap().contains("label_noise"));
+        let mut ds = simulated("tiny-v3");
+        let l = diagnose(&ds, 0).label_noise.unwrap();
+        assert!(l.frames > 0);
+        // Placement alone puts every label centimetres off its landmark.
+        assert!(
+            l.floor_mm.iter().all(|v| *v > 3.0 && *v < 150.0),
+            "{:?}",
+            l.floor_mm
+        );
+        // Labels equal to the exact markers: no noise, no faults.
+        for p in &mut ds.participants {
+            p.markers = p.markers_exact.clone().unwrap();
+            p.label_fault = None;
+        }
+        let r = diagnose(&ds, 0);
+        let l = r.label_noise.as_ref().unwrap();
+        assert!(l.floor_mm.iter().all(|v| *v == 0.0) && l.fault_share == 0.0);
+        assert!(r.to_markdown().contains("Label noise"));
     }
 
     #[test]

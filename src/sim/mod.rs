@@ -6,17 +6,24 @@
 //!   DOFs the estimator lacks (wrist/ankle flexion, spine roll), markers on the body surface.
 //! - [`bed`]: the two-plane configurable bed (head rest raised by β about the hinge).
 //! - [`contact`]: Winkler mattress, per-segment equilibrium, load passed to the parent.
-//! - [`sensor`]: area integration, crosstalk, noise, dead band, quantisation, saturation (mmHg).
+//! - [`sensor`]: area integration, crosstalk, hysteresis, noise, dead band (the display floor),
+//!   quantisation, saturation (mmHg).
+//! - [`measure`]: the third version's measured labels: marker placement and soft-tissue
+//!   artefact, the session's registration, the hinge's bend, the pairing lag and the mat's scan,
+//!   label faults.
 //! - [`motion`]: the six patterns per side at 7 Hz and the uncertainty-test subsets.
 //! - [`study`]: participants (11 M / 6 F, 1.57–1.83 m, 45–94 kg) and the parallel generation.
 //!
 //! Presets: `paper` (the second version of the study: the variation of real people on a real
-//! mat, `SimParams::paper_v2`) and `paper-v1` (the first version, kept for comparison; its data
-//! are byte for byte what the first generator wrote) have ids 2–8 (design, 1670 frames each) and 9–18 (cross-validation, 1720
+//! mat, `SimParams::paper_v2`; also named `paper-v2`, same hash), `paper-v1` (the first version,
+//! kept for comparison; its data are byte for byte what the first generator wrote) and
+//! `paper-v3` (the third version: the second plus labels that are measured rather than known,
+//! a cohort spanning the paper's ranges, the mat's display floor and hysteresis;
+//! `SimParams::paper_v3`) have ids 2–8 (design, 1670 frames each) and 9–18 (cross-validation, 1720
 //! main-set frames each plus the 50 leg-in-air and 50 leg-on-mat frames of the uncertainty test,
 //! subsets 1 and 2): 28,890 main-set frames, 29,890 in all. `tiny` (tests; the second version's physics) has ids 2–3 (design,
 //! 38 frames) and 4–6 (cross-validation, 46 frames), with every motion, both postures and both
-//! uncertainty subsets.
+//! uncertainty subsets; `tiny-v3` is the same with the third version.
 //!
 //! Units: metres, kilograms, newtons, pascals inside; the images are in sensor units
 //! (mmHg × `units_per_mmhg`, 0–saturation). Coordinates: the original dataset's padded mat frame
@@ -25,6 +32,7 @@
 pub mod bed;
 pub mod body;
 pub mod contact;
+pub mod measure;
 pub mod motion;
 pub mod params;
 pub mod sensor;

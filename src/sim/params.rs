@@ -1,11 +1,14 @@
 //! `SimParams`: every quantity of docs/simulator.md as a typed, documented parameter (units in the
 //! names), the `[simulate]` TOML table (preset + overrides, merged table by table, unknown keys
-//! named with a did-you-mean) and the cache hash. The `paper` and `tiny` presets are in
-//! `presets`, validation and its size bounds in `validate`.
+//! named with a did-you-mean) and the cache hash. The presets are in `presets`, validation and
+//! its size bounds in `validate`, the third version's measurement parameters (left out of the
+//! serialisation while off, so the earlier presets keep their hashes) in `measurement`.
 
+mod measurement;
 mod presets;
 mod validate;
 
+pub use measurement::MeasurementParams;
 pub use presets::PRESETS;
 pub use validate::{
     MAX_BED_MARGIN_TAXELS, MAX_CONTACT_SUBPOINTS, MAX_FRAMES_PER_MOTION, MAX_FRAMES_PER_SIDE,
@@ -21,7 +24,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimParams {
-    /// The preset these parameters start from ("paper" or "tiny"); recorded as the source.
+    /// The preset these parameters start from (one of [`PRESETS`]); recorded as the source.
     pub preset: String,
     /// The study seed: participants, motions, sway and sensor noise all derive from it.
     pub seed: u64,
@@ -32,6 +35,10 @@ pub struct SimParams {
     pub contact: ContactParams,
     pub sensor: SensorParams,
     pub motion: MotionParams,
+    /// How the labels are measured (the third version); left out of the serialisation, and so
+    /// of the hash, while every source is off.
+    #[serde(default, skip_serializing_if = "MeasurementParams::is_off")]
+    pub measurement: MeasurementParams,
 }
 
 /// The pressure mat (docs/simulator.md "Frame and bed"; docs/original-code.md §2.1).
@@ -118,6 +125,11 @@ pub struct ParticipantParams {
     /// stiffness by this factor (1 = nominal).
     pub soft_tissue_min: f64,
     pub soft_tissue_max: f64,
+    /// Stretch the drawn cohort so that its shortest and tallest lie at `height_min_m` and
+    /// `height_max_m` and its lightest and heaviest at `weight_min_kg` and `weight_max_kg`
+    /// (the paper states these as its participants' ranges). Off: clip to the ranges only.
+    #[serde(default, skip_serializing_if = "measurement::is_false")]
+    pub span_ranges: bool,
 }
 
 /// Anthropometry (docs/simulator.md "Body"; Winter's tables). Lengths are fractions of height,
@@ -229,6 +241,12 @@ pub struct SensorParams {
     /// A cover sheet over the mat spreads each point's load: Gaussian of this standard
     /// deviation (m) over the bed, before the taxels integrate it. 0 = no cover.
     pub cover_spread_m: f64,
+    /// Hysteresis: a taxel reads this share of the drop below its recent peak too high; the
+    /// peak fades with time constant `hysteresis_tau_s` (s). 0 = none.
+    #[serde(default, skip_serializing_if = "measurement::is_zero")]
+    pub hysteresis: f64,
+    #[serde(default, skip_serializing_if = "measurement::is_zero")]
+    pub hysteresis_tau_s: f64,
 }
 
 /// The motion patterns and their frame counts (docs/simulator.md "Motion patterns").
@@ -349,6 +367,7 @@ impl Default for ParticipantParams {
             mattress_stiffness_sd: 0.0,
             soft_tissue_min: 0.85,
             soft_tissue_max: 1.15,
+            span_ranges: false,
         }
     }
 }
@@ -422,6 +441,8 @@ impl Default for SensorParams {
             gain_sd: 0.0,
             creep: 0.0,
             cover_spread_m: 0.0,
+            hysteresis: 0.0,
+            hysteresis_tau_s: 0.0,
         }
     }
 }
@@ -474,6 +495,7 @@ impl Default for SimParams {
             contact: ContactParams::default(),
             sensor: SensorParams::default(),
             motion: MotionParams::default(),
+            measurement: MeasurementParams::default(),
         }
     }
 }
@@ -493,7 +515,7 @@ impl SimParams {
             }
         };
         let base = SimParams::preset(&preset)?;
-        let mut merged = base.to_table()?;
+        let mut merged = base.full_table()?;
         crate::core::toml_ext::merge_known(&mut merged, t, "").map_err(|e| SimError::Param {
             key: e.key,
             msg: e.reason,
@@ -503,7 +525,7 @@ impl SimParams {
             Err(e) => {
                 let e: toml::de::Error = e;
                 return Err(SimError::Param {
-                    key: bad_leaf(&base.to_table()?, t, "").unwrap_or_default(),
+                    key: bad_leaf(&base.full_table()?, t, "").unwrap_or_default(),
                     msg: e.message().trim().replace('\n', " "),
                 });
             }
@@ -560,148 +582,4 @@ fn bad_leaf(base: &toml::Table, t: &toml::Table, prefix: &str) -> Option<String>
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn presets_validate_and_roundtrip() {
-        for name in PRESETS {
-            let p = SimParams::preset(name).unwrap();
-            p.validate().unwrap();
-            let t = p.to_table().unwrap();
-            let back: SimParams = toml::Value::Table(t).try_into().unwrap();
-            assert_eq!(back, p);
-        }
-    }
-
-    #[test]
-    fn table_overrides_merge_and_unknown_keys_are_named() {
-        let t: toml::Table =
-            toml::from_str("preset = \"tiny\"\nseed = 5\n[sensor]\nnoise_sd = 0\n").unwrap();
-        let p = SimParams::from_table(&t).unwrap();
-        assert_eq!(p.seed, 5);
-        assert_eq!(p.sensor.noise_sd, 0.0);
-        assert_eq!(p.participants.n_cv, 3);
-        assert_eq!(p.sensor.subsamples, SimParams::default().sensor.subsamples);
-
-        let t: toml::Table = toml::from_str("[sensor]\nnoize_sd = 1.0\n").unwrap();
-        let e = SimParams::from_table(&t).unwrap_err().to_string();
-        assert!(
-            e.contains("sensor.noize_sd") && e.contains("did you mean `noise_sd`"),
-            "{e}"
-        );
-
-        let t: toml::Table = toml::from_str("[participants]\nweight_min_kg = -3.0\n").unwrap();
-        let e = SimParams::from_table(&t).unwrap_err().to_string();
-        assert!(
-            e.contains("participants.weight_min_kg") && e.contains("positive"),
-            "{e}"
-        );
-
-        let t: toml::Table = toml::from_str("[mat]\nrows = 0\n").unwrap();
-        let e = SimParams::from_table(&t).unwrap_err().to_string();
-        assert!(e.contains("mat.rows"), "{e}");
-
-        let t: toml::Table = toml::from_str("preset = \"papr\"").unwrap();
-        let e = SimParams::from_table(&t).unwrap_err().to_string();
-        assert!(e.contains("did you mean `paper`"), "{e}");
-    }
-
-    #[test]
-    fn hash_changes_with_any_field() {
-        let a = SimParams::default();
-        let mut b = a.clone();
-        assert_eq!(a.hash(), b.hash());
-        b.sensor.crosstalk += 0.01;
-        assert_ne!(a.hash(), b.hash());
-    }
-
-    #[test]
-    fn size_bounds_are_named_and_checked_without_overflow() {
-        let err = |text: &str| {
-            let t: toml::Table = toml::from_str(text).unwrap();
-            SimParams::from_table(&t).unwrap_err().to_string()
-        };
-        for (text, key, reason) in [
-            ("[mat]\nrows = 100000000000", "`mat.rows`", "MAX_MAT_SIDE"),
-            ("[mat]\ncols = 100000000000", "`mat.cols`", "MAX_MAT_SIDE"),
-            (
-                "[mat]\nrows = 4294967296\ncols = 4294967296",
-                "`mat.rows`",
-                "MAX_MAT_SIDE",
-            ),
-            ("[mat]\nrows = 2000\ncols = 2000", "`mat.rows`", "MAX_MAT_TAXELS"),
-            ("[mat]\npad = 1000000000000", "`mat.pad`", "MAX_MAT_PAD"),
-            (
-                "[mat]\nrows = 1000\ncols = 1000\npad = 256",
-                "`mat.pad`",
-                "MAX_PADDED_TAXELS",
-            ),
-            ("[bed]\nmargin_taxels = 100000", "`bed.margin_taxels`", "MAX_BED_MARGIN_TAXELS"),
-            (
-                "[sensor]\nsubsamples = 100000",
-                "`sensor.subsamples`",
-                "MAX_SENSOR_SUBSAMPLES",
-            ),
-            (
-                "[mat]\nrows = 1000\ncols = 1000\n[sensor]\nsubsamples = 16",
-                "`sensor.subsamples`",
-                "MAX_CONTACT_SUBPOINTS",
-            ),
-            (
-                "[participants]\nn_cv = 9223372036854775807\nn_design = 9223372036854775807",
-                "`participants.n_design`",
-                "MAX_PARTICIPANTS",
-            ),
-            (
-                "[participants]\nn_cv = 150\nn_design = 150",
-                "`participants.n_cv`",
-                "MAX_PARTICIPANTS",
-            ),
-            (
-                "[participants]\nfirst_id = 4000000000",
-                "`participants.first_id`",
-                "MAX_PARTICIPANT_ID",
-            ),
-            (
-                "[motion]\nleg_air_frames = 9223372036854775807",
-                "`motion.leg_air_frames`",
-                "MAX_FRAMES_PER_MOTION",
-            ),
-            (
-                "[motion]\narm_sweep_frames = 60000\nelbow_flex_frames = 60000",
-                "`motion.arm_sweep_frames`",
-                "MAX_FRAMES_PER_SIDE",
-            ),
-            (
-                "[mat]\nrows = 1000\ncols = 1000\npad = 0\n[bed]\nmargin_taxels = 0\n[sensor]\nsubsamples = 1",
-                "`motion.arm_sweep_frames`",
-                "MAX_STUDY_PRESSURE_VALUES",
-            ),
-            ("[body]\ntrunk_capsules = 1000", "`body.trunk_capsules`", "MAX_TRUNK_CAPSULES"),
-            (
-                "[mat]\npitch_m = 0.00001\n[sensor]\ncover_spread_m = 0.01",
-                "`sensor.cover_spread_m`",
-                "2 taxel pitches",
-            ),
-            ("[motion.habits]\ntempo = [1.2, 0.9]", "`motion.habits.tempo`", "low < high"),
-            ("[motion.habits]\ntempo = [1.0]", "`motion.habits.tempo`", ""),
-            ("[body]\nheel_gain = nan", "`body.heel_gain`", "0–50"),
-            (
-                "[contact]\noverlap_iterations = 1000",
-                "`contact.overlap_iterations`",
-                "MAX_OVERLAP_ITERATIONS",
-            ),
-            // A type error names its key too.
-            ("[mat]\nrows = 1e11", "`mat.rows`", "expected integer"),
-            ("seed = -1", "`seed`", "u64"),
-        ] {
-            let e = err(text);
-            assert!(e.contains(key) && e.contains(reason), "{text}: {e}");
-        }
-        // The paper's protocol with the most participants allowed fits the study bound.
-        let t: toml::Table =
-            toml::from_str("[participants]\nn_design = 100\nn_cv = 100\nfirst_id = 2").unwrap();
-        SimParams::from_table(&t).unwrap();
-    }
-}
+mod tests;

@@ -3,8 +3,9 @@
 //! area (the mean of its `subsamples`² sub-grid points), converted to sensor units
 //! (`units_per_mmhg` per mmHg, 1 mmHg = 133.322 Pa, times the session's gain), then a crosstalk blur (a share of each
 //! taxel's value leaks to each of its four neighbours; what leaks past the mat's edge is lost),
-//! additive Gaussian noise, a dead band (values below it read 0), integer rounding and
-//! saturation at the mat's ceiling.
+//! hysteresis (the third version: a taxel whose load fell reads a share of the drop too high,
+//! fading), additive Gaussian noise, a dead band (the display floor: values below it read 0),
+//! integer rounding and saturation at the mat's ceiling.
 
 use super::bed::Bed;
 use super::params::SensorParams;
@@ -58,12 +59,59 @@ impl SensorModel {
     }
 }
 
+/// A session's hysteresis: each taxel remembers its recent peak (before noise), which fades by
+/// `decay` per frame; while the load is below it the taxel reads `share` of the difference too
+/// high (a first-order memory of the loading, as resistive sensors show on unloading).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Hysteresis {
+    pub share: f64,
+    /// Factor per frame, exp(−frame period / time constant).
+    pub decay: f64,
+    /// Recent peak per taxel (sensor units), rows×cols.
+    pub peak: Vec<f64>,
+}
+
+impl Hysteresis {
+    /// The hysteresis of `p` at `rate_hz` frames per second, for `cells` taxels; `None` when off.
+    pub fn new(p: &SensorParams, rate_hz: f64, cells: usize) -> Option<Hysteresis> {
+        (p.hysteresis > 0.0).then(|| Hysteresis {
+            share: p.hysteresis,
+            decay: (-1.0 / (rate_hz * p.hysteresis_tau_s)).exp(),
+            peak: vec![0.0; cells],
+        })
+    }
+    /// Forget the loading (a new recording starts after the participant has moved off).
+    pub fn reset(&mut self) {
+        self.peak.iter_mut().for_each(|v| *v = 0.0);
+    }
+    /// The reading of taxel `i` whose load now gives `v`, and remember it.
+    #[inline]
+    fn apply(&mut self, i: usize, v: f64) -> f64 {
+        let faded = self.decay * self.peak[i];
+        self.peak[i] = faded.max(v);
+        v + self.share * (faded - v).max(0.0)
+    }
+}
+
 /// Read the mat from the bed's pressure field (Pa) into `out` (rows×cols, row-major).
 /// `scratch` must have the same length as `out`.
 pub fn read_mat(
     bed: &Bed,
     pressure_pa: &[f64],
     model: &SensorModel,
+    rng: &mut impl Rng,
+    out: &mut [f32],
+    scratch: &mut [f64],
+) {
+    read_mat_with(bed, pressure_pa, model, None, rng, out, scratch)
+}
+
+/// [`read_mat`] with the session's hysteresis memory (updated), if any.
+pub fn read_mat_with(
+    bed: &Bed,
+    pressure_pa: &[f64],
+    model: &SensorModel,
+    mut memory: Option<&mut Hysteresis>,
     rng: &mut impl Rng,
     out: &mut [f32],
     scratch: &mut [f64],
@@ -111,6 +159,9 @@ pub fn read_mat(
                 scratch[r * cols + c]
             };
             let mut v = v;
+            if let Some(h) = memory.as_deref_mut() {
+                v = h.apply(r * cols + c, v);
+            }
             if model.noise_sd > 0.0 {
                 let z: f64 = rng.sample(StandardNormal);
                 v += model.noise_sd * z;

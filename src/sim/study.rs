@@ -3,14 +3,15 @@
 //! (each participant's frames depend only on the seed and its id, so the result does not
 //! depend on the number of threads), and the dataset manifest.
 
-use super::bed::Bed;
+use super::bed::{Bed, V3};
 use super::body::{
     pose_body, Body, Build, Placement, Pose, Prominence, JOINTS_TRUE_NAMES, N_SEG, SEGMENT_NAMES,
 };
 use super::contact::ContactSolver;
+use super::measure::{measure_run, Session};
 use super::motion::{base_pose, motion_names, run_poses, script, Habits};
 use super::params::SimParams;
-use super::sensor::{read_mat, SensorModel};
+use super::sensor::{read_mat_with, Hysteresis, SensorModel};
 use super::SimError;
 use crate::data::{Manifest, MotionInfo, ParticipantData, ParticipantInfo, Posture, Role};
 use ndarray::{Array1, Array2, Array3};
@@ -46,6 +47,48 @@ pub struct Participant {
 
 /// Draw the participants of the study from the seed.
 pub fn draw_participants(p: &SimParams) -> Vec<Participant> {
+    let mut who = draw_cohort(p);
+    if p.participants.span_ranges {
+        span_ranges(p, &mut who);
+    }
+    who
+}
+
+/// Stretch the cohort's heights and weights linearly onto the configured ranges, so that the
+/// extremes are the paper's stated ones; the body's BMI-driven breadth follows the new weight.
+/// A cohort whose drawn values are all equal is left as it is.
+fn span_ranges(p: &SimParams, who: &mut [Participant]) {
+    let q = &p.participants;
+    let span = |v: &[f64], lo: f64, hi: f64| -> Vec<f64> {
+        let (a, b) = v
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(*x), b.max(*x))
+            });
+        v.iter()
+            .map(|x| {
+                if b > a {
+                    lo + (x - a) / (b - a) * (hi - lo)
+                } else {
+                    *x
+                }
+            })
+            .collect()
+    };
+    let h: Vec<f64> = who.iter().map(|w| w.height_m).collect();
+    let w: Vec<f64> = who.iter().map(|w| w.weight_kg).collect();
+    let h = span(&h, q.height_min_m, q.height_max_m);
+    let w = span(&w, q.weight_min_kg, q.weight_max_kg);
+    for (x, (h, w)) in who.iter_mut().zip(h.into_iter().zip(w)) {
+        x.height_m = (h * 1000.0).round() / 1000.0;
+        x.weight_kg = (w * 10.0).round() / 10.0;
+        x.build.soft =
+            (x.weight_kg / (x.height_m * x.height_m) / q.bmi_mean_kg_m2).powf(q.width_bmi_exponent);
+    }
+}
+
+/// The participants as drawn, before any stretching onto the ranges.
+fn draw_cohort(p: &SimParams) -> Vec<Participant> {
     let q = &p.participants;
     let n = q.n_design + q.n_cv;
     let mut rng = crate::core::seed::rng(p.seed, "sim-participants");
@@ -139,6 +182,32 @@ pub fn simulate_frame(
     solver_cache: &mut Option<(f64, Bed, ContactSolver)>,
     rng: &mut impl Rng,
 ) -> FrameOut {
+    simulate_frame_with(
+        p,
+        body,
+        soft_tissue,
+        pose,
+        seated,
+        sensor,
+        None,
+        solver_cache,
+        rng,
+    )
+}
+
+/// [`simulate_frame`] with the session's sensor hysteresis, if any.
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_frame_with(
+    p: &SimParams,
+    body: &Body,
+    soft_tissue: f64,
+    pose: &Pose,
+    seated: bool,
+    sensor: &SensorModel,
+    memory: Option<&mut Hysteresis>,
+    solver_cache: &mut Option<(f64, Bed, ContactSolver)>,
+    rng: &mut impl Rng,
+) -> FrameOut {
     let beta = pose.bed_angle_deg;
     let rebuild = !matches!(solver_cache, Some((b, _, _)) if *b == beta);
     if rebuild {
@@ -152,21 +221,17 @@ pub fn simulate_frame(
         *solver_cache = Some((beta, bed, solver));
     }
     let (_, bed, solver) = solver_cache.as_mut().expect("built above");
-    let placement = if seated {
-        Placement::LumbarBeforeHinge(p.bed.seated_lumbar_before_hinge_m)
-    } else {
-        Placement::HeadClearance(p.bed.head_clearance_m)
-    };
-    let posed = pose_body(body, pose, bed, placement);
+    let posed = pose_body(body, pose, bed, placement(p, seated));
     let k = p.contact.stiffness_pa_per_m / soft_tissue;
     let summary = solver.solve(bed, body, &posed, &p.contact, k);
     let cells = p.mat.rows * p.mat.cols;
     let mut image = vec![0.0f32; cells];
     let mut scratch = vec![0.0f64; cells];
-    read_mat(
+    read_mat_with(
         bed,
         &solver.pressure_pa,
         sensor,
+        memory,
         rng,
         &mut image,
         &mut scratch,
@@ -179,6 +244,38 @@ pub fn simulate_frame(
         summary,
         bony: posed.bony,
     }
+}
+
+/// Where the body lies along the bed in the posture.
+fn placement(p: &SimParams, seated: bool) -> Placement {
+    if seated {
+        Placement::LumbarBeforeHinge(p.bed.seated_lumbar_before_hinge_m)
+    } else {
+        Placement::HeadClearance(p.bed.head_clearance_m)
+    }
+}
+
+/// The markers and true joints of `body` in the rest pose `base` on the bed at `beta` (deg):
+/// what the soft-tissue artefact measures a segment's rotation from.
+fn rest_markers(
+    p: &SimParams,
+    body: &Body,
+    base: &Pose,
+    beta: f64,
+    seated: bool,
+) -> ([V3; 10], [V3; 5]) {
+    let bed = Bed::new(
+        p.mat.geometry(),
+        beta,
+        p.bed.margin_taxels,
+        p.sensor.subsamples,
+    );
+    let rest = Pose {
+        bed_angle_deg: beta,
+        ..*base
+    };
+    let posed = pose_body(body, &rest, &bed, placement(p, seated));
+    (posed.markers, posed.joints_true)
 }
 
 /// All frames of one participant.
@@ -207,28 +304,37 @@ pub fn simulate_participant(
     let mut motion = Array1::<u8>::zeros(n);
     let mut subset = Array1::<u8>::zeros(n);
     let session = SensorModel::new(&p.sensor, p.mat.saturation);
+    let mut memory = Hysteresis::new(&p.sensor, p.motion.rate_hz, rows * cols);
+    let mut exact = Exact::default();
     let mut cache = None;
     let mut f = 0usize;
     let mut since = 0usize;
     for run in &runs {
         let poses = run_poses(run, p, &habits, &base, &mut motion_rng);
         let seated = run.pattern.posture() == Posture::Seated;
+        if let Some(h) = memory.as_mut() {
+            h.reset();
+        }
+        exact.runs.push((f, poses.len(), seated));
         for pose in &poses {
             // The session's gain, rising by `creep` over the recording.
             let sensor = SensorModel {
                 gain: who.gain * (1.0 + p.sensor.creep * f as f64 / n.max(1) as f64),
                 ..session
             };
-            let out = simulate_frame(
+            let out = simulate_frame_with(
                 p,
                 &body,
                 who.soft_tissue / who.mattress,
                 pose,
                 seated,
                 &sensor,
+                memory.as_mut(),
                 &mut cache,
                 &mut sensor_rng,
             );
+            exact.markers.push(out.markers);
+            exact.joints.push(out.joints_true);
             if let Some(slice) = pressure.index_axis_mut(ndarray::Axis(0), f).as_slice_mut() {
                 slice.copy_from_slice(&out.image);
             }
@@ -258,10 +364,18 @@ pub fn simulate_participant(
         }
     }
     progress(since);
+    let (markers_exact, label_fault) = if p.measurement.is_off() {
+        (None, None)
+    } else {
+        let faults = measure_labels(p, who, &body, &base, &exact, &mut markers);
+        (Some(exact.to_array()), Some(faults))
+    };
     ParticipantData {
         id: who.id,
         pressure,
         markers,
+        markers_exact,
+        label_fault,
         bed_angle_deg: bed_angle,
         posture,
         motion,
@@ -269,6 +383,67 @@ pub fn simulate_participant(
         joints_true: Some(joints),
         contact: Some(contact),
     }
+}
+
+/// The exact markers and true joints of a participant's frames, and its runs as (first frame,
+/// frames, seated).
+#[derive(Default)]
+struct Exact {
+    markers: Vec<[V3; 10]>,
+    joints: Vec<[V3; 5]>,
+    runs: Vec<(usize, usize, bool)>,
+}
+
+impl Exact {
+    fn to_array(&self) -> Array3<f32> {
+        Array3::from_shape_fn((self.markers.len(), 10, 3), |(f, m, k)| {
+            self.markers[f][m][k] as f32
+        })
+    }
+}
+
+/// Replace `markers` (the exact ones) by the measured labels, run by run; returns each label's
+/// fault code (N×10).
+fn measure_labels(
+    p: &SimParams,
+    who: &Participant,
+    body: &Body,
+    base: &Pose,
+    exact: &Exact,
+    markers: &mut Array3<f32>,
+) -> Array2<u8> {
+    let session = Session::draw(p, who.id);
+    let mut lag_rng = crate::core::seed::rng(p.seed, &format!("sim-lag-p{}", who.id));
+    let mut fault_rng = crate::core::seed::rng(p.seed, &format!("sim-faults-p{}", who.id));
+    let mut codes = Array2::<u8>::zeros((exact.markers.len(), 10));
+    for &(start, len, seated) in &exact.runs {
+        if len == 0 {
+            continue;
+        }
+        let beta = if seated {
+            p.bed.seated_angle_deg
+        } else {
+            p.bed.supine_angle_deg
+        };
+        let (rest_markers, rest_joints) = rest_markers(p, body, base, beta, seated);
+        let run = super::measure::Run {
+            markers: &exact.markers[start..start + len],
+            joints: &exact.joints[start..start + len],
+            rest_markers,
+            rest_joints,
+            bed_angle_deg: beta,
+        };
+        let (labels, faults) = measure_run(p, &run, &session, &mut lag_rng, &mut fault_rng);
+        for (i, (label, fault)) in labels.iter().zip(&faults).enumerate() {
+            for m in 0..10 {
+                for k in 0..3 {
+                    markers[[start + i, m, k]] = label[m][k] as f32;
+                }
+                codes[[start + i, m]] = fault[m];
+            }
+        }
+    }
+    codes
 }
 
 /// Total frames the study will have (for a progress bar).

@@ -361,6 +361,8 @@ fn assemble_participant(
         subset: Array1::from(catu(&|p| &p.subset)),
         joints_true: None,
         contact: None,
+        markers_exact: None,
+        label_fault: None,
     };
     let role = paper_role(id).unwrap_or_else(|| {
         warnings.push(format!("{}: participant {id} has no role in the paper (2–8 design, 9–18 cross-validation); imported as cv", dir.display()));

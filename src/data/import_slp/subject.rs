@@ -457,6 +457,8 @@ impl Reader<'_> {
             subset: Array1::zeros(n),
             joints_true: None,
             contact: None,
+            markers_exact: None,
+            label_fault: None,
         };
         let info = ParticipantInfo {
             id,

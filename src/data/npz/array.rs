@@ -42,6 +42,15 @@ pub fn write_participant(path: &Path, p: &ParticipantData) -> Result<(), DataErr
     if let Some(c) = &p.contact {
         w.add_array("contact", c).map_err(|e| err("contact", e))?;
     }
+    // Only where the labels are measured: earlier files keep their bytes.
+    if let Some(m) = &p.markers_exact {
+        w.add_array("markers_exact", m)
+            .map_err(|e| err("markers_exact", e))?;
+    }
+    if let Some(f) = &p.label_fault {
+        w.add_array("label_fault", f)
+            .map_err(|e| err("label_fault", e))?;
+    }
     w.finish().map_err(|e| err("(zip)", e))?;
     Ok(())
 }
@@ -63,7 +72,7 @@ pub fn read_participant(
 }
 
 /// The arrays of the format; any other member is refused.
-pub(super) const KNOWN_ARRAYS: [&str; 8] = [
+pub(super) const KNOWN_ARRAYS: [&str; 10] = [
     "pressure",
     "markers",
     "bed_angle_deg",
@@ -72,6 +81,8 @@ pub(super) const KNOWN_ARRAYS: [&str; 8] = [
     "subset",
     "joints_true",
     "contact",
+    "markers_exact",
+    "label_fault",
 ];
 
 /// One axis of an expected shape.
@@ -200,6 +211,31 @@ pub(super) fn read_checked(
     let subset = get!("subset", u8, [Frames], true);
     let joints_true = get!("joints_true", f32, [Frames, Free, Fixed(3)], false);
     let contact = get!("contact", u8, [Frames, Free], false);
+    let markers_exact = get!(
+        "markers_exact",
+        f32,
+        [Frames, Fixed(N_MARKERS), Fixed(3)],
+        false
+    );
+    let label_fault = get!("label_fault", u8, [Frames, Fixed(N_MARKERS)], false);
+    if let Some(a) = &markers_exact {
+        if let Some(v) = a.iter().find(|v| !v.is_finite() || v.abs() > 10.0) {
+            problems.push(bad(
+                "markers_exact",
+                format!("value {v} is not a plausible position in metres"),
+            ));
+            failed = true;
+        }
+    }
+    if let Some(a) = &label_fault {
+        if let Some(v) = a.iter().find(|v| **v > 2) {
+            problems.push(bad(
+                "label_fault",
+                format!("code {v} is not 0 (none), 1 (swapped) or 2 (held)"),
+            ));
+            failed = true;
+        }
+    }
 
     // Ranges (shapes are exact by now).
     for (array, msg) in range_problems(
@@ -244,6 +280,14 @@ pub(super) fn read_checked(
         Some(a) => Some(fix!("contact", a)),
         None => None,
     };
+    let markers_exact = match markers_exact {
+        Some(a) => Some(fix!("markers_exact", a)),
+        None => None,
+    };
+    let label_fault = match label_fault {
+        Some(a) => Some(fix!("label_fault", a)),
+        None => None,
+    };
     Some(ParticipantData {
         id,
         pressure: fix!("pressure", pressure),
@@ -254,6 +298,8 @@ pub(super) fn read_checked(
         subset: fix!("subset", subset),
         joints_true,
         contact,
+        markers_exact,
+        label_fault,
     })
 }
 

@@ -66,6 +66,12 @@ pub struct ParticipantData {
     pub joints_true: Option<Array3<f32>>,
     /// Optional, simulator only: N×S contact flags per body segment.
     pub contact: Option<Array2<u8>>,
+    /// Optional, simulator only, where the labels are measured (third version): N×10×3 exact
+    /// marker positions at the image's instant, beside the measured `markers`.
+    pub markers_exact: Option<Array3<f32>>,
+    /// Optional, simulator only, with `markers_exact`: N×10 label fault codes (0 none, 1 swapped
+    /// with the other side's marker, 2 held at an earlier frame's value). Not for estimators.
+    pub label_fault: Option<Array2<u8>>,
 }
 
 impl ParticipantData {
@@ -463,6 +469,8 @@ mod test_util {
             subset: Array::from_shape_fn(n, |f| (f % 3) as u8),
             joints_true: Some(Array::zeros((n, 5, 3))),
             contact: Some(Array::ones((n, 16))),
+            markers_exact: None,
+            label_fault: None,
         }
     }
 

@@ -1,43 +1,38 @@
-//! The named starting points of `[simulate]`: `paper` (the second version of the study),
-//! `paper-v1` (the first version) and `tiny` (tests).
+//! The named starting points of `[simulate]`: `paper` (the second version of the study, also
+//! named `paper-v2`), `paper-v1` (the first version), `paper-v3` (the third version), and `tiny`
+//! and `tiny-v3` (tests).
 
-use super::{HabitRanges, SimParams};
+use super::{HabitRanges, MeasurementParams, SimParams};
 use crate::sim::SimError;
 
 /// The names `SimParams::preset` accepts.
-pub const PRESETS: [&str; 3] = ["paper", "paper-v1", "tiny"];
+pub const PRESETS: [&str; 6] = [
+    "paper", "paper-v1", "paper-v2", "paper-v3", "tiny", "tiny-v3",
+];
 
 impl SimParams {
     /// `paper`: the original study's protocol (17 participants, 28,890 main frames plus 100
     /// uncertainty-set frames per cross-validation participant) with the second version's
-    /// variation between people and sessions ([`SimParams::paper_v2`]). `paper-v1`: the same
-    /// protocol as the first version simulated it (every new source of variation off).
-    /// `tiny`: `paper` with 2 design (ids 2–3) + 3 cross-validation (ids 4–6) participants and a
-    /// few frames per pattern, for tests.
+    /// variation between people and sessions ([`SimParams::paper_v2`]). `paper-v2` is the same
+    /// parameters, `preset` field included, so the same hash and bytes: it keeps naming today's
+    /// study when `paper` moves on. `paper-v1`: the same protocol as the first version simulated
+    /// it (every new source of variation off). `paper-v3`: the third version
+    /// ([`SimParams::paper_v3`], measured labels). `tiny` and `tiny-v3`: `paper` and `paper-v3`
+    /// with 2 design (ids 2–3) + 3 cross-validation (ids 4–6) participants and a few frames per
+    /// pattern, for tests.
     pub fn preset(name: &str) -> Result<SimParams, SimError> {
         match name {
-            "paper" => Ok(SimParams::paper_v2()),
+            "paper" | "paper-v2" => Ok(SimParams::paper_v2()),
             "paper-v1" => Ok(SimParams::default()),
-            "tiny" => {
-                let mut p = SimParams {
-                    preset: "tiny".into(),
-                    ..SimParams::paper_v2()
-                };
-                p.participants.n_design = 2;
-                p.participants.n_cv = 3;
-                p.participants.n_female = 2;
-                let m = &mut p.motion;
-                m.arm_sweep_frames = 4;
-                m.elbow_flex_frames = 3;
-                m.arm_raised_frames = 3;
-                m.leg_air_frames = 3;
-                m.leg_mat_frames = 3;
-                m.seated_reach_frames = 3;
-                m.seated_knee_frames = 3;
-                m.uncertainty_frames_per_side = 2;
-                m.cycle_s = 1.0;
-                Ok(p)
-            }
+            "paper-v3" => Ok(SimParams::paper_v3()),
+            "tiny" => Ok(tiny(SimParams {
+                preset: "tiny".into(),
+                ..SimParams::paper_v2()
+            })),
+            "tiny-v3" => Ok(tiny(SimParams {
+                preset: "tiny-v3".into(),
+                ..SimParams::paper_v3()
+            })),
             other => Err(SimError::Param {
                 key: "preset".into(),
                 msg: format!(
@@ -46,6 +41,25 @@ impl SimParams {
                 ),
             }),
         }
+    }
+
+    /// The third version of the study (docs/simulator.md "The third version" gives the source
+    /// of each value): the second version, with labels that are measured rather than known
+    /// (marker placement and soft-tissue artefact, the session's registration, the hinge's
+    /// bend, the pairing lag and the mat's scan, label faults), a cohort spanning the paper's
+    /// stated ranges, and the mat's display floor and hysteresis.
+    pub fn paper_v3() -> SimParams {
+        let mut p = SimParams {
+            preset: "paper-v3".into(),
+            measurement: MeasurementParams::paper_v3(),
+            ..SimParams::paper_v2()
+        };
+        p.participants.span_ranges = true;
+        let s = &mut p.sensor;
+        s.dead_band = 5.0;
+        s.hysteresis = 0.1;
+        s.hysteresis_tau_s = 1.0;
+        p
     }
 
     /// The second version of the study (docs/simulator.md "The second version" gives the
@@ -97,4 +111,23 @@ impl SimParams {
         };
         p
     }
+}
+
+/// The tiny preset's sizes on `p`: 2 design and 3 cross-validation participants, a few frames
+/// per pattern, one-second cycles.
+fn tiny(mut p: SimParams) -> SimParams {
+    p.participants.n_design = 2;
+    p.participants.n_cv = 3;
+    p.participants.n_female = 2;
+    let m = &mut p.motion;
+    m.arm_sweep_frames = 4;
+    m.elbow_flex_frames = 3;
+    m.arm_raised_frames = 3;
+    m.leg_air_frames = 3;
+    m.leg_mat_frames = 3;
+    m.seated_reach_frames = 3;
+    m.seated_knee_frames = 3;
+    m.uncertainty_frames_per_side = 2;
+    m.cycle_s = 1.0;
+    p
 }

@@ -66,7 +66,8 @@ impl SimParams {
         body(&self.body)?;
         contact(&self.contact)?;
         sensor(&self.sensor, &self.mat, &self.bed)?;
-        motion(&self.motion, &self.participants, &self.mat)
+        motion(&self.motion, &self.participants, &self.mat)?;
+        super::measurement::validate_v3(self)
     }
 }
 
