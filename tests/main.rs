@@ -8,6 +8,7 @@ mod util;
 
 mod architecture;
 mod convnet;
+mod external;
 mod features;
 mod fuzz_corpus;
 mod golden;

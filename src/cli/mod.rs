@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod errors;
+pub mod evaluate;
 pub mod features;
 pub mod import_original;
 pub mod import_slp;
@@ -44,6 +45,8 @@ pub enum Command {
     Run(run::Args),
     /// List the units of one or more specs, their hashes and whether they are cached.
     Plan(plan::Args),
+    /// Score predictions made outside the harness under a spec's protocol, as a method of its own.
+    Evaluate(evaluate::Args),
     /// Write the paper's tables and figures from stored results.
     Report(report::Args),
     /// Simulate (if needed), run all six methods and report: the paper, from nothing.
@@ -104,6 +107,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Features(a) => features::run(a),
         Command::Run(a) => run::run(a),
         Command::Plan(a) => plan::run(a),
+        Command::Evaluate(a) => evaluate::run(a),
         Command::Report(a) => report::run(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),

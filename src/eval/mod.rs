@@ -37,6 +37,27 @@ pub enum Method {
     KinConst,
     KinRegr,
     MeanPose,
+    /// A method from outside the harness (`kind = "predictions"` or `"command"`), named by its
+    /// spec: shown after the built-in ones, compared with each of them.
+    Outside(&'static str),
+}
+
+/// One `&'static str` per distinct outside method name, so that [`Method`] stays `Copy`; a report
+/// names a handful of methods, so the few bytes kept for the process's life do not matter.
+fn intern(name: &str) -> &'static str {
+    use std::collections::BTreeSet;
+    use std::sync::{Mutex, OnceLock};
+    static NAMES: OnceLock<Mutex<BTreeSet<&'static str>>> = OnceLock::new();
+    let mut set = NAMES
+        .get_or_init(|| Mutex::new(BTreeSet::new()))
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    if let Some(&s) = set.get(name) {
+        return s;
+    }
+    let s: &'static str = Box::leak(name.to_string().into_boxed_str());
+    set.insert(s);
+    s
 }
 
 impl Method {
@@ -70,6 +91,7 @@ impl Method {
             Self::KinConst => "Kin. ConvNet const. len.",
             Self::KinRegr => "Kin. ConvNet regr. len.",
             Self::MeanPose => "Mean pose (no learning)",
+            Self::Outside(name) => name,
         }
     }
     /// Table I's row label.
@@ -82,7 +104,11 @@ impl Method {
             Self::KinConst => "Kinematic ConvNet, avg. l",
             Self::KinRegr => "Kinematic ConvNet, regr. l",
             Self::MeanPose => "Mean pose (no learning)",
+            Self::Outside(name) => name,
         }
+    }
+    pub fn is_outside(self) -> bool {
+        matches!(self, Self::Outside(_))
     }
     /// Index in `Method::PAPER` (None for the mean pose, which the paper did not run).
     pub fn paper_index(self) -> Option<usize> {
@@ -109,6 +135,10 @@ impl Method {
             "kernel_ridge" => Some(Self::Krr),
             "direct" => Some(Self::Direct),
             "mean_pose" => Some(Self::MeanPose),
+            "predictions" | "command" => {
+                let name = spec.get("name").and_then(|n| n.as_str()).unwrap_or(kind);
+                Some(Self::Outside(intern(name)))
+            }
             "kinematic" => match model
                 .and_then(|m| m.get("lengths"))
                 .and_then(|l| l.as_str())

@@ -6,6 +6,7 @@
 
 pub mod baseline;
 pub mod convnet;
+pub mod external;
 pub mod kernel_ridge;
 pub mod knn;
 pub mod mean_pose;
@@ -29,16 +30,22 @@ pub enum ModelSpec {
     KernelRidge(kernel_ridge::KernelRidgeParams),
     Direct(convnet::DirectParams),
     Kinematic(convnet::KinematicParams),
+    /// Predictions made outside the harness, read from files.
+    Predictions(external::PredictionsParams),
+    /// An outside program run on each fold's frames.
+    Command(external::CommandParams),
 }
 
 impl ModelSpec {
-    pub const KINDS: [&'static str; 6] = [
+    pub const KINDS: [&'static str; 8] = [
         "mean_pose",
         "knn",
         "ridge",
         "kernel_ridge",
         "direct",
         "kinematic",
+        "predictions",
+        "command",
     ];
     pub fn kind(&self) -> &'static str {
         match self {
@@ -48,6 +55,8 @@ impl ModelSpec {
             Self::KernelRidge(_) => "kernel_ridge",
             Self::Direct(_) => "direct",
             Self::Kinematic(_) => "kinematic",
+            Self::Predictions(_) => "predictions",
+            Self::Command(_) => "command",
         }
     }
     /// Check every value; the error names the key (relative to `[model]`) and the reason.
@@ -59,6 +68,22 @@ impl ModelSpec {
             Self::KernelRidge(p) => p.validate(),
             Self::Direct(p) => p.validate(),
             Self::Kinematic(p) => p.validate(),
+            Self::Predictions(p) => p.validate(),
+            Self::Command(p) => p.validate(),
+        }
+    }
+    /// Hash the files the model names into its `sha256` list (the unit hash then covers their
+    /// content); a pinned hash that does not match, or a file that cannot be read, is an error
+    /// keyed relative to `[model]`.
+    pub fn resolve_files(&mut self) -> Result<(), ParamError> {
+        match self {
+            Self::Predictions(p) => {
+                external::resolve_hashes(&p.files, &mut p.sha256, "files", "sha256")
+            }
+            Self::Command(p) => {
+                external::resolve_hashes(&p.files, &mut p.sha256, "files", "sha256")
+            }
+            _ => Ok(()),
         }
     }
     /// Build the model.
@@ -72,6 +97,8 @@ impl ModelSpec {
             })),
             Self::Direct(p) => Box::new(convnet::DirectNet::new(p.clone())),
             Self::Kinematic(p) => Box::new(convnet::KinematicNet::new(p.clone())),
+            Self::Predictions(p) => Box::new(external::FromPredictions { params: p.clone() }),
+            Self::Command(p) => Box::new(external::CommandModel { params: p.clone() }),
         }
     }
 }
@@ -106,6 +133,9 @@ pub enum ModelError {
     /// The model needs its stage's output and the stage has not run.
     #[error("{0}")]
     NoStage(&'static str),
+    /// An outside program (`kind = "command"`) failed, hung or answered with a bad file.
+    #[error("outside command: {0}")]
+    Command(String),
     /// The user stopped the run (after a checkpoint).
     #[error("interrupted")]
     Interrupted,

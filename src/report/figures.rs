@@ -81,6 +81,19 @@ pub fn method_color(m: Method) -> RGBColor {
         Method::KinConst => RGBColor(0, 128, 0),
         Method::KinRegr => RGBColor(0, 0, 255),
         Method::MeanPose => RGBColor(128, 128, 128),
+        // Outside methods: dark colours unused above, picked by the name (stable across runs).
+        Method::Outside(name) => {
+            const DARK: [RGBColor; 4] = [
+                RGBColor(230, 120, 0),
+                RGBColor(120, 60, 20),
+                RGBColor(90, 0, 140),
+                RGBColor(0, 90, 90),
+            ];
+            let h = name
+                .bytes()
+                .fold(0usize, |h, b| h.wrapping_mul(31).wrapping_add(b as usize));
+            DARK[h % DARK.len()]
+        }
     }
 }
 

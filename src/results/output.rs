@@ -34,6 +34,9 @@ pub struct McSamples {
 pub struct FoldOutput {
     /// N×10×3 predicted markers (MC mean for the ConvNets), millimetres.
     pub pred_mm: Array3<f32>,
+    /// The same predictions unrounded, where they came from outside in f64 (a predictions file):
+    /// the stored table then keeps them exactly.
+    pub exact_pred_mm: Option<Array3<f64>>,
     /// N×10 MC-dropout uncertainty (norm of the per-axis std), millimetres; None for baselines.
     pub std_mm: Option<Array2<f32>>,
     /// Unlabelled joints estimated by a kinematic model: names and N×K×3 millimetres.

@@ -55,7 +55,10 @@ impl PredictionTable {
         for i in 0..n {
             for j in 0..N_MARKERS {
                 let gt = [0, 1, 2].map(|a| test.markers_m[[i, j, a]] as f64 * 1000.0);
-                let pr = [0, 1, 2].map(|a| out.pred_mm[[i, j, a]] as f64);
+                let pr = [0, 1, 2].map(|a| match &out.exact_pred_mm {
+                    Some(e) => e[[i, j, a]],
+                    None => out.pred_mm[[i, j, a]] as f64,
+                });
                 let err = (0..dims)
                     .map(|a| (gt[a] - pr[a]).powi(2))
                     .sum::<f64>()

@@ -20,6 +20,7 @@
 
 pub mod collect;
 pub mod emit;
+pub mod evaluate;
 pub mod exec;
 pub mod lock;
 pub mod plan;
@@ -55,6 +56,9 @@ pub enum RunnerError {
     Store(#[from] crate::results::StoreError),
     #[error(transparent)]
     Pool(#[from] crate::core::pool::PoolError),
+    /// An outside predictions file that cannot be scored (the message names file, row, column).
+    #[error("{0}")]
+    Predictions(String),
 }
 
 impl RunnerError {
@@ -70,7 +74,11 @@ impl RunnerError {
             Self::Store(e) => e.is_input(),
             other => matches!(
                 other,
-                Self::Spec(_) | Self::Data { .. } | Self::NoSuchUnit(_) | Self::AmbiguousUnit(..)
+                Self::Spec(_)
+                    | Self::Data { .. }
+                    | Self::NoSuchUnit(_)
+                    | Self::AmbiguousUnit(..)
+                    | Self::Predictions(_)
             ),
         }
     }

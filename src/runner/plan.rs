@@ -91,6 +91,23 @@ pub struct PlannedUnit {
 }
 
 impl PlannedUnit {
+    /// The training frames of the fold: every `train_stride`-th main-set frame.
+    pub fn train_filter(&self) -> crate::data::FrameFilter {
+        crate::data::FrameFilter {
+            stride: self.spec.data.train_stride,
+            main: true,
+            uncertainty_sets: false,
+        }
+    }
+    /// The test frames of the fold: every `test_stride`-th main-set frame and the uncertainty
+    /// subsets whole.
+    pub fn test_filter(&self) -> crate::data::FrameFilter {
+        crate::data::FrameFilter {
+            stride: self.spec.data.test_stride,
+            main: true,
+            uncertainty_sets: true,
+        }
+    }
     pub fn parquet_path(&self) -> PathBuf {
         self.dir.join(format!("fold-{}.parquet", self.fold_id))
     }

@@ -57,6 +57,12 @@ pub fn load(path: &Path) -> Result<SpecFile, SpecError> {
     })
 }
 
+/// The spec file at `path` with its includes merged and nothing resolved: the raw table that
+/// [`load`] expands (for writing a spec derived from it, e.g. `bedpose evaluate`'s).
+pub fn merged_table(path: &Path) -> Result<toml::Table, SpecError> {
+    load_raw(path, &mut Reader::default()).map(|(t, _)| t)
+}
+
 /// The default experiment name of a spec file: its path under `experiments/` without `.toml`,
 /// or its file stem when it does not lie under an `experiments` folder.
 pub fn default_name(path: &Path) -> String {
@@ -343,9 +349,10 @@ fn resolve_point(
         .validate_fields()
         .and_then(|()| simulate_params(&data, sims))
         .map_err(|e| param_err(e, "data", file_of))?;
-    let model = resolve_model(table, file, file_of)?;
+    let mut model = resolve_model(table, file, file_of)?;
     model
         .validate()
+        .and_then(|()| model.resolve_files())
         .map_err(|e| param_err(e, "model", file_of))?;
     let augment: AugmentSpec = section(table, "augment", file_of)?;
     augment

@@ -39,7 +39,9 @@ mod schema;
 mod sweep;
 
 pub use diagnostics::SpecError;
-pub use load::{default_name, load, MAX_INCLUDED_FILES, MAX_INCLUDE_DEPTH, MAX_SPEC_BYTES};
+pub use load::{
+    default_name, load, merged_table, MAX_INCLUDED_FILES, MAX_INCLUDE_DEPTH, MAX_SPEC_BYTES,
+};
 pub use schema::{
     check_stored, check_train_bounds, identity_of, valid_fold_id, valid_name, DataSpec,
     ExperimentSpec, FoldDef, FoldScheme, FoldsSpec, SpecFile, SpecPoint, SplitDef,

@@ -621,6 +621,7 @@ fn run_fold_inner(
     }
     Ok(FoldOutput {
         pred_mm: r.mean_mm,
+        exact_pred_mm: None,
         std_mm: Some(r.std_mm),
         extra_joints: r.extra_mean_mm.map(|e| {
             (

@@ -12,7 +12,10 @@
 //! 5. discarding uncertain joints lowers the error (§VI-D, Fig. 10; docs/original-code.md §7.6):
 //!    per held-out participant, the MPJPE of all its joints minus that of the joints kept by the
 //!    discard curve's rule (MC std s ≤ τ) at the threshold τ that keeps
-//!    [`DISCARD_KEEP_FRACTION`] of them (the paper draws the curve and states no single threshold).
+//!    [`DISCARD_KEEP_FRACTION`] of them (the paper draws the curve and states no single threshold);
+//! 6. each method from outside the harness (`kind = "predictions"` or `"command"`) against each of
+//!    the paper's six: the claim is that the outside method is more accurate; `contradicted`
+//!    means the built-in method is, `inconclusive` that the folds cannot tell.
 //!
 //! Several seeds of one method on one fold are replicates: averaged within the fold for the
 //! paired test, their variance reported beside. Every number comes from the stored prediction
@@ -43,10 +46,10 @@ pub const BOOTSTRAP: Bootstrap = Bootstrap {
 /// One checked finding.
 #[derive(Clone, Debug)]
 pub struct FindingLine {
-    /// 1–5, as in the module documentation.
+    /// 1–6, as in the module documentation.
     pub number: u8,
     /// Short name: `convnet_vs_baseline`, `regressed_vs_constant`, `direct_vs_regressed`,
-    /// `leg_air_uncertainty`, `discard_gain`.
+    /// `leg_air_uncertainty`, `discard_gain`, `outside_vs_builtin`.
     pub finding: &'static str,
     /// What the paper says, in words.
     pub claim: String,
@@ -203,7 +206,7 @@ fn row_of<'a>(lines: &[Table1Line<'a>], m: Method) -> Option<&'a Row> {
         .filter(|r| !r.folds.is_empty())
 }
 
-/// Every finding that can be checked on these rows, in the order 1–5 (within a finding: pairs,
+/// Every finding that can be checked on these rows, in the order 1–6 (within a finding: pairs,
 /// then overall, supine, seated). `uncertainty` is the MC-dropout model of findings 4 and 5.
 pub fn findings(
     lines: &[Table1Line],
@@ -242,6 +245,20 @@ pub fn findings(
         Method::KinRegr,
         true,
     ));
+    // Finding 6: each outside method against each of the paper's methods, two-sided: the
+    // claim is the outside method's (more accurate), and "contradicted" means the built-in one is.
+    for o in lines.iter().map(|l| l.method).filter(|m| m.is_outside()) {
+        for b in Method::PAPER {
+            mpjpe_pairs.push((
+                6,
+                "outside_vs_builtin",
+                format!("{} is more accurate than {}", o.label(), b.label()),
+                o,
+                b,
+                false,
+            ));
+        }
+    }
     for (number, finding, claim, a, b, equivalence) in mpjpe_pairs {
         let (Some(ra), Some(rb)) = (row_of(lines, a), row_of(lines, b)) else {
             continue;
@@ -316,6 +333,8 @@ pub fn findings(
             });
         }
     }
+    // Finding 6 was checked with the MPJPE pairs; list it last (a stable sort keeps the rest).
+    out.sort_by_key(|l| l.number);
     out
 }
 

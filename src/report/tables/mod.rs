@@ -138,8 +138,16 @@ pub struct Table1Line<'a> {
 /// The row reporting each method: the first row (in input order) recognised as it that has folds,
 /// else the first recognised at all.
 pub fn method_rows(rows: &[Row]) -> Vec<Table1Line<'_>> {
+    // The outside methods follow the built-in ones, in input order.
+    let mut outside: Vec<Method> = Vec::new();
+    for m in rows.iter().filter_map(|r| r.method) {
+        if m.is_outside() && !outside.contains(&m) {
+            outside.push(m);
+        }
+    }
     Method::ALL
         .iter()
+        .chain(outside.iter())
         .filter_map(|&m| {
             let of_m: Vec<&Row> = rows.iter().filter(|r| r.method == Some(m)).collect();
             let row = of_m
@@ -147,7 +155,7 @@ pub fn method_rows(rows: &[Row]) -> Vec<Table1Line<'_>> {
                 .find(|r| !r.folds.is_empty())
                 .or(of_m.first())
                 .copied();
-            if row.is_none() && m == Method::MeanPose {
+            if row.is_none() && (m == Method::MeanPose || m.is_outside()) {
                 return None;
             }
             let scores = row

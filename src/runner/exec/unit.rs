@@ -8,7 +8,7 @@ use super::{
     UnitStatus,
 };
 use crate::core::test_hooks::{kill_point, pause_point_until};
-use crate::data::{Dataset, FrameFilter, Frames, Posture, Subset, N_MARKERS};
+use crate::data::{Dataset, Frames, Posture, Subset, N_MARKERS};
 use crate::models::{FoldInput, FoldOutput, ModelContext};
 use crate::results::{PredictionTable, Showcase, UnitRecord};
 use crate::runner::lock::{lock_wait, LockGuard};
@@ -88,24 +88,8 @@ fn compute_unit(
 ) -> Result<Published, UnitError> {
     let partial = u.partial_dir();
     std::fs::create_dir_all(&partial).map_err(io_err(&partial))?;
-    let train = Frames::gather(
-        ds,
-        &u.train,
-        FrameFilter {
-            stride: u.spec.data.train_stride,
-            main: true,
-            uncertainty_sets: false,
-        },
-    )?;
-    let test = Frames::gather(
-        ds,
-        &u.test,
-        FrameFilter {
-            stride: u.spec.data.test_stride,
-            main: true,
-            uncertainty_sets: true,
-        },
-    )?;
+    let train = Frames::gather(ds, &u.train, u.train_filter())?;
+    let test = Frames::gather(ds, &u.test, u.test_filter())?;
     if train.is_empty() || test.is_empty() {
         return Err(UnitError::EmptyFold {
             train: train.len(),
@@ -303,6 +287,14 @@ fn check_output(out: &FoldOutput, n: usize) -> Result<(), UnitError> {
                 "extra joints of shape {:?}, expected [{n}, {}, 3]",
                 a.shape(),
                 names.len()
+            )));
+        }
+    }
+    if let Some(e) = &out.exact_pred_mm {
+        if e.shape() != out.pred_mm.shape() || e.iter().any(|v| !v.is_finite()) {
+            return Err(UnitError::BadOutput(format!(
+                "exact predictions of shape {:?} (or not finite), expected [{n}, {N_MARKERS}, 3]",
+                e.shape()
             )));
         }
     }
