@@ -557,3 +557,50 @@ fn a_killed_command_is_resumed() {
     assert!(text(&o).contains("3 run"), "{}", text(&o));
     assert_eq!(parquets(&d.path().join("r"), "once").len(), 3);
 }
+
+#[test]
+fn the_unit_hash_follows_the_files_a_spec_names() {
+    let d = tempfile::tempdir().unwrap();
+    let copy = d.path().join("model.py");
+    std::fs::copy(script(), &copy).unwrap();
+    let model = format!(
+        "kind = \"command\"\ncommand = [\"python3\", {:?}]\nfiles = [{:?}]",
+        copy.display().to_string(),
+        copy.display().to_string()
+    );
+    let s = spec(d.path(), "hashed", &model);
+    let s = s.to_str().unwrap();
+    let before = crate::util::plan_units(d.path(), s);
+    assert_eq!(before.len(), 3);
+    let mut edit = std::fs::read_to_string(&copy).unwrap();
+    edit.push_str("# an edit\n");
+    std::fs::write(&copy, &edit).unwrap();
+    let edited = crate::util::plan_units(d.path(), s);
+    for (a, b) in before.iter().zip(&edited) {
+        assert_ne!(a.0, b.0, "editing the script changes every unit's hash");
+    }
+    std::fs::copy(script(), &copy).unwrap();
+    assert_eq!(
+        crate::util::plan_units(d.path(), s),
+        before,
+        "and undoing it restores them"
+    );
+    // A pinned hash that does not match, and a file that is not there: exit 2, the key named.
+    for (extra, want) in [
+        (
+            format!("\nsha256 = [\"{}\"]", "0".repeat(64)),
+            "the file changed",
+        ),
+        (String::new(), "model.files[0]"),
+    ] {
+        let body = if want == "model.files[0]" {
+            model.replace("model.py\"]", "missing.py\"]")
+        } else {
+            format!("{model}{extra}")
+        };
+        let p = spec(d.path(), "bad", &body);
+        let o = run(d.path(), &["plan", p.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(text(&o).contains(want), "{want}: {}", text(&o));
+    }
+}
