@@ -17,7 +17,7 @@ use crate::data::{Frames, MatGeometry};
 use crate::features::augment::AugmentSpec;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-pub use train_spec::{Backend, DecayFor, TrainSpec};
+pub use train_spec::{Backend, DecayFor, LrSchedule, TrainSpec};
 
 /// `[model]` of a spec: the kind and that kind's parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

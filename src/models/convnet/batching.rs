@@ -20,6 +20,8 @@ use rayon::prelude::*;
 
 /// Training set prepared once: padded stacks, markers, ground-truth lengths.
 pub struct TrainSet {
+    /// Participant id of each frame (for the per-participant subsets of `epoch_frames`).
+    pub participant: Vec<u32>,
     pub padded: Vec<ndarray::Array3<f32>>,
     pub markers_m: Array3<f32>,
     pub lengths_m: Array2<f32>,
@@ -40,6 +42,7 @@ impl TrainSet {
             &f.bed_angle_deg.to_vec(),
         );
         Self {
+            participant: f.participant.to_vec(),
             padded,
             markers_m: f.markers_m.clone(),
             lengths_m,
@@ -66,6 +69,30 @@ impl TrainSet {
 }
 
 /// One augmented batch on the host: inputs (B, C, H, W), markers (B, 10, 3), lengths (B, 17).
+/// The training frames of epoch `e` (0-based) when each epoch sees 1/`k` of them
+/// (`train.epoch_subsets`): each participant's frames are shuffled once (stream
+/// `epoch-subsets/p<id>` of `seed`) and dealt into k parts; epoch e takes part e mod k of every
+/// participant. So any k consecutive epochs see every frame exactly once, and every epoch holds
+/// each participant's share of its frames (within one). In participant, then dealt order; the
+/// caller shuffles it into batches.
+pub fn epoch_frames(participant: &[u32], k: usize, e: usize, seed: u64) -> Vec<usize> {
+    use rand::seq::SliceRandom;
+    let mut by: std::collections::BTreeMap<u32, Vec<usize>> = std::collections::BTreeMap::new();
+    for (i, &p) in participant.iter().enumerate() {
+        by.entry(p).or_default().push(i);
+    }
+    let k = k.max(1);
+    let mut out = Vec::with_capacity(participant.len() / k + by.len());
+    for (p, mut idx) in by {
+        idx.shuffle(&mut crate::core::seed::rng(
+            seed,
+            &format!("epoch-subsets/p{p}"),
+        ));
+        out.extend(idx.into_iter().skip(e % k).step_by(k));
+    }
+    out
+}
+
 pub fn make_batch(
     set: &TrainSet,
     idx: &[usize],
@@ -142,4 +169,52 @@ pub fn t2(a: &Array2<f32>, dev: &Device) -> Tensor<2> {
         TensorData::new(a.iter().copied().collect::<Vec<f32>>(), [s[0], s[1]]),
         dev,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::epoch_frames;
+
+    #[test]
+    fn k_consecutive_epochs_see_every_frame_once_each_participant_in_share() {
+        let participant: Vec<u32> = (0..103)
+            .map(|i| {
+                if i < 40 {
+                    9
+                } else if i < 90 {
+                    10
+                } else {
+                    11
+                }
+            })
+            .collect();
+        let k = 4;
+        for start in [0, 5] {
+            let mut seen = vec![0usize; participant.len()];
+            for e in start..start + k {
+                let f = epoch_frames(&participant, k, e, 7);
+                for p in [9u32, 10, 11] {
+                    let n_p = participant.iter().filter(|&&x| x == p).count();
+                    let got = f.iter().filter(|&&i| participant[i] == p).count();
+                    assert!(
+                        got.abs_diff(n_p / k) <= 1,
+                        "participant {p}: {got} of {n_p}"
+                    );
+                }
+                for i in f {
+                    seen[i] += 1;
+                }
+            }
+            assert!(seen.iter().all(|&c| c == 1), "{seen:?}");
+        }
+        assert_eq!(
+            epoch_frames(&participant, 4, 2, 7),
+            epoch_frames(&participant, 4, 6, 7)
+        );
+        assert_ne!(
+            epoch_frames(&participant, 4, 2, 7),
+            epoch_frames(&participant, 4, 2, 8)
+        );
+        assert_eq!(epoch_frames(&participant, 1, 3, 7).len(), participant.len());
+    }
 }

@@ -40,6 +40,10 @@ pub struct TrainRun<'a> {
     /// (`adam_reset_epoch`) then repeats at the same distance from it.
     pub restart_epoch: Option<usize>,
     pub checkpoint_every: usize,
+    /// The factor on `lr` per epoch (`train.lr_schedule`; constant for the pre-training).
+    pub lr_schedule: crate::models::LrSchedule,
+    /// Each epoch sees 1/k of the frames (`train.epoch_subsets`; 1: all of them).
+    pub epoch_subsets: usize,
     pub const_lengths: Option<[f32; N_LINKS]>,
     /// Where checkpoints go.
     pub dir: &'a Path,
@@ -140,20 +144,26 @@ pub fn train(
         w = w1;
         st = s1;
     }
-    let n = set.len();
-    let nb = n.div_ceil(run.batch);
     while st.epoch < run.epochs {
         let e = st.epoch;
         if st.batch == 0 && adam_resets_before(run, e + 1) {
             adam.reset();
         }
-        ctx.progress
-            .phase(&format!("epoch {}/{}", e + 1, run.epochs), nb as u64);
-        let mut perm: Vec<usize> = (0..n).collect();
+        // Set every epoch (also after a resume mid-epoch); exactly `run.lr` when constant.
+        adam.lr = run.lr * run.lr_schedule.factor(e + 1, run.epochs);
+        let mut perm: Vec<usize> = if run.epoch_subsets > 1 {
+            super::batching::epoch_frames(&set.participant, run.epoch_subsets, e, ctx.seed)
+        } else {
+            (0..set.len()).collect()
+        };
         perm.shuffle(&mut crate::core::seed::rng(
             ctx.seed,
             &format!("shuffle/e{e}"),
         ));
+        let n = perm.len();
+        let nb = n.div_ceil(run.batch);
+        ctx.progress
+            .phase(&format!("epoch {}/{}", e + 1, run.epochs), nb as u64);
         let t0 = Instant::now();
         while st.batch < nb {
             if ctx.progress.cancelled() {
@@ -371,6 +381,7 @@ fn identity(
     wd: f64,
     n: usize,
     ctx: &ModelContext,
+    schedule_of: Option<&crate::models::TrainSpec>,
 ) -> String {
     // Without the evaluation-only keys (`mc_passes`), so that weights shared through
     // `ctx.trained_dir` match whatever V the unit that trained them had.
@@ -380,7 +391,19 @@ fn identity(
             o.remove(*k);
         }
     }
-    let v = serde_json::json!({ "what": what, "cfg": cfg, "epochs": run_epochs, "lr": lr, "wd": wd, "n": n, "seed": ctx.seed, "batch": ctx.train.batch, "augment": ctx.augment });
+    let mut v = serde_json::json!({ "what": what, "cfg": cfg, "epochs": run_epochs, "lr": lr, "wd": wd, "n": n, "seed": ctx.seed, "batch": ctx.train.batch, "augment": ctx.augment });
+    // Only where set, so that the identities (and checkpoints) of existing runs stay valid.
+    if let (Some(t), Some(o)) = (schedule_of, v.as_object_mut()) {
+        if !t.lr_schedule.is_constant() {
+            o.insert(
+                "lr_schedule".into(),
+                serde_json::to_value(t.lr_schedule).unwrap_or_default(),
+            );
+        }
+        if t.epoch_subsets != 1 {
+            o.insert("epoch_subsets".into(), t.epoch_subsets.into());
+        }
+    }
     crate::core::canonical_json(&v)
 }
 
@@ -414,6 +437,8 @@ pub fn run_pretrain(
             adam_reset_epoch: None,
             restart_epoch: None,
             checkpoint_every: ctx.train.checkpoint_every,
+            lr_schedule: crate::models::LrSchedule::Constant,
+            epoch_subsets: 1,
             const_lengths: None,
             dir: ctx.work_dir,
             engine: TrunkEngine::for_backend(ctx.train.backend),
@@ -426,6 +451,7 @@ pub fn run_pretrain(
                 pp.weight_decay,
                 set.len(),
                 ctx,
+                None,
             ),
         };
         let t0 = Instant::now();
@@ -541,11 +567,13 @@ fn run_fold_inner(
         adam_reset_epoch: tr.adam_reset_epoch,
         restart_epoch: tr.restart_epoch,
         checkpoint_every: tr.checkpoint_every,
+        lr_schedule: tr.lr_schedule,
+        epoch_subsets: tr.epoch_subsets,
         const_lengths,
         dir: ctx.work_dir,
         engine: TrunkEngine::for_backend(ctx.train.backend),
         held_out: (!main.is_empty()).then_some(&held_out),
-        identity: identity(cfg, "fold", tr.epochs, tr.lr, wd, set.len(), ctx),
+        identity: identity(cfg, "fold", tr.epochs, tr.lr, wd, set.len(), ctx, Some(tr)),
     };
     let load = |dir: &Path| {
         load_trained(
@@ -805,6 +833,8 @@ mod tests {
             adam_reset_epoch: reset,
             restart_epoch: restart,
             checkpoint_every: 1,
+            lr_schedule: crate::models::LrSchedule::Constant,
+            epoch_subsets: 1,
             const_lengths: None,
             dir: d.path(),
             identity: String::new(),
@@ -839,6 +869,70 @@ mod tests {
         );
     }
 
+    /// `train.lr_schedule` and `train.epoch_subsets` reach the loop: the same settings give the
+    /// same curve, each changes it, and k = 2 halves the batches of an epoch.
+    #[test]
+    fn lr_schedule_and_epoch_subsets_reach_the_training_loop() {
+        let e = env();
+        let cfg = NetConfig::direct(&crate::models::convnet::DirectParams::default());
+        let set = TrainSet::new(&e.train, &e.ds.manifest.mat);
+        let (h, w) = (2 * e.ds.manifest.mat.rows, 2 * e.ds.manifest.mat.cols);
+        let go = |schedule: crate::models::LrSchedule, k: usize| {
+            let d = tempfile::tempdir().unwrap();
+            let run = TrainRun {
+                epochs: 2,
+                lr: 1e-3,
+                wd: 5e-4,
+                batch: 8,
+                adam_reset_epoch: None,
+                restart_epoch: None,
+                checkpoint_every: 10,
+                lr_schedule: schedule,
+                epoch_subsets: k,
+                const_lengths: None,
+                dir: d.path(),
+                identity: "s".into(),
+                engine: TrunkEngine::Cpu,
+                held_out: None,
+            };
+            let steps = CancelAfter(AtomicU64::new(0), u64::MAX);
+            let c = ctx(&e, d.path(), &steps, None);
+            let w0 = Weights::init(
+                cfg.in_ch(),
+                cfg.n_out(),
+                h,
+                w,
+                &mut crate::core::seed::rng(3, "init"),
+            );
+            let (_, curve) = train(&cfg, &set, w0, &run, &c).unwrap();
+            let losses: Vec<f64> = curve.iter().map(|p| p.train_loss).collect();
+            (losses, steps.0.load(Ordering::SeqCst))
+        };
+        let constant = crate::models::LrSchedule::Constant;
+        let step = crate::models::LrSchedule::Step {
+            every: 1,
+            factor: 0.1,
+        };
+        let (base, base_steps) = go(constant, 1);
+        assert_eq!(go(constant, 1).0, base, "deterministic");
+        assert_eq!(base_steps as usize, 2 * set.len().div_ceil(8));
+        let (stepped, _) = go(step, 1);
+        assert_eq!(stepped[0], base[0], "epoch 1 trains at lr in both");
+        assert_ne!(stepped[1], base[1], "epoch 2 at lr/10 differs");
+        let (half, half_steps) = go(constant, 2);
+        assert_eq!(go(constant, 2).0, half, "deterministic");
+        assert_ne!(half, base);
+        let expected: usize = (0..2)
+            .map(|ep| {
+                super::super::batching::epoch_frames(&set.participant, 2, ep, 11)
+                    .len()
+                    .div_ceil(8)
+            })
+            .sum();
+        assert_eq!(half_steps as usize, expected);
+        assert!((half_steps as usize) < base_steps as usize);
+    }
+
     #[test]
     fn cpu_kernels_train_like_burns_ops() {
         let e = env();
@@ -862,6 +956,8 @@ mod tests {
                 adam_reset_epoch: None,
                 restart_epoch: None,
                 checkpoint_every: 10,
+                lr_schedule: crate::models::LrSchedule::Constant,
+                epoch_subsets: 1,
                 const_lengths: None,
                 dir: d.path(),
                 identity: "t".into(),
@@ -1080,6 +1176,8 @@ mod tests {
                 adam_reset_epoch: None,
                 restart_epoch: None,
                 checkpoint_every: epochs,
+                lr_schedule: crate::models::LrSchedule::Constant,
+                epoch_subsets: 1,
                 const_lengths: None,
                 dir: d.path(),
                 identity: format!("lowers-{name}"),
