@@ -69,6 +69,10 @@ pub const SIDES: [&str; 3] = ["supine", "left_side", "right_side"];
 pub const RAW_CEILING: f64 = 255.0;
 /// mmHg per kPa (1000 / 133.322 387 415).
 pub const MMHG_PER_KPA: f64 = 7.500_615_758;
+/// The largest pressure (mmHg) an import accepts, after calibration: a ceiling or a reading past
+/// it comes from a corrupt `PMcali.npy` or frame (a real mat reads a few hundred mmHg; 10⁶ is
+/// some 1,300 atmospheres), and past f32's range it would reach the dataset as infinity.
+pub const MAX_PRESSURE_MMHG: f64 = 1e6;
 /// Zero padding of the working grid, taxels per side (as on the paper's mat).
 pub const PAD: usize = 10;
 /// Largest subject number read (five-digit folder names).

@@ -11,8 +11,8 @@ use super::params::Realism;
 use super::resample::{self, Grid};
 use super::{
     content, folder, joint_map, motion_id, npy, ImportError, Resample, SlpOptions, BP_PITCH_M,
-    BP_X_SHIFT_M, BP_Y_TOP_M, COVERS, JOINTS_3D_SUFFIX, MAX_JOINT_M, MMHG_PER_KPA, POSES_PER_SIDE,
-    RAW_CEILING, SLP_COLS, SLP_PITCH_M, SLP_ROWS,
+    BP_X_SHIFT_M, BP_Y_TOP_M, COVERS, JOINTS_3D_SUFFIX, MAX_JOINT_M, MAX_PRESSURE_MMHG,
+    MMHG_PER_KPA, POSES_PER_SIDE, RAW_CEILING, SLP_COLS, SLP_PITCH_M, SLP_ROWS,
 };
 use crate::data::{MatGeometry, ParticipantData, ParticipantInfo, Role, N_MARKERS};
 use ndarray::{Array1, Array3};
@@ -226,8 +226,16 @@ impl Calibration {
     fn factor(&self, c: usize, f: usize) -> Result<f64, ImportError> {
         let i = c * self.poses() + f - 1;
         let k = self.a.data[i];
-        if k.is_finite() && k > 0.0 {
+        let ceiling = RAW_CEILING * k * MMHG_PER_KPA;
+        if k.is_finite() && k > 0.0 && ceiling <= MAX_PRESSURE_MMHG {
             Ok(k)
+        } else if k.is_finite() && k > 0.0 {
+            Err(content(
+                &self.path,
+                format!(
+                    "element {i} (cover {c}, pose {f}) is {k}: it puts the ceiling at {ceiling:e} mmHg, past MAX_PRESSURE_MMHG = {MAX_PRESSURE_MMHG:e}"
+                ),
+            ))
         } else {
             Err(content(
                 &self.path,
@@ -350,6 +358,22 @@ impl Reader<'_> {
         let scale = k * MMHG_PER_KPA;
         let mmhg: Vec<f64> = a.data.iter().map(|v| v * scale).collect();
         let peak = mmhg.iter().cloned().fold(0.0, f64::max);
+        if peak > MAX_PRESSURE_MMHG {
+            let i = mmhg
+                .iter()
+                .position(|&v| v > MAX_PRESSURE_MMHG)
+                .unwrap_or(0);
+            return Err(content(
+                path,
+                format!(
+                    "element {i} (row {}, column {}) is {}: calibrated, {:e} mmHg, past MAX_PRESSURE_MMHG = {MAX_PRESSURE_MMHG:e}",
+                    i / SLP_COLS,
+                    i % SLP_COLS,
+                    a.data[i],
+                    mmhg[i]
+                ),
+            ));
+        }
         self.acc.saturation = self.acc.saturation.max(RAW_CEILING * scale).max(peak);
         let (values, kept) = match self.ctx.opts.resample {
             Resample::Native => (mmhg, 1.0),
