@@ -5,7 +5,7 @@
 use crate::util::{bedpose, find};
 use bedpose::core::reference;
 use bedpose::data::{Posture, Subset, MARKER_NAMES};
-use bedpose::results::{McSamples, PredictionTable, Provenance, Showcase, UnitRecord};
+use bedpose::results::{LossPoint, McSamples, PredictionTable, Provenance, Showcase, UnitRecord};
 use std::path::Path;
 
 /// MC std (before the subset's scale) of fold f, uncertainty-set image i, joint j: uneven, and
@@ -158,11 +158,43 @@ fn record(
             git_revision: "abc1234".into(),
             ..Default::default()
         },
-        loss_curve: vec![],
+        loss_curve: held_out_curve(spec, fold),
         timings: Default::default(),
         info: Default::default(),
         showcase,
     }
+}
+
+/// The slope each synthetic ConvNet's held-out curve has over its last four epochs (mm/epoch):
+/// the direct net flat (converged), the constant-length one still falling, the regressed-length
+/// one rising.
+fn tail_slope(spec: &str) -> Option<f64> {
+    match spec {
+        "direct" => Some(-0.2),
+        "kin_const" => Some(-3.0),
+        "kin_regr" => Some(2.0),
+        _ => None,
+    }
+}
+
+/// A ConvNet's held-out learning curve over 7 epochs: steep at first, then a straight line of
+/// `tail_slope` ending at 80 + the fold's index mm.
+fn held_out_curve(spec: &str, fold: &str) -> Vec<LossPoint> {
+    let Some(k) = tail_slope(spec) else {
+        return vec![];
+    };
+    let last = 80.0 + FOLDS.iter().position(|f| *f == fold).unwrap() as f64;
+    (1..=7usize)
+        .map(|e| {
+            let tail = last + k * (e as f64 - 7.0);
+            LossPoint {
+                epoch: e,
+                train_loss: 0.1,
+                seconds: 1.0,
+                test_mpjpe_mm: Some(if e <= 3 { tail + 40.0 / e as f64 } else { tail }),
+            }
+        })
+        .collect()
 }
 
 fn write_unit(
@@ -329,6 +361,53 @@ fn paper_report_numbers_figures_and_scipy() {
         assert_eq!(row[col("Folds run")], "3");
     }
     assert_eq!(t[1][col("Supine paper")], "102.01");
+    // The convergence rule on the ConvNets' held-out curves, and their dropout-off error after
+    // the last epoch (80, 81, 82 mm over the three folds) beside the MC estimate.
+    let slope_col = col("Held-out slope over the last 4 epochs (mm/epoch; fold mean)");
+    for (k, (name, _, _, conv)) in methods().iter().enumerate() {
+        let row = &t[k + 1];
+        if !conv {
+            assert_eq!(row[col("Convergence")], "—", "{row:?}");
+            assert_eq!(row[slope_col], "", "{row:?}");
+            continue;
+        }
+        let want = match *name {
+            "direct" => "converged",
+            "kin_const" => "still improving",
+            _ => "getting worse",
+        };
+        assert_eq!(row[col("Convergence")], want, "{row:?}");
+        let slope: f64 = row[slope_col].parse().unwrap();
+        assert!((slope - tail_slope(name).unwrap()).abs() < 1e-9, "{row:?}");
+        let off: f64 = row[col("Overall dropout off folds")].parse().unwrap();
+        assert!((off - 81.0).abs() < 1e-9, "{row:?}");
+    }
+    let md = std::fs::read_to_string(out.join("table1.md")).unwrap();
+    assert!(md.contains("still improving (-3.0 mm/epoch)"), "{md}");
+    // The learning curve: the fold mean with its spread, and the verdict on every row.
+    let lc = csv(&out.join("learning_curve.csv"));
+    let lcol = |name: &str| lc[0].iter().position(|h| h == name).unwrap();
+    let direct_7 = lc
+        .iter()
+        .find(|r| r[0] == "Direct ConvNet" && r[1] == "7")
+        .unwrap_or_else(|| panic!("{lc:?}"));
+    assert!(
+        (direct_7[lcol("test_mpjpe_mm_fold_mean")]
+            .parse::<f64>()
+            .unwrap()
+            - 81.0)
+            .abs()
+            < 1e-9
+    );
+    assert!(
+        (direct_7[lcol("test_mpjpe_mm_fold_std")]
+            .parse::<f64>()
+            .unwrap()
+            - 1.0)
+            .abs()
+            < 1e-9
+    );
+    assert_eq!(direct_7[lcol("convergence")], "converged");
     // Each pooled MPJPE has its participant-bootstrap interval beside it, inside the range of
     // the folds' own MPJPEs (a resample of participants cannot leave it).
     for row in &t[1..] {

@@ -1,4 +1,4 @@
-//! `bedpose reproduce [--profile quick|full]`: the paper from nothing, in one command. It runs
+//! `bedpose reproduce [--profile quick|quick-v2|quick-v1|full]`: the paper from nothing, in one command. It runs
 //! every spec of `experiments/<profile>/` through the runner (which simulates the study on first
 //! use and caches every finished fold), then writes the report to `paper-figures/`, with its
 //! browsable page `index.html` (unless `--no-html`).
@@ -13,9 +13,11 @@ use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// `quick`: every method on a CPU budget (minutes; the tables say so on their face).
-    /// `full`: the paper's settings (300 epochs per network and fold: hours on a GPU).
-    #[arg(long, default_value = "quick", value_parser = ["quick", "full"])]
+    /// `quick`: every method on a CPU budget, all ten folds (minutes; the tables say so on their
+    /// face). `quick-v2`: the previous quick budget (three folds) on the second version of the
+    /// simulated study; `quick-v1`: the quick budget on the first. `full`: the paper's settings
+    /// (300 epochs per network and fold: hours on a GPU).
+    #[arg(long, default_value = "quick", value_parser = ["quick", "quick-v2", "quick-v1", "full"])]
     pub profile: String,
     /// Folder of the experiment specs; the profile's subfolder is used.
     #[arg(long, default_value = "experiments")]

@@ -5,6 +5,7 @@
 //! Everything is computed from stored fold results (`runner::store`), never from a model.
 //! Units: millimetres.
 
+pub mod convergence;
 pub mod curves;
 pub mod inference;
 pub mod paper_numbers;

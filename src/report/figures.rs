@@ -282,10 +282,18 @@ pub struct Axes {
 }
 
 /// Lines on one or two y axes, legend in the lower right (§7.6: loc 4).
+/// A shaded band behind the lines: (x, low, high) per point, e.g. the spread over folds.
+#[derive(Clone, Debug)]
+pub struct Band {
+    pub color: RGBColor,
+    pub points: Vec<(f64, f64, f64)>,
+}
+
 pub fn draw_lines<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     axes: &Axes,
     lines: &[Line],
+    bands: &[Band],
 ) -> DrawResult {
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(root)
@@ -319,6 +327,27 @@ pub fn draw_lines<DB: DrawingBackend>(
             .label_style(text_style(13.0))
             .axis_desc_style(text_style(13.0))
             .draw()?;
+    }
+    for b in bands {
+        let pts: Vec<(f64, f64, f64)> = b
+            .points
+            .iter()
+            .copied()
+            .filter(|(x, lo, hi)| x.is_finite() && lo.is_finite() && hi.is_finite())
+            .collect();
+        if pts.len() < 2 {
+            continue;
+        }
+        // The upper edge left to right, then the lower edge back.
+        let outline: Vec<(f64, f64)> = pts
+            .iter()
+            .map(|&(x, _, hi)| (x, hi))
+            .chain(pts.iter().rev().map(|&(x, lo, _)| (x, lo)))
+            .collect();
+        chart.draw_series(std::iter::once(Polygon::new(
+            outline,
+            b.color.mix(0.18).filled(),
+        )))?;
     }
     for l in lines {
         let style = l.color.stroke_width(l.width);
@@ -382,7 +411,18 @@ pub fn lines(
     axes: &Axes,
     lines: &[Line],
 ) -> Result<Vec<PathBuf>, ReportError> {
-    render_both!(stem, size, |root| draw_lines(&root, axes, lines))
+    lines_with_bands(stem, size, axes, lines, &[])
+}
+
+/// [`lines`] with shaded bands drawn behind the lines.
+pub fn lines_with_bands(
+    stem: &Path,
+    size: (u32, u32),
+    axes: &Axes,
+    lines: &[Line],
+    bands: &[Band],
+) -> Result<Vec<PathBuf>, ReportError> {
+    render_both!(stem, size, |root| draw_lines(&root, axes, lines, bands))
 }
 
 /// The pressure map of a showcase frame (paper Fig. 7; §8.7) through

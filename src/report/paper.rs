@@ -13,6 +13,7 @@ use super::input::{Collected, Row};
 use super::tables::{self, method_rows, Table1Line, TestLine};
 use super::ReportError;
 use crate::data::{Posture, MARKER_LABELS, MARKER_NAMES};
+use crate::eval::convergence;
 use crate::eval::paper_numbers::{
     PAPER_SEATED_MEAN_MM, PAPER_SEATED_STD_MM, PAPER_SUPINE_MEAN_MM, PAPER_SUPINE_STD_MM,
 };
@@ -22,7 +23,7 @@ use std::fmt::Write as _;
 
 mod curves;
 
-use curves::{discard_curves, learning_curve, learning_curves, threshold_curves};
+use curves::{discard_curves, learning_curves, threshold_curves};
 
 /// Every artefact of the paper's report; returns the README's body. `note` (the provenance
 /// note) goes on every table and figure.
@@ -428,15 +429,28 @@ The unit of inference is the held-out participant (fold): for each finding, the 
             let _ = writeln!(s, "- ({n}) Not tested: {what}.");
         }
     }
+    // Whether each ConvNet had converged when its budget ended: the stated rule
+    // (`eval::convergence`) over the last epochs of every fold, not one epoch's change.
     for l in lines.iter().filter(|l| l.method.is_convnet()) {
-        let c = l.row.map(learning_curve).unwrap_or_default();
-        if let [.., (_, before, _), (e, last, _)] = c[..] {
-            if last < before {
-                let _ = writeln!(s, "- {}: still improving at epoch {e} (held-out MPJPE {before:.1} → {last:.1} mm over the last epoch): the ranking may change with more training.", l.method.label());
-            } else {
-                let _ = writeln!(s, "- {}: no longer improving at epoch {e} (held-out MPJPE {before:.1} → {last:.1} mm over the last epoch).", l.method.label());
-            }
-        }
+        let Some(c) = l.row.and_then(tables::convergence_of) else {
+            continue;
+        };
+        let consequence = match c.status {
+            convergence::Status::Converged => "",
+            convergence::Status::StillImproving => ": the ranking may change with more training",
+            convergence::Status::GettingWorse => ": its held-out error rose at the end of the run",
+        };
+        let _ = writeln!(
+            s,
+            "- {}: {} (held-out MPJPE, dropout off, {:.1} mm after the last epoch; slope over the last {} epochs {:+.2} mm/epoch, mean over {} folds; the rule: within ±{} mm/epoch){consequence}.",
+            l.method.label(),
+            c.status.label(),
+            c.last_epoch_mm.mean,
+            convergence::WINDOW,
+            c.mean_slope,
+            c.fold_slopes.len(),
+            convergence::TOLERANCE_MM_PER_EPOCH,
+        );
     }
     s.push_str("\nA finding that does not reproduce is reported as such; the simulator is not tuned to the paper's numbers. The paper's own tests (unpaired, over pooled errors) stay below under \"The paper's significance tests\".\n\n");
     Ok(f)

@@ -520,6 +520,10 @@ impl SimParams {
             key: e.key,
             msg: e.reason,
         })?;
+        // The `preset` field is the study's own name, not the name it was asked for by: two
+        // names of one study (`paper` and `paper-v3`; `paper-v2` and the earlier `paper`) give
+        // the same parameters, hash and caches.
+        merged.insert("preset".into(), toml::Value::String(base.preset.clone()));
         let p: SimParams = match toml::Value::Table(merged).try_into() {
             Ok(p) => p,
             Err(e) => {

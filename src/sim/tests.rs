@@ -12,11 +12,13 @@ use super::study::{draw_participants, simulate_frame, FrameOut};
 use super::SimParams;
 use rand::SeedableRng;
 
-/// The physics checks hold for both versions of the study: the first (`paper-v1`) and the
-/// second (`paper`: bony prominences, build, cover sheet and the rest).
-fn physics_presets() -> [SimParams; 2] {
+/// The physics checks hold for every version of the study: the first (`paper-v1`), the second
+/// (`paper-v2`: bony prominences, build, cover sheet and the rest) and the third (`paper`:
+/// measured labels, the wider cohort, the display floor and hysteresis).
+fn physics_presets() -> [SimParams; 3] {
     [
         SimParams::preset("paper-v1").unwrap(),
+        SimParams::preset("paper-v2").unwrap(),
         SimParams::preset("paper").unwrap(),
     ]
 }
@@ -568,7 +570,7 @@ fn cover_sheet_spreads_the_load_and_keeps_its_integral() {
 /// nowhere but within a few centimetres of a bony prominence.
 #[test]
 fn ceiling_only_under_bony_prominences() {
-    let p = SimParams::preset("paper").unwrap();
+    let p = SimParams::preset("paper-v2").unwrap();
     let sensor = SensorModel::new(&p.sensor, p.mat.saturation);
     let g = p.mat.geometry();
     let mut saturated_bodies = 0;
@@ -632,7 +634,7 @@ fn ceiling_only_under_bony_prominences() {
 /// participants keep the nominal build.
 #[test]
 fn participants_spread_as_configured() {
-    let mut p = SimParams::preset("paper").unwrap();
+    let mut p = SimParams::preset("paper-v2").unwrap();
     p.participants.n_design = 0;
     p.participants.n_cv = 200;
     p.participants.n_female = 100;
@@ -703,7 +705,7 @@ fn participants_spread_as_configured() {
 #[test]
 fn participants_perform_the_same_path_differently() {
     use super::motion::{base_pose, run_poses, script, Habits};
-    let p = SimParams::preset("paper").unwrap();
+    let p = SimParams::preset("paper-v2").unwrap();
     let draw = |seed: u64, pause_u: f64| {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         Habits::draw(&p, &mut rng, pause_u)

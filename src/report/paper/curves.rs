@@ -4,10 +4,11 @@
 //! Units: mm.
 
 use super::super::build::{figure_section, tables_of, Out};
-use super::super::figures::{self, method_color, method_dashed, Axes, Line};
+use super::super::figures::{self, method_color, method_dashed, Axes, Band, Line};
 use super::super::input::Row;
-use super::super::tables::Table1Line;
+use super::super::tables::{convergence_of, Table1Line};
 use super::super::ReportError;
+use crate::eval::convergence;
 use crate::eval::curves::{discard_curve, error_threshold_curve, N_DISCARD_THRESHOLDS};
 use crate::eval::{errors, errors_and_stds, Method, Selection};
 use plotters::style::RGBColor;
@@ -190,9 +191,18 @@ pub(super) fn threshold_curves(
     Ok(())
 }
 
-/// A ConvNet row's learning curve: (epoch, mean over folds of the held-out MPJPE in mm, folds),
-/// for the epochs every fold recorded one.
-pub(super) fn learning_curve(r: &Row) -> Vec<(usize, f64, usize)> {
+/// One epoch of a ConvNet row's learning curve over its folds.
+struct CurvePoint {
+    epoch: usize,
+    /// Mean over folds of the held-out MPJPE (mm).
+    mean: f64,
+    /// Sample std over folds (NaN for one fold).
+    sd: f64,
+    folds: usize,
+}
+
+/// A ConvNet row's learning curve, for the epochs every fold recorded one.
+fn learning_curve(r: &Row) -> Vec<CurvePoint> {
     let n = r.folds.len();
     let mut by_epoch: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
     for f in &r.folds {
@@ -205,40 +215,101 @@ pub(super) fn learning_curve(r: &Row) -> Vec<(usize, f64, usize)> {
     by_epoch
         .into_iter()
         .filter(|(_, v)| v.len() == n)
-        .map(|(e, v)| (e, v.iter().sum::<f64>() / n as f64, n))
+        .map(|(epoch, v)| {
+            let mean = v.iter().sum::<f64>() / n as f64;
+            let sd = if n > 1 {
+                (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+            } else {
+                f64::NAN
+            };
+            CurvePoint {
+                epoch,
+                mean,
+                sd,
+                folds: n,
+            }
+        })
         .collect()
 }
 
 /// The held-out MPJPE of each ConvNet after every epoch (dropout off; recorded for reporting,
-/// never used to pick a model), with each baseline's Table I MPJPE as a horizontal line.
+/// never used to pick a model): the mean over folds with a band of ± one std over folds, the
+/// convergence rule's verdict in the legend, and each baseline's Table I MPJPE as a horizontal
+/// line.
 pub(super) fn learning_curves(
     lines: &[Table1Line],
     note: &str,
     out: &mut Out,
     s: &mut String,
 ) -> Result<(), ReportError> {
-    let mut csv = String::from("method,epoch,test_mpjpe_mm_fold_mean,folds\n");
+    let mut csv = String::from(
+        "method,epoch,test_mpjpe_mm_fold_mean,test_mpjpe_mm_fold_std,folds,convergence,last_epochs_slope_mm_per_epoch\n",
+    );
     let mut plot = Vec::new();
+    let mut bands = Vec::new();
+    let mut verdicts = Vec::new();
     let mut max_epoch = 0usize;
     for l in lines.iter().filter(|l| l.method.is_convnet()) {
         let Some(r) = l.row.filter(|r| !r.folds.is_empty()) else {
             continue;
         };
         let c = learning_curve(r);
-        for (e, m, n) in &c {
-            let _ = writeln!(csv, "{},{e},{m},{n}", l.method.label());
-            max_epoch = max_epoch.max(*e);
+        let conv = convergence_of(r);
+        let (status, slope) = conv
+            .as_ref()
+            .map(|c| (c.status.label().to_string(), format!("{}", c.mean_slope)))
+            .unwrap_or_default();
+        for p in &c {
+            let sd = if p.sd.is_finite() {
+                format!("{}", p.sd)
+            } else {
+                String::new()
+            };
+            let _ = writeln!(
+                csv,
+                "{},{},{},{sd},{},{status},{slope}",
+                l.method.label(),
+                p.epoch,
+                p.mean,
+                p.folds
+            );
+            max_epoch = max_epoch.max(p.epoch);
         }
-        if !c.is_empty() {
-            plot.push(Line {
-                label: l.method.label().to_string(),
-                color: method_color(l.method),
-                dashed: false,
-                width: 2,
-                points: c.iter().map(|&(e, m, _)| (e as f64, m)).collect(),
-                secondary: false,
-            });
+        if c.is_empty() {
+            continue;
         }
+        let label = match &conv {
+            Some(v) => format!(
+                "{}: {} ({:+.1} mm/epoch)",
+                l.method.label(),
+                v.status.label(),
+                v.mean_slope
+            ),
+            None => l.method.label().to_string(),
+        };
+        if let Some(v) = &conv {
+            verdicts.push(format!(
+                "{} {} ({:+.2} mm/epoch)",
+                l.method.label(),
+                v.status.label(),
+                v.mean_slope
+            ));
+        }
+        bands.push(Band {
+            color: method_color(l.method),
+            points: c
+                .iter()
+                .map(|p| (p.epoch as f64, p.mean - p.sd, p.mean + p.sd))
+                .collect(),
+        });
+        plot.push(Line {
+            label,
+            color: method_color(l.method),
+            dashed: false,
+            width: 2,
+            points: c.iter().map(|p| (p.epoch as f64, p.mean)).collect(),
+            secondary: false,
+        });
     }
     if plot.is_empty() {
         return Ok(());
@@ -263,6 +334,12 @@ pub(super) fn learning_curves(
     let ys: Vec<f64> = plot
         .iter()
         .flat_map(|l| l.points.iter().map(|p| p.1))
+        .chain(
+            bands
+                .iter()
+                .flat_map(|b| b.points.iter().flat_map(|p| [p.1, p.2])),
+        )
+        .filter(|y| y.is_finite())
         .collect();
     let (lo, hi) = ys
         .iter()
@@ -283,17 +360,21 @@ pub(super) fn learning_curves(
         legend_upper: true,
         x_integers: true,
     };
-    out.figure(figures::lines(
+    out.figure(figures::lines_with_bands(
         &out.stem("learning_curve"),
         (800, 450),
         &axes,
         &plot,
+        &bands,
     )?);
     figure_section(
         s,
         "held-out MPJPE per epoch",
         "learning_curve",
-        &format!("The mean over folds of each ConvNet's MPJPE on its fold's main test frames after every epoch, with dropout off (the MC-dropout estimate of Table I averages 25 passes instead); recorded for this figure only, never used to choose a model or an epoch. Dashed: the baselines' Table I MPJPE. Data: [learning_curve.csv](learning_curve.csv). {note}"),
+        &format!("The mean over folds of each ConvNet's MPJPE on its fold's main test frames after every epoch, with dropout off (the MC-dropout estimate of Table I averages 25 passes instead), and a band of ± one std over folds; recorded for this figure only, never used to choose a model or an epoch. The convergence rule (docs/profiles.md: the least-squares slope over each fold's last {window} epochs, averaged over folds, within ±{tol} mm/epoch) gives: {verdicts}. Dashed: the baselines' Table I MPJPE. Data: [learning_curve.csv](learning_curve.csv). {note}",
+            window = convergence::WINDOW,
+            tol = convergence::TOLERANCE_MM_PER_EPOCH,
+            verdicts = if verdicts.is_empty() { "no verdict (runs shorter than the window)".to_string() } else { verdicts.join("; ") }),
     );
     Ok(())
 }

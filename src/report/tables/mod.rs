@@ -13,6 +13,7 @@
 
 use super::input::Row;
 use crate::data::Posture;
+use crate::eval::convergence::{self, Convergence};
 use crate::eval::inference::{compare_replicated, Interval, PairedComparison, Verdict};
 use crate::eval::paper_numbers::paper_table1;
 use crate::eval::stats::{self, paired_t, student_t, welch_t, TTest};
@@ -206,7 +207,9 @@ pub fn table1(lines: &[Table1Line<'_>], suffix: &str) -> Table {
 pub fn table1_with(lines: &[Table1Line<'_>], suffix: &str, with_paper: bool) -> Table {
     let mut t = Table::new(
         format!(
-            "Table I: MPJPE (mm) on the main test set, pooled over all (image, joint) pairs, with its 95 % participant-bootstrap interval (\"ci95\": held-out participants resampled, their frames kept as they are; 2,000 resamples, seed 2018); \"folds\" = mean ± std over folds. {suffix}"
+            "Table I: MPJPE (mm) on the main test set, pooled over all (image, joint) pairs, with its 95 % participant-bootstrap interval (\"ci95\": held-out participants resampled, their frames kept as they are; 2,000 resamples, seed 2018); \"folds\" = mean ± std over folds. For the ConvNets, \"dropout off\" is the held-out MPJPE after the last epoch with dropout off (mean ± std over folds; their Table I estimate averages the MC-dropout passes), and \"Convergence\" the rule of docs/profiles.md: the least-squares slope of that held-out curve over each fold's last {} epochs, averaged over folds, is converged within ±{} mm/epoch. {suffix}",
+            convergence::WINDOW,
+            convergence::TOLERANCE_MM_PER_EPOCH
         ),
         &[
             "Method",
@@ -229,8 +232,11 @@ pub fn table1_with(lines: &[Table1Line<'_>], suffix: &str, with_paper: bool) -> 
             "Overall paper",
             "Overall Δ",
             "Folds run",
+            "Overall dropout off folds",
+            "Convergence",
         ],
     );
+    let mut slopes: Vec<String> = Vec::new();
     let mut stds: [Vec<String>; 3] = Default::default();
     let mut spec: Vec<String> = Vec::new();
     let mut status: Vec<String> = Vec::new();
@@ -265,6 +271,27 @@ pub fn table1_with(lines: &[Table1Line<'_>], suffix: &str, with_paper: bool) -> 
         r.push(Cell::text(
             l.row.map(|r| r.folds.len()).unwrap_or(0).to_string(),
         ));
+        // The ConvNets' held-out error after the last epoch with dropout off, beside the
+        // MC-dropout estimate, and whether the held-out curve had flattened (`eval::convergence`).
+        let conv = l.row.and_then(convergence_of);
+        match &conv {
+            Some(c) => {
+                r.push(Cell::pm(c.last_epoch_mm.mean, fold_sd(&c.last_epoch_mm), 2));
+                let mut st = Cell::text(format!(
+                    "{} ({:+.1} mm/epoch)",
+                    c.status.label(),
+                    c.mean_slope
+                ));
+                st.raw = c.status.label().to_string();
+                r.push(st);
+                slopes.push(format!("{}", c.mean_slope));
+            }
+            None => {
+                r.push(Cell::text("—"));
+                r.push(Cell::text("—"));
+                slopes.push(String::new());
+            }
+        }
         for (k, m) in [
             s.map(|s| &s.supine),
             s.map(|s| &s.seated),
@@ -288,10 +315,42 @@ pub fn table1_with(lines: &[Table1Line<'_>], suffix: &str, with_paper: bool) -> 
         ("Supine folds std".into(), a),
         ("Seated folds std".into(), b),
         ("Overall folds std".into(), c),
+        (
+            format!(
+                "Held-out slope over the last {} epochs (mm/epoch; fold mean)",
+                convergence::WINDOW
+            ),
+            slopes,
+        ),
         ("Spec".into(), spec),
         ("Status".into(), status),
     ];
     t
+}
+
+/// The sample std over folds of a fold summary (whose own std is the population one).
+fn fold_sd(s: &stats::Summary) -> f64 {
+    if s.n < 2 {
+        return f64::NAN;
+    }
+    s.std * (s.n as f64 / (s.n - 1) as f64).sqrt()
+}
+
+/// The convergence rule (`eval::convergence`) on a row's held-out learning curves; None for a
+/// row without them (the baselines, outside methods, runs shorter than the rule's window).
+pub fn convergence_of(row: &Row) -> Option<Convergence> {
+    let curves: Vec<Vec<(usize, f64)>> = row
+        .folds
+        .iter()
+        .map(|f| {
+            f.record
+                .loss_curve
+                .iter()
+                .filter_map(|p| p.test_mpjpe_mm.map(|m| (p.epoch, m)))
+                .collect()
+        })
+        .collect();
+    convergence::assess(&curves)
 }
 
 /// The pooled main-set errors of a row for a posture (None: both).
@@ -653,7 +712,7 @@ mod tests {
             .lines()
             .next()
             .unwrap()
-            .ends_with("Overall folds std,Spec,Status"));
+            .ends_with("Overall folds std,Held-out slope over the last 4 epochs (mm/epoch; fold mean),Spec,Status"));
         assert!(
             csv.lines()
                 .nth(2)

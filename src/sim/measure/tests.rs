@@ -229,7 +229,7 @@ fn label_faults_occur_at_the_configured_rate() {
 #[test]
 fn the_third_versions_cohort_spans_the_papers_ranges() {
     let v3 = draw_participants(&SimParams::preset("paper-v3").unwrap());
-    let v2 = draw_participants(&SimParams::preset("paper").unwrap());
+    let v2 = draw_participants(&SimParams::preset("paper-v2").unwrap());
     let range = |w: &[crate::sim::study::Participant],
                  f: fn(&crate::sim::study::Participant) -> f64| {
         w.iter()
@@ -316,7 +316,7 @@ fn display_floor_and_hysteresis_on_a_synthetic_load() {
     assert_eq!(read(40.0, Some(&mut h)), 40.0);
     assert_eq!(read(40.0, None), 40.0, "without hysteresis no memory");
     // The second version has none.
-    let v2 = SimParams::preset("paper").unwrap();
+    let v2 = SimParams::preset("paper-v2").unwrap();
     assert!(Hysteresis::new(&v2.sensor, 7.0, cells).is_none());
 }
 

@@ -1,6 +1,6 @@
-//! The named starting points of `[simulate]`: `paper` (the second version of the study, also
-//! named `paper-v2`), `paper-v1` (the first version), `paper-v3` (the third version), and `tiny`
-//! and `tiny-v3` (tests).
+//! The named starting points of `[simulate]`: `paper` (the third version of the study, also
+//! named `paper-v3`), `paper-v2` (the second version), `paper-v1` (the first version), and `tiny`
+//! and `tiny-v3` (tests, on the second and third versions).
 
 use super::{HabitRanges, MeasurementParams, SimParams};
 use crate::sim::SimError;
@@ -12,19 +12,21 @@ pub const PRESETS: [&str; 6] = [
 
 impl SimParams {
     /// `paper`: the original study's protocol (17 participants, 28,890 main frames plus 100
-    /// uncertainty-set frames per cross-validation participant) with the second version's
-    /// variation between people and sessions ([`SimParams::paper_v2`]). `paper-v2` is the same
-    /// parameters, `preset` field included, so the same hash and bytes: it keeps naming today's
-    /// study when `paper` moves on. `paper-v1`: the same protocol as the first version simulated
-    /// it (every new source of variation off). `paper-v3`: the third version
-    /// ([`SimParams::paper_v3`], measured labels). `tiny` and `tiny-v3`: `paper` and `paper-v3`
+    /// uncertainty-set frames per cross-validation participant) as the third version simulates
+    /// it ([`SimParams::paper_v3`]: measured labels, the paper's cohort range, the mat's display
+    /// floor and hysteresis). `paper-v3` is the same parameters, `preset` field included, so the
+    /// same hash and bytes. `paper-v2`: the second version ([`SimParams::paper_v2`], variation
+    /// between people and sessions, exact labels); its `preset` field still reads `paper`, the
+    /// name it was simulated under, so its hash, caches and bytes are those of the earlier
+    /// default. `paper-v1`: the same protocol as the first version simulated it (every new
+    /// source of variation off). `tiny` and `tiny-v3`: `paper` and `paper-v3`
     /// with 2 design (ids 2–3) + 3 cross-validation (ids 4–6) participants and a few frames per
     /// pattern, for tests.
     pub fn preset(name: &str) -> Result<SimParams, SimError> {
         match name {
-            "paper" | "paper-v2" => Ok(SimParams::paper_v2()),
+            "paper" | "paper-v3" => Ok(SimParams::paper_v3()),
+            "paper-v2" => Ok(SimParams::paper_v2()),
             "paper-v1" => Ok(SimParams::default()),
-            "paper-v3" => Ok(SimParams::paper_v3()),
             "tiny" => Ok(tiny(SimParams {
                 preset: "tiny".into(),
                 ..SimParams::paper_v2()

@@ -53,10 +53,6 @@ fn table_overrides_merge_and_unknown_keys_are_named() {
 fn earlier_presets_keep_their_hashes() {
     for (name, want) in [
         (
-            "paper",
-            "9f5fbf761c921a2af0ca70edda9cc495db2eb73f7434fe6c8d764242c8c7c290",
-        ),
-        (
             "paper-v2",
             "9f5fbf761c921a2af0ca70edda9cc495db2eb73f7434fe6c8d764242c8c7c290",
         ),
@@ -80,7 +76,23 @@ fn earlier_presets_keep_their_hashes() {
     let v3 = SimParams::preset("paper-v3").unwrap();
     let json = serde_json::to_string(&v3).unwrap();
     assert!(json.contains("\"measurement\"") && json.contains("\"hysteresis\""));
-    assert_ne!(v3.hash(), SimParams::preset("paper").unwrap().hash());
+    assert_ne!(v3.hash(), SimParams::preset("paper-v2").unwrap().hash());
+    // `paper` names the third version now, under the same hash as `paper-v3`.
+    assert_eq!(v3.hash(), SimParams::preset("paper").unwrap().hash());
+    // The same through a spec's `[simulate]` table, which names the preset it asks for.
+    let from = |name: &str| {
+        let t: toml::Table = toml::from_str(&format!("preset = \"{name}\"")).unwrap();
+        SimParams::from_table(&t).unwrap().hash()
+    };
+    assert_eq!(from("paper"), v3.hash());
+    assert_eq!(from("paper-v3"), v3.hash());
+    assert_eq!(
+        from("paper-v2"),
+        "9f5fbf761c921a2af0ca70edda9cc495db2eb73f7434fe6c8d764242c8c7c290"
+    );
+    assert_eq!(from("tiny"), SimParams::preset("tiny").unwrap().hash());
+    let empty = SimParams::from_table(&toml::Table::new()).unwrap();
+    assert_eq!(empty.hash(), v3.hash(), "no preset: the default, `paper`");
 }
 
 /// Every third-version key can be set on a preset that leaves it out, and a bad value is named.
@@ -127,7 +139,8 @@ fn third_version_keys_merge_onto_any_preset_and_are_checked() {
             "participants.span_ranges",
         ),
     ] {
-        let t: toml::Table = toml::from_str(&format!("preset = \"paper\"\n{text}")).unwrap();
+        // On the second version, which leaves the third version's keys off.
+        let t: toml::Table = toml::from_str(&format!("preset = \"paper-v2\"\n{text}")).unwrap();
         let e = SimParams::from_table(&t).unwrap_err();
         assert!(e.is_input());
         let e = e.to_string();
