@@ -432,21 +432,25 @@ fn wrapper_model(dir: &Path, args: &[&str], timeout_s: f64) -> String {
     )
 }
 
+/// `bedpose run` of a spec whose command wraps the numpy ridge (`RIDGE`), one unit at a time.
+fn wrapped(cwd: &Path, spec: &Path) -> std::process::Command {
+    let mut c = bedpose_in(cwd);
+    c.args([
+        "run",
+        "-q",
+        "-j",
+        "1",
+        "--results",
+        "r",
+        spec.to_str().unwrap(),
+    ])
+    .env("RIDGE", script())
+    .env("OPENBLAS_CORETYPE", "Haswell");
+    c
+}
+
 fn run_wrapped(cwd: &Path, spec: &Path) -> std::process::Output {
-    bedpose_in(cwd)
-        .args([
-            "run",
-            "-q",
-            "-j",
-            "1",
-            "--results",
-            "r",
-            spec.to_str().unwrap(),
-        ])
-        .env("RIDGE", script())
-        .env("OPENBLAS_CORETYPE", "Haswell")
-        .output()
-        .unwrap()
+    wrapped(cwd, spec).output().unwrap()
 }
 
 #[test]
@@ -511,18 +515,7 @@ fn a_killed_command_is_resumed() {
         "once",
         &wrapper_model(d.path(), &["once", marker.to_str().unwrap()], 120.0),
     );
-    let mut child = bedpose_in(d.path())
-        .args([
-            "run",
-            "-q",
-            "-j",
-            "1",
-            "--results",
-            "r",
-            s.to_str().unwrap(),
-        ])
-        .env("RIDGE", script())
-        .env("OPENBLAS_CORETYPE", "Haswell")
+    let mut child = wrapped(d.path(), &s)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()

@@ -7,13 +7,11 @@
 //! Most tampered files are given a manifest that records their new sha256, as a hostile dataset
 //! would, so that the structural checks (not the checksum) are what refuses them.
 
-use crate::util::{exe, simulate_tiny};
+use crate::util::{run_limited, simulate_tiny, Limits};
 use bedpose::data::{Manifest, ParticipantData};
 use ndarray_npy::WriteNpyExt;
-use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Address-space limit of every run (bytes).
 const MEM_LIMIT: u64 = 1 << 30;
@@ -22,56 +20,15 @@ const TIMEOUT: Duration = Duration::from_secs(20);
 
 /// Run `bedpose <args>` under [`MEM_LIMIT`] and [`TIMEOUT`]: (exit code, stdout, stderr).
 fn bedpose_limited(args: &[&std::ffi::OsStr]) -> (Option<i32>, String, String) {
-    let has_prlimit = Command::new("prlimit")
-        .arg("--version")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    let mut cmd = if has_prlimit {
-        let mut c = Command::new("prlimit");
-        c.arg(format!("--as={MEM_LIMIT}")).arg("--").arg(exe());
-        c
-    } else {
-        let mut c = Command::new("sh");
-        c.arg("-c")
-            .arg(format!(
-                "ulimit -v {}; exec \"$0\" \"$@\"",
-                MEM_LIMIT / 1024
-            ))
-            .arg(exe());
-        c
+    let logs = tempfile::tempdir().expect("tempdir");
+    let limits = Limits {
+        memory_kib: MEM_LIMIT / 1024,
+        timeout: TIMEOUT,
     };
-    cmd.args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    let mut child = cmd.spawn().expect("start bedpose");
-    let mut out = child.stdout.take().unwrap();
-    let mut err = child.stderr.take().unwrap();
-    let t_out = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = out.read_to_string(&mut s);
-        s
-    });
-    let t_err = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = err.read_to_string(&mut s);
-        s
-    });
-    let start = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if start.elapsed() > TIMEOUT {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("`bedpose {args:?}` ran past {TIMEOUT:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    (status.code(), t_out.join().unwrap(), t_err.join().unwrap())
+    let (out, err) = (logs.path().join("stdout"), logs.path().join("stderr"));
+    let r = run_limited(args, (&out, &err), limits, |_| {});
+    assert!(!r.hung, "`bedpose {args:?}`: {r}");
+    (r.code, r.stdout, r.stderr)
 }
 
 /// `bedpose inspect` and `bedpose verify` must both refuse `dir` with exit 2 and every fragment

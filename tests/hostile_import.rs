@@ -5,7 +5,8 @@
 //! stack overflow, out-of-memory kill or hang. Then `--force`: it never deletes its source, and a
 //! `kill -9` at any point leaves the old or the new dataset complete.
 
-use crate::util::exe;
+use crate::util::{exe, run_limited, Limited, Limits};
+use std::ffi::OsStr;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -68,60 +69,28 @@ fn source(dir: &Path, rel: &str, bytes: &[u8]) -> PathBuf {
 
 // ---- running the binary ---------------------------------------------------------------------
 
-struct Run {
-    status: ExitStatus,
-    stderr: String,
-    elapsed: Duration,
-}
-
-/// Wait for `child` at most [`TIME_LIMIT`]; kill it and fail when it runs longer.
-fn wait_limited(mut child: Child, what: &str) -> (ExitStatus, Duration) {
-    let start = Instant::now();
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return (status, start.elapsed());
-        }
-        if start.elapsed() > TIME_LIMIT {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("{what}: still running after {TIME_LIMIT:?}: killed (a hang)");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
-/// `bedpose import-original <src> --out <out> [--force]` under the memory and time limits.
-fn import_limited(src: &Path, out: &Path, force: bool) -> Run {
-    let log = out.with_extension("stderr.txt");
-    let mut cmd = Command::new("sh");
-    cmd.arg("-c")
-        .arg(format!(
-            "ulimit -v {MEMORY_LIMIT_KIB} && exec \"$0\" \"$@\""
-        ))
-        .arg(exe())
-        .arg("import-original")
-        .arg(src)
-        .arg("--out")
-        .arg(out);
+/// `bedpose import-original <src> --out <out> [--force]` under the memory and time limits; a
+/// run past the deadline fails the test (a hang).
+fn import_limited(src: &Path, out: &Path, force: bool) -> Limited {
+    let mut args: Vec<&OsStr> = vec!["import-original".as_ref(), src.as_os_str()];
+    args.extend(["--out".as_ref(), out.as_os_str()]);
     if force {
-        cmd.arg("--force");
+        args.push("--force".as_ref());
     }
-    let child = cmd
-        .env("MALLOC_ARENA_MAX", "2")
-        .env("RUST_BACKTRACE", "0")
-        .env_remove(PAUSE_ENV)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(File::create(&log).unwrap())
-        .spawn()
-        .expect("spawn sh");
-    let (status, elapsed) = wait_limited(child, &src.display().to_string());
-    let stderr = std::fs::read_to_string(&log).unwrap_or_default();
-    Run {
-        status,
-        stderr,
-        elapsed,
-    }
+    let limits = Limits {
+        memory_kib: MEMORY_LIMIT_KIB,
+        timeout: TIME_LIMIT,
+    };
+    let (stdout, stderr) = (
+        out.with_extension("stdout.txt"),
+        out.with_extension("stderr.txt"),
+    );
+    let logs = (stdout.as_path(), stderr.as_path());
+    let r = run_limited(&args, logs, limits, |c| {
+        c.env_remove(PAUSE_ENV);
+    });
+    assert!(!r.hung, "{}: {}", src.display(), r.ending());
+    r
 }
 
 fn describe(status: &ExitStatus) -> String {
@@ -134,15 +103,15 @@ fn describe(status: &ExitStatus) -> String {
 }
 
 /// Import `src` (fresh `--out`) and expect exit 2 with every fragment in stderr; nothing written.
-fn refused(src: &Path, fragments: &[&str]) -> Run {
+fn refused(src: &Path, fragments: &[&str]) -> Limited {
     let out = src.parent().unwrap().join("ds");
     let r = import_limited(src, &out, false);
     assert_eq!(
-        r.status.code(),
+        r.code,
         Some(2),
         "{}: {}\nstderr: {}",
         src.display(),
-        describe(&r.status),
+        r.ending(),
         tail(&r.stderr)
     );
     for f in fragments {
@@ -279,9 +248,9 @@ fn a_dict_of_600k_keys_builds_in_linear_time() {
     );
     // A linear scan per insert takes 1.8·10^11 key comparisons; CPython takes well under 1 s.
     assert!(
-        r.elapsed < Duration::from_secs(8),
+        r.took < Duration::from_secs(8),
         "600k keys took {:?}",
-        r.elapsed
+        r.took
     );
 }
 
@@ -375,7 +344,7 @@ fn truncated_pickles_are_refused() {
     let src = source(&tmp.path().join("whole"), FILE, &good);
     let out = tmp.path().join("whole_ds");
     let r = import_limited(&src, &out, false);
-    assert!(r.status.success(), "{}", tail(&r.stderr));
+    assert!(r.success(), "{}", tail(&r.stderr));
     let d = bedpose::data::Dataset::load(&out).expect("load");
     assert_eq!(d.participant(9).unwrap().n_frames(), 2);
 }
@@ -407,12 +376,12 @@ fn force_refuses_a_source_inside_out() {
     let tmp = tempfile::tempdir().unwrap();
     let first = source(&tmp.path().join("first"), FILE, &valid_pickle(2, 1.0));
     let ds = tmp.path().join("ds");
-    assert!(import_limited(&first, &ds, false).status.success());
+    assert!(import_limited(&first, &ds, false).success());
     // The source folder inside --out.
     let inner = source(&ds.join("orig"), FILE, &valid_pickle(2, 2.0));
     let before = sha256_tree(&inner);
     let r = import_limited(&inner, &ds, true);
-    assert_eq!(r.status.code(), Some(2), "{}", tail(&r.stderr));
+    assert_eq!(r.code, Some(2), "{}", tail(&r.stderr));
     assert!(
         r.stderr.contains(&inner.display().to_string())
             && r.stderr.contains(&format!("--out {}", ds.display()))
@@ -424,7 +393,7 @@ fn force_refuses_a_source_inside_out() {
     assert_eq!(participants(&ds), Ok(vec![9]));
     // --out equal to the source.
     let r = import_limited(&inner, &inner, true);
-    assert_eq!(r.status.code(), Some(2), "{}", tail(&r.stderr));
+    assert_eq!(r.code, Some(2), "{}", tail(&r.stderr));
     assert!(r.stderr.contains("lies inside --out"), "{}", r.stderr);
     assert_eq!(sha256_tree(&inner), before, "the source changed");
     // A source whose subject folder is a link into --out.
@@ -432,7 +401,7 @@ fn force_refuses_a_source_inside_out() {
     std::fs::create_dir_all(&linked).unwrap();
     std::os::unix::fs::symlink(inner.join("subject_9"), linked.join("subject_9")).unwrap();
     let r = import_limited(&linked, &ds, true);
-    assert_eq!(r.status.code(), Some(2), "{}", tail(&r.stderr));
+    assert_eq!(r.code, Some(2), "{}", tail(&r.stderr));
     assert!(
         r.stderr.contains("trainval_1rlh1.p") && r.stderr.contains("lies inside --out"),
         "{}",
@@ -475,7 +444,7 @@ fn kill_9_during_force_leaves_the_old_or_the_new_dataset() {
     let sources = (sha256_tree(&old_src), sha256_tree(&new_src));
     let reset = |ds: &Path| {
         let r = import_limited(&old_src, ds, true);
-        assert!(r.status.success(), "{}", tail(&r.stderr));
+        assert!(r.success(), "{}", tail(&r.stderr));
         assert_eq!(participants(ds), Ok(old.clone()));
     };
     reset(&ds);
@@ -525,7 +494,7 @@ fn kill_9_during_force_leaves_the_old_or_the_new_dataset() {
     }
     // An import that runs to the end replaces the dataset and clears what killed runs left.
     let r = import_limited(&new_src, &ds, true);
-    assert!(r.status.success(), "{}", tail(&r.stderr));
+    assert!(r.success(), "{}", tail(&r.stderr));
     assert_eq!(participants(&ds), Ok(new.clone()));
     let left: Vec<String> = std::fs::read_dir(tmp.path())
         .unwrap()

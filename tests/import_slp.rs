@@ -6,13 +6,13 @@
 //! naming the file and the fault, nothing written; hostile files and trees (FIFOs, devices,
 //! compressed decoys, degenerate homographies) under a memory and time limit.
 
-use crate::util::{bedpose, exe};
+use crate::util::{bedpose, run_limited, Limited, Limits};
 use ndarray::{ArrayD, IxDyn};
 use ndarray_npy::NpzReader;
 use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Duration;
 
 pub fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/slp")
@@ -437,43 +437,30 @@ const TIME_LIMIT: Duration = Duration::from_secs(20);
 
 /// Import `src` with the real binary under 1 GiB of address space and 20 s; exit code and stderr.
 fn import_limited(src: &Path, out: &Path) -> (Option<i32>, String) {
-    let log = out.with_extension("stderr.txt");
-    let mut child = Command::new("sh")
-        .arg("-c")
-        .arg(format!(
-            "ulimit -v {MEMORY_LIMIT_KIB} && exec \"$0\" \"$@\""
-        ))
-        .arg(exe())
-        .arg("import-slp")
-        .arg(src)
-        .arg("--out")
-        .arg(out)
-        .env("MALLOC_ARENA_MAX", "2")
-        .env("RUST_BACKTRACE", "0")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(File::create(&log).unwrap())
-        .spawn()
-        .expect("spawn sh");
-    let start = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if start.elapsed() > TIME_LIMIT {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!(
-                "{}: still running after {TIME_LIMIT:?} (a hang)",
-                src.display()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(10));
+    let r = import_run(src, out);
+    (r.code, r.stderr)
+}
+
+/// [`import_limited`]'s whole run; past the deadline the test fails (a hang).
+fn import_run(src: &Path, out: &Path) -> Limited {
+    let args: Vec<&std::ffi::OsStr> = vec![
+        "import-slp".as_ref(),
+        src.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ];
+    let limits = Limits {
+        memory_kib: MEMORY_LIMIT_KIB,
+        timeout: TIME_LIMIT,
     };
-    (
-        status.code(),
-        std::fs::read_to_string(&log).unwrap_or_default(),
-    )
+    let (stdout, stderr) = (
+        out.with_extension("stdout.txt"),
+        out.with_extension("stderr.txt"),
+    );
+    let logs = (stdout.as_path(), stderr.as_path());
+    let r = run_limited(&args, logs, limits, |_| {});
+    assert!(!r.hung, "{}: {}", src.display(), r.ending());
+    r
 }
 
 fn hostile(name: &str, rel: &str, bytes: Vec<u8>, fragments: &[&str]) {
@@ -586,9 +573,8 @@ fn hostile_files_are_refused_before_allocating() {
 
 /// [`import_limited`], also returning how long it took.
 fn import_timed(src: &Path, out: &Path) -> (Option<i32>, String, Duration) {
-    let start = Instant::now();
-    let (code, stderr) = import_limited(src, out);
-    (code, stderr, start.elapsed())
+    let r = import_run(src, out);
+    (r.code, r.stderr, r.took)
 }
 
 /// Break a copy of the fixture tree with `edit`, import it under the limits, and expect exit 2

@@ -233,9 +233,11 @@ pub fn plan_units(cwd: &Path, spec: &str) -> Vec<(String, bool, String)> {
         .collect()
 }
 
-/// What a run of `bedpose` under a memory cap and a deadline did ([`bedpose_limited`]).
+/// What a run of `bedpose` under a memory cap and a deadline did ([`run_limited`]).
 pub struct Limited {
     pub code: Option<i32>,
+    /// The signal that ended it (an abort, a stack overflow, the kernel's OOM killer).
+    pub signal: Option<i32>,
     pub stdout: String,
     pub stderr: String,
     pub took: std::time::Duration,
@@ -243,18 +245,95 @@ pub struct Limited {
     pub hung: bool,
 }
 
+impl Limited {
+    pub fn success(&self) -> bool {
+        self.code == Some(0)
+    }
+    /// How it ended, in words, for a failing assertion.
+    pub fn ending(&self) -> String {
+        match (self.hung, self.code, self.signal) {
+            (true, ..) => format!("killed at the deadline after {:?} (a hang)", self.took),
+            (_, Some(c), _) => format!("exit code {c}"),
+            (_, None, Some(s)) => {
+                format!("killed by signal {s} (abort, stack overflow or out of memory)")
+            }
+            _ => "no exit status".into(),
+        }
+    }
+}
+
 impl std::fmt::Display for Limited {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "exit {:?} after {:?}\nstdout: {}\nstderr: {}",
-            self.code, self.took, self.stdout, self.stderr
+            "{} after {:?}\nstdout: {}\nstderr: {}",
+            self.ending(),
+            self.took,
+            self.stdout,
+            self.stderr
         )
     }
 }
 
+/// The memory cap (`ulimit -v`, KiB of address space) and the deadline of a [`run_limited`].
+#[derive(Clone, Copy, Debug)]
+pub struct Limits {
+    pub memory_kib: u64,
+    pub timeout: std::time::Duration,
+}
+
+/// Run `bedpose <args>` under `limits`: a shell sets `ulimit -v` and execs the binary, which is
+/// killed at the deadline. Its stdout and stderr go to the files `logs` names (a pipe could fill
+/// and block it) and are read back. `configure` sets the working folder and the environment.
+pub fn run_limited(
+    args: &[&std::ffi::OsStr],
+    logs: (&Path, &Path),
+    limits: Limits,
+    configure: impl FnOnce(&mut std::process::Command),
+) -> Limited {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    let (out_path, err_path) = logs;
+    let t0 = std::time::Instant::now();
+    let mut c = std::process::Command::new("sh");
+    c.arg("-c")
+        .arg(format!(
+            "ulimit -v {} && exec \"$0\" \"$@\"",
+            limits.memory_kib
+        ))
+        .arg(exe())
+        .args(args)
+        // Bounded malloc arenas: the address-space limit counts their reservations.
+        .env("MALLOC_ARENA_MAX", "2")
+        .env("RUST_BACKTRACE", "0")
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(out_path).unwrap())
+        .stderr(std::fs::File::create(err_path).unwrap());
+    configure(&mut c);
+    let mut child = c.spawn().expect("sh");
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break Some(s);
+        }
+        if t0.elapsed() > limits.timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    Limited {
+        code: status.and_then(|s| s.code()),
+        signal: status.and_then(|s| s.signal()),
+        stdout: std::fs::read_to_string(out_path).unwrap_or_default(),
+        stderr: std::fs::read_to_string(err_path).unwrap_or_default(),
+        took: t0.elapsed(),
+        hung: status.is_none(),
+    }
+}
+
 /// Run `bedpose <args>` in `dir` under `ulimit -v <memory_kib>` with its data folder in `dir`,
-/// killed at `timeout`; its output goes through files in `dir` (a pipe could fill and block it).
+/// killed at `timeout`; its output goes through the files `.stdout` and `.stderr` in `dir`.
 pub fn bedpose_limited(
     dir: &Path,
     args: &[&str],
@@ -262,42 +341,19 @@ pub fn bedpose_limited(
     timeout: std::time::Duration,
     env: &[(&str, &str)],
 ) -> Limited {
-    use std::process::Stdio;
-    let out_path = dir.join(".stdout");
-    let err_path = dir.join(".stderr");
-    let t0 = std::time::Instant::now();
-    let mut c = std::process::Command::new("sh");
-    c.arg("-c")
-        .arg(format!("ulimit -v {memory_kib} && exec \"$0\" \"$@\""))
-        .arg(exe())
-        .args(args)
-        .current_dir(dir)
-        // Bounded malloc arenas: the address-space limit counts their reservations.
-        .env("MALLOC_ARENA_MAX", "2")
-        .env("BEDPOSE_DATA_DIR", dir.join("data"))
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(&out_path).unwrap())
-        .stderr(std::fs::File::create(&err_path).unwrap());
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    let mut child = c.spawn().expect("sh");
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break Some(s);
-        }
-        if t0.elapsed() > timeout {
-            let _ = child.kill();
-            let _ = child.wait();
-            break None;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    };
-    Limited {
-        code: status.and_then(|s| s.code()),
-        stdout: std::fs::read_to_string(&out_path).unwrap_or_default(),
-        stderr: std::fs::read_to_string(&err_path).unwrap_or_default(),
-        took: t0.elapsed(),
-        hung: status.is_none(),
-    }
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_ref()).collect();
+    run_limited(
+        &args,
+        (&dir.join(".stdout"), &dir.join(".stderr")),
+        Limits {
+            memory_kib,
+            timeout,
+        },
+        |c| {
+            c.current_dir(dir).env("BEDPOSE_DATA_DIR", dir.join("data"));
+            for (k, v) in env {
+                c.env(k, v);
+            }
+        },
+    )
 }

@@ -218,32 +218,16 @@ pub(super) fn read_checked(
         false
     );
     let label_fault = get!("label_fault", u8, [Frames, Fixed(N_MARKERS)], false);
-    if let Some(a) = &markers_exact {
-        if let Some(v) = a.iter().find(|v| !v.is_finite() || v.abs() > 10.0) {
-            problems.push(bad(
-                "markers_exact",
-                format!("value {v} is not a plausible position in metres"),
-            ));
-            failed = true;
-        }
-    }
-    if let Some(a) = &label_fault {
-        if let Some(v) = a.iter().find(|v| **v > 2) {
-            problems.push(bad(
-                "label_fault",
-                format!("code {v} is not 0 (none), 1 (swapped) or 2 (held)"),
-            ));
-            failed = true;
-        }
-    }
-
     // Ranges (shapes are exact by now).
-    for (array, msg) in range_problems(
-        mat,
-        manifest,
-        [&pressure, &markers, &joints_true, &bed_angle_deg],
-        [&posture, &subset, &motion],
-    ) {
+    for (array, msg) in label_record_problems(&markers_exact, &label_fault)
+        .into_iter()
+        .chain(range_problems(
+            mat,
+            manifest,
+            [&pressure, &markers, &joints_true, &bed_angle_deg],
+            [&posture, &subset, &motion],
+        ))
+    {
         problems.push(bad(array, msg));
         failed = true;
     }
@@ -261,45 +245,89 @@ pub(super) fn read_checked(
     else {
         return None; // each missing array was reported
     };
-    macro_rules! fix {
-        ($name:literal, $a:expr) => {
-            match $a.into_dimensionality() {
-                Ok(a) => a,
-                Err(e) => {
-                    problems.push(bad($name, format!("wrong rank: {e}")));
-                    return None;
-                }
-            }
-        };
+    let mut fix_problem = None;
+    let data = assemble(
+        id,
+        [pressure, markers, bed_angle_deg],
+        [posture, motion, subset],
+        [joints_true, markers_exact],
+        [contact, label_fault],
+        &mut |array: &'static str, e: ndarray::ShapeError| {
+            fix_problem = Some(bad(array, format!("wrong rank: {e}")))
+        },
+    );
+    problems.extend(fix_problem);
+    data
+}
+
+/// The third version's record of the labels: exact markers that are positions in metres, fault
+/// codes 0–2; as (array, message).
+fn label_record_problems(
+    markers_exact: &Option<ArrayD<f32>>,
+    label_fault: &Option<ArrayD<u8>>,
+) -> Vec<(&'static str, String)> {
+    let mut out = Vec::new();
+    if let Some(v) = markers_exact
+        .iter()
+        .flatten()
+        .find(|v| !v.is_finite() || v.abs() > 10.0)
+    {
+        out.push((
+            "markers_exact",
+            format!("value {v} is not a plausible position in metres"),
+        ));
     }
-    let joints_true = match joints_true {
-        Some(a) => Some(fix!("joints_true", a)),
-        None => None,
-    };
-    let contact = match contact {
-        Some(a) => Some(fix!("contact", a)),
-        None => None,
-    };
-    let markers_exact = match markers_exact {
-        Some(a) => Some(fix!("markers_exact", a)),
-        None => None,
-    };
-    let label_fault = match label_fault {
-        Some(a) => Some(fix!("label_fault", a)),
-        None => None,
-    };
+    if let Some(v) = label_fault.iter().flatten().find(|v| **v > 2) {
+        out.push((
+            "label_fault",
+            format!("code {v} is not 0 (none), 1 (swapped) or 2 (held)"),
+        ));
+    }
+    out
+}
+
+/// The checked arrays at their fixed ranks: pressure, markers and bed angle; posture, motion
+/// and subset; the optional joints_true and markers_exact; contact and label_fault. The first
+/// array of the wrong rank goes to `wrong_rank` and gives None.
+fn assemble(
+    id: u32,
+    [pressure, markers, bed_angle_deg]: [ArrayD<f32>; 3],
+    [posture, motion, subset]: [ArrayD<u8>; 3],
+    [joints_true, markers_exact]: [Option<ArrayD<f32>>; 2],
+    [contact, label_fault]: [Option<ArrayD<u8>>; 2],
+    wrong_rank: &mut dyn FnMut(&'static str, ndarray::ShapeError),
+) -> Option<ParticipantData> {
+    fn fix<T, D: ndarray::Dimension>(
+        name: &'static str,
+        a: ArrayD<T>,
+        wrong_rank: &mut dyn FnMut(&'static str, ndarray::ShapeError),
+    ) -> Option<ndarray::Array<T, D>> {
+        a.into_dimensionality()
+            .map_err(|e| wrong_rank(name, e))
+            .ok()
+    }
+    fn fix_opt<T, D: ndarray::Dimension>(
+        name: &'static str,
+        a: Option<ArrayD<T>>,
+        wrong_rank: &mut dyn FnMut(&'static str, ndarray::ShapeError),
+    ) -> Option<Option<ndarray::Array<T, D>>> {
+        match a {
+            Some(a) => fix(name, a, wrong_rank).map(Some),
+            None => Some(None),
+        }
+    }
     Some(ParticipantData {
         id,
-        pressure: fix!("pressure", pressure),
-        markers: fix!("markers", markers),
-        bed_angle_deg: fix!("bed_angle_deg", bed_angle_deg),
-        posture: fix!("posture", posture),
-        motion: fix!("motion", motion),
-        subset: fix!("subset", subset),
-        joints_true,
-        contact,
-        markers_exact,
-        label_fault,
+        pressure: fix("pressure", pressure, wrong_rank)?,
+        markers: fix("markers", markers, wrong_rank)?,
+        bed_angle_deg: fix("bed_angle_deg", bed_angle_deg, wrong_rank)?,
+        posture: fix("posture", posture, wrong_rank)?,
+        motion: fix("motion", motion, wrong_rank)?,
+        subset: fix("subset", subset, wrong_rank)?,
+        joints_true: fix_opt("joints_true", joints_true, wrong_rank)?,
+        contact: fix_opt("contact", contact, wrong_rank)?,
+        markers_exact: fix_opt("markers_exact", markers_exact, wrong_rank)?,
+        label_fault: fix_opt("label_fault", label_fault, wrong_rank)?,
     })
 }
 
