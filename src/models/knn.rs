@@ -331,7 +331,8 @@ mod tests {
                     "{}",
                     path.display()
                 );
-                assert_eq!(s.data.train_stride, if profile == "quick" { 8 } else { 1 });
+                // Every training frame, as the paper: the quick profile cuts epochs, not data.
+                assert_eq!(s.data.train_stride, 1, "{}", path.display());
                 match &s.model {
                     ModelSpec::Knn(p) => assert_eq!(p.k, 10),
                     ModelSpec::Ridge(p) => assert_eq!(p.alpha, 0.7),
